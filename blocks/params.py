@@ -1,0 +1,94 @@
+"""Parameter tables: every tunable in one place with value, unit, range and description.
+
+A block declares its parameters as a `ParamTable`; `table.record(**overrides)` validates the
+values and returns a numpy record (a view into a one-element structured array) that jitted code
+reads as ``p["name"]``. Derived constants (reciprocals, products) are computed by the block's
+``init`` into its parameter record, so the 1 kHz step only multiplies and adds.
+
+`source` says where a value comes from: ``"paper"`` (Glielmo et al. 2006, Section II) or
+``"ours"`` (the project's choice: the paper's Tables I-III and Fig. 2 were lost; see
+docs/parameters.md, generated from these tables).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class ParamError(ValueError):
+    """A parameter value is missing, unknown, of the wrong shape or out of its range."""
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    value: float | int | tuple
+    unit: str
+    lo: float
+    hi: float
+    desc: str
+    source: str = "ours"
+    dtype: type = np.float64
+    shape: tuple = ()
+
+    def check(self, value, where: str):
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != self.shape:
+            raise ParamError(f"{where}{self.name}: expected shape {self.shape or 'scalar'}, got {arr.shape or 'scalar'}")
+        if not np.all(np.isfinite(arr)):
+            raise ParamError(f"{where}{self.name} = {value!r} is not finite")
+        if np.any(arr < self.lo) or np.any(arr > self.hi):
+            raise ParamError(
+                f"{where}{self.name} = {value!r} {self.unit} is out of range [{self.lo:g}, {self.hi:g}] ({self.desc})"
+            )
+        if self.dtype is np.int64 and np.any(arr != np.round(arr)):
+            raise ParamError(f"{where}{self.name} = {value!r} must be an integer")
+
+
+@dataclass
+class ParamTable:
+    """A named list of `Param` plus derived fields that `init` functions fill in."""
+
+    name: str
+    params: list[Param]
+    derived: list[tuple[str, type, tuple]] = field(default_factory=list)
+
+    def __post_init__(self):
+        names = [p.name for p in self.params] + [d[0] for d in self.derived]
+        if len(set(names)) != len(names):
+            raise ParamError(f"{self.name}: duplicate parameter names")
+        self.by_name = {p.name: p for p in self.params}
+        self.dtype = np.dtype(
+            [(p.name, p.dtype, p.shape) for p in self.params] + [(n, t, s) for n, t, s in self.derived]
+        )
+
+    def defaults(self) -> dict:
+        return {p.name: p.value for p in self.params}
+
+    def record(self, overrides: dict | None = None, where: str = ""):
+        """A validated parameter record; `where` prefixes error messages (e.g. a file name)."""
+        values = self.defaults()
+        for key, value in (overrides or {}).items():
+            if key not in self.by_name:
+                raise ParamError(f"{where}{self.name}: unknown parameter '{key}' (known: {', '.join(self.by_name)})")
+            values[key] = value
+        prefix = f"{where}{self.name}."
+        arr = np.zeros(1, dtype=self.dtype)
+        rec = arr[0]
+        for p in self.params:
+            p.check(values[p.name], prefix)
+            rec[p.name] = values[p.name]
+        return rec
+
+    def markdown(self) -> str:
+        rows = [f"### `{self.name}`", "", "| name | value | unit | range | source | description |", "|---|---|---|---|---|---|"]
+        for p in self.params:
+            val = ", ".join(f"{v:g}" for v in p.value) if isinstance(p.value, tuple) else f"{p.value:g}"
+            rows.append(f"| `{p.name}` | {val} | {p.unit} | [{p.lo:g}, {p.hi:g}] | {p.source} | {p.desc} |")
+        return "\n".join(rows) + "\n"
+
+
+def state_record(dtype: np.dtype):
+    """A zeroed record (view into a one-element array) for states, inputs or outputs."""
+    return np.zeros(1, dtype=dtype)[0]
