@@ -1,0 +1,1 @@
+"""Timing benchmarks (pytest-benchmark). Results: bench/RESULTS.md."""
