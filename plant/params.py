@@ -1,0 +1,123 @@
+"""The plant's parameter table: every number of the driveline, clutch, actuator, gearbox,
+vehicle and sensors, with unit, allowed range and where it comes from.
+
+`source="paper"` values are Glielmo et al. (2006) Section II (FIAT Stilo 2.4). Everything else
+is the project's choice (the paper's Tables I-III and Fig. 2 were lost); docs/plant.md gives the
+reasoning. `make_plant_params` validates overrides and fills the derived constants.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from blocks.params import Param, ParamTable
+
+N_GEARS = 5
+
+# Clutch characteristic per wear state (our choice, Fig. 2 is lost): the kiss point moves out
+# and the capacity at full travel drops as the facing wears.
+WEAR_CURVES = {
+    "a": {"x_kiss_mm": 3.0, "T_c_full_nm": 360.0},  # new
+    "b": {"x_kiss_mm": 3.6, "T_c_full_nm": 330.0},  # medium wear
+    "c": {"x_kiss_mm": 4.4, "T_c_full_nm": 300.0},  # high wear
+}
+
+P = Param
+PLANT = ParamTable(
+    "plant",
+    [
+        P("dt_s", 0.001, "s", 1e-4, 0.01, "tick period: one plant step advances this much time"),
+        P("n_substeps", 10, "-", 1, 200, "fixed RK4 substeps per tick (0.1 ms at 1 kHz: stable in every gear)", dtype=np.int64),
+        # driveline, eqs. (1)-(4)
+        P("J_e", 0.2, "kg m^2", 0.01, 2.0, "engine + flywheel inertia", "paper"),
+        P("J_c", 0.004, "kg m^2", 1e-4, 0.1, "clutch disk + mainshaft + reflected gearbox inertia (Jc + Jeq)", "paper"),
+        P("J_w", 133.0, "kg m^2", 10.0, 2000.0, "vehicle + wheels inertia at the wheels", "paper"),
+        P("i_d", 3.94, "-", 1.0, 10.0, "final drive (differential) ratio", "paper"),
+        P("i_g", (3.08, 2.23, 1.52, 1.16, 0.91), "-", 0.3, 6.0, "gear ratios, 1st to 5th", "paper", shape=(N_GEARS,)),
+        P("beta_tw", 295.0, "N m s/rad", 0.0, 5000.0, "halfshaft damping (wheel side)", "paper"),
+        P("k_tw", 6200.0, "N m/rad", 100.0, 1e6, "halfshaft stiffness (wheel side)", "paper"),
+        # engine
+        P("T_e_min_nm", -20.0, "N m", -200.0, 0.0, "engine torque lower limit (drag, fuel cut)"),
+        P("T_e_max_nm", 224.0, "N m", 10.0, 1000.0, "engine torque upper limit (Stilo 2.4 peak torque)"),
+        P("tau_e_s", 0.0, "s", 0.0, 0.5, "engine torque lag time constant (0 = ideal actuator, as in the paper)"),
+        P("w_e_max_rad_s", 680.0, "rad/s", 100.0, 2000.0, "rev limiter: positive torque is cut above this speed"),
+        P("w_e_stall_rad_s", 40.0, "rad/s", 0.0, 200.0, "below this the engine stalls (torque off, reported)"),
+        P("T_e_est_gain", 1.0, "-", 0.5, 1.5, "engine ECU torque estimate = gain * actual + offset"),
+        P("T_e_est_offset_nm", 0.0, "N m", -50.0, 50.0, "engine ECU torque estimate offset"),
+        # clutch characteristic Tc(x): 0 below x_kiss, quadratic toe over x_toe, then linear to T_c_full at x_full
+        P("x_kiss_mm", 3.6, "mm", 0.5, 8.0, "kiss point: bearing position where the disks touch (wear b)"),
+        P("x_toe_mm", 0.6, "mm", 0.05, 3.0, "length of the quadratic toe of the characteristic"),
+        P("T_c_full_nm", 330.0, "N m", 50.0, 2000.0, "clutch capacity at full travel x_full_mm (wear b)"),
+        P("x_full_mm", 9.0, "mm", 2.0, 12.0, "full travel: clutch fully closed (actuator upper limit)"),
+        # clutch actuator, the paper's first-order closed-loop equivalent
+        P("tau_x_s", 0.015, "s", 0.001, 0.2, "bearing position loop time constant"),
+        P("x_rate_max_mm_s", 200.0, "mm/s", 5.0, 5000.0, "bearing position rate limit"),
+        # gearbox and synchronizer
+        P("T_s_max_nm", 20.0, "N m", 0.0, 200.0, "synchronizer torque limit on the clutch shaft"),
+        P("w_sync_tol_rad_s", 2.0, "rad/s", 0.05, 50.0, "a gear engages only when |w_c - ig id w_w| is below this"),
+        P("t_disengage_s", 0.02, "s", 0.0, 0.5, "shift fork time to pull a gear out to neutral"),
+        P("T_disengage_max_nm", 20.0, "N m", 0.1, 1000.0, "a gear cannot be pulled out above this shaft torque (clutch side)"),
+        # vehicle and road
+        P("m_kg", 1265.0, "kg", 300.0, 40000.0, "vehicle mass for rolling resistance and grade (Stilo)"),
+        P("r_w_m", 0.316, "m", 0.15, 1.0, "wheel rolling radius (205/55 R16)"),
+        P("c_rr", 0.012, "-", 0.0, 0.1, "rolling resistance coefficient"),
+        P("cd_a_m2", 0.70, "m^2", 0.0, 20.0, "drag coefficient times frontal area"),
+        P("rho_air_kg_m3", 1.2, "kg/m^3", 0.5, 1.5, "air density"),
+        P("grade_pct", 0.0, "%", -30.0, 30.0, "road grade, positive uphill"),
+        P("v_roll_eps_m_s", 0.05, "m/s", 1e-3, 1.0, "speed over which rolling resistance builds up (regularised sign)"),
+        # sensors: resolutions equal the scale of their CAN signals in hil/amt.dbc (a test checks)
+        P("res_w_e_rad_s", 0.02, "rad/s", 1e-4, 1.0, "engine speed sensor resolution"),
+        P("res_w_c_rad_s", 0.02, "rad/s", 1e-4, 1.0, "clutch speed sensor resolution"),
+        P("res_w_w_rad_s", 0.01, "rad/s", 1e-4, 1.0, "wheel speed sensor resolution"),
+        P("res_x_c_mm", 0.001, "mm", 1e-5, 0.1, "bearing position sensor resolution"),
+        P("res_T_e_nm", 0.01, "N m", 1e-4, 1.0, "engine torque estimate resolution"),
+        P("noise_w_rad_s", 0.0, "rad/s", 0.0, 10.0, "speed sensor noise, standard deviation"),
+        P("noise_x_mm", 0.0, "mm", 0.0, 0.5, "bearing position sensor noise, standard deviation"),
+        P("noise_seed", 1, "-", 1, 2147483646, "seed of the sensor noise generator (Park-Miller)", dtype=np.int64),
+    ],
+    derived=[
+        ("h_s", np.float64, ()),
+        ("inv_J_e", np.float64, ()),
+        ("inv_J_c", np.float64, ()),
+        ("inv_J_ec", np.float64, ()),
+        ("inv_J_w", np.float64, ()),
+        ("i_tot", np.float64, (N_GEARS + 1,)),  # index 0 = neutral (unused)
+        ("inv_i_tot", np.float64, (N_GEARS + 1,)),
+        ("inv_tau_x", np.float64, ()),
+        ("inv_tau_e", np.float64, ()),
+        ("c_toe", np.float64, ()),  # Nm/mm^2 of the toe
+        ("k_lin", np.float64, ()),  # Nm/mm of the linear part
+        ("F_roll_n", np.float64, ()),
+        ("F_grade_n", np.float64, ()),
+        ("c_aero", np.float64, ()),
+        ("inv_v_roll_eps", np.float64, ()),
+        ("n_disengage", np.int64, ()),
+        ("inv_res_w_e", np.float64, ()),
+        ("inv_res_w_c", np.float64, ()),
+        ("inv_res_w_w", np.float64, ()),
+        ("inv_res_x_c", np.float64, ()),
+        ("inv_res_T_e", np.float64, ()),
+    ],
+)
+
+
+def make_plant_params(overrides: dict | None = None, wear: str | None = None, where: str = ""):
+    """A validated plant parameter record with derived constants filled in.
+
+    `wear` ("a", "b", "c") selects the clutch characteristic of WEAR_CURVES; explicit
+    `overrides` (parameter name -> value) win over it.
+    """
+    from plant.plant import plant_init  # local: plant.plant imports this module
+
+    values = {}
+    if wear is not None:
+        if wear not in WEAR_CURVES:
+            raise ValueError(f"{where}clutch.wear = {wear!r}: expected one of {', '.join(WEAR_CURVES)}")
+        values.update(WEAR_CURVES[wear])
+    values.update(overrides or {})
+    p = PLANT.record(values, where=where)
+    if p["x_kiss_mm"] + p["x_toe_mm"] >= p["x_full_mm"]:
+        raise ValueError(
+            f"{where}plant.x_kiss_mm + x_toe_mm = {p['x_kiss_mm'] + p['x_toe_mm']:g} mm must be below x_full_mm = {p['x_full_mm']:g} mm"
+        )
+    plant_init(p)
+    return p
