@@ -1,0 +1,154 @@
+"""Performance indexes of a run (DESIGN.md section 6, the paper's Table III), from its signals.
+
+Definitions (docs/scenarios.md repeats them for users):
+
+- A shift is found where the phase leaves ENGAGED/NEUTRAL for one of the four shift phases.
+  Its request is the latest tick at or before that where the TCU's `target_gear` changed (since
+  the previous shift ended), else the phase change itself: `t_request` is that tick's time,
+  `from_gear` the engaged gear on the tick before, `to_gear` the target at the end.
+- It completes on the first later tick with phase ENGAGED and the clutch locked (`t_lockup`);
+  a shift to neutral completes on the first tick in phase NEUTRAL. If the run ends first, the
+  shift is incomplete and `t_lockup`, `duration_s` and `slip_accel_lockup_rad_s2` are None.
+- `energy_J`: clutch dissipation, eq. (17), as the increase of the plant's cumulative `E_clutch`
+  from the tick before the start to the end tick (lock-up, or the run's end).
+- `slip_accel_lockup_rad_s2`: eq. (16), d(w_e - w_c)/dt just before lock-up: the backward
+  difference over `SLIP_WINDOW_S` ending on the last slipping tick before the clutch locked
+  for good (the start of the locked stretch that lasts to `t_lockup`). Signed: an upshift,
+  where the slip falls to zero from above, gives a negative value.
+- `jerk_peak_m_s3`: max |da/dt| over [t_request, t_lockup + JERK_TAIL_S] (to the run's end if
+  incomplete), with da/dt the difference quotient of the vehicle acceleration over
+  `JERK_WINDOW_S`: a moving average of the 1 ms derivative, which keeps the driveline's
+  torsional modes (a few Hz) and drops the tick-to-tick steps of the stick-slip clutch.
+- `w_e_min_rad_s`: lowest engine speed from t_request to t_lockup (or the run's end).
+- `phase_durations_s`: time spent in each of the four shift phases within the shift.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hil.signals import SIGNALS_DTYPE
+
+# Phase codes of docs/architecture.md (the TCU's state machine, controller/phases.py).
+PHASE_NAMES: dict[int, str] = {
+    0: "ENGAGED",
+    1: "SLIPPING_OPENING",
+    2: "SYNCHRONIZATION",
+    3: "GO_TO_SLIPPING",
+    4: "SLIPPING_CLOSING",
+    5: "NEUTRAL",
+    6: "SAFE",
+}
+ENGAGED, NEUTRAL = 0, 5
+SHIFT_PHASES = (1, 2, 3, 4)
+AT_REST_PHASES = (ENGAGED, NEUTRAL)
+
+SLIP_WINDOW_S = 0.005
+JERK_WINDOW_S = 0.010
+JERK_TAIL_S = 0.5
+
+
+def compute_metrics(signals: np.ndarray, dt_s: float = 0.001) -> dict:
+    """The run's metrics as a JSON-ready dict: `shifts` (one dict per shift), `w_e_min_rad_s`,
+    `all_shifts_completed`, and `timing` with `sim_wall_s` and `realtime_factor` left None for
+    the caller, who measured the stepping loop."""
+    if signals.dtype != SIGNALS_DTYPE:
+        raise ValueError(f"signals must have SIGNALS_DTYPE, got {signals.dtype}")
+    if not (math.isfinite(dt_s) and dt_s > 0):
+        raise ValueError(f"dt_s = {dt_s!r} s must be a positive number")
+    n = len(signals)
+    shifts = [_shift_metrics(signals, start, end, dt_s) for start, end in _shifts(signals)]
+    return {
+        "duration_s": _f(n * dt_s),
+        "n_ticks": int(n),
+        "n_shifts": len(shifts),
+        "all_shifts_completed": all(s["completed"] for s in shifts),
+        "w_e_min_rad_s": _f(signals["w_e"].min()) if n else None,
+        "tcu_status_any": int(np.bitwise_or.reduce(signals["tcu_status"])) if n else 0,
+        "plant_status_any": int(np.bitwise_or.reduce(signals["plant_status"])) if n else 0,
+        "shifts": shifts,
+        "timing": {"sim_wall_s": None, "realtime_factor": None},
+    }
+
+
+def _shifts(sig: np.ndarray) -> list[tuple[int, int | None]]:
+    """(request index, end index or None) of every shift, in order.
+
+    A shift is anchored where the phase leaves ENGAGED/NEUTRAL for a shift phase; its request
+    is the latest `target_gear` change at or before that tick since the previous shift ended
+    (the TCU may accept a request a tick before it changes phase)."""
+    phase, target = sig["phase"], sig["target_gear"]
+    at_rest = np.isin(phase, AT_REST_PHASES)
+    leaves = np.flatnonzero(at_rest[:-1] & np.isin(phase[1:], SHIFT_PHASES)) + 1
+    changes = np.flatnonzero(target[1:] != target[:-1]) + 1
+    done_engaged = (phase == ENGAGED) & (sig["locked"] == 1) & (target != 0)
+    done_neutral = (phase == NEUTRAL) & (target == 0)
+    done = np.flatnonzero(done_engaged | done_neutral)
+
+    out: list[tuple[int, int | None]] = []
+    after = 1  # a request belongs to this shift only if it came after the previous one ended
+    for k in leaves:
+        if k < after:
+            continue
+        i = np.searchsorted(changes, k, side="right") - 1
+        request = int(changes[i]) if i >= 0 and changes[i] >= after else int(k)
+        j = np.searchsorted(done, k)
+        end = int(done[j]) if j < len(done) else None
+        out.append((request, end))
+        if end is None:
+            break
+        after = end + 1
+    return out
+
+
+def _shift_metrics(sig: np.ndarray, start: int, end: int | None, dt_s: float) -> dict:
+    n = len(sig)
+    completed = end is not None
+    last = end if completed else n - 1
+    t = sig["t"]
+
+    E_c = sig["E_clutch"]
+    energy = E_c[last] - E_c[start - 1]
+
+    slip_accel = None
+    if completed and sig["target_gear"][end] != 0:
+        lock = end
+        while lock > start and sig["locked"][lock - 1] == 1:
+            lock -= 1
+        w = round(SLIP_WINDOW_S / dt_s)
+        hi = lock - 1
+        if lock > start and hi - w >= 0:
+            slip = sig["w_e"] - sig["w_c"]
+            slip_accel = (slip[hi] - slip[hi - w]) / (w * dt_s)
+
+    tail = round(JERK_TAIL_S / dt_s) if completed else 0
+    jw = round(JERK_WINDOW_S / dt_s)
+    j_lo, j_hi = max(start, jw), min(n - 1, last + tail)
+    a = sig["a"]
+    jerk = None
+    if j_hi >= j_lo:
+        idx = np.arange(j_lo, j_hi + 1)
+        jerk = float(np.max(np.abs(a[idx] - a[idx - jw])) / (jw * dt_s))
+
+    phases = sig["phase"][start : last + 1] if not completed else sig["phase"][start:end]
+    durations = {PHASE_NAMES[p].lower(): _f(np.count_nonzero(phases == p) * dt_s) for p in SHIFT_PHASES}
+
+    return {
+        "from_gear": int(sig["gear"][start - 1]),
+        "to_gear": int(sig["target_gear"][last]),
+        "completed": completed,
+        "t_request": _f(t[start]),
+        "t_lockup": _f(t[end]) if completed else None,
+        "duration_s": _f(t[end] - t[start]) if completed else None,
+        "energy_J": _f(energy),
+        "slip_accel_lockup_rad_s2": _f(slip_accel) if slip_accel is not None else None,
+        "jerk_peak_m_s3": _f(jerk) if jerk is not None else None,
+        "w_e_min_rad_s": _f(sig["w_e"][start : last + 1].min()),
+        "phase_durations_s": durations,
+    }
+
+
+def _f(x) -> float:
+    """A plain float rounded to what the signals resolve (JSON without numpy scalars)."""
+    return float(round(float(x), 9))
