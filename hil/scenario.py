@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 TICK_S = 0.001  # the rig's tick; event times and durations must sit on this grid
@@ -56,8 +55,9 @@ class Scenario:
         return round(self.duration_s / TICK_S)
 
 
-def _scenario_dir():
-    return resources.files("hil") / "scenarios"
+def _scenario_dir() -> Path:
+    # beside this module: the wheel ships hil/scenarios/*.toml as package data
+    return Path(__file__).resolve().parent / "scenarios"
 
 
 def builtin_names() -> list[str]:
@@ -72,7 +72,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError("scenario: empty name (give a built-in name or a .toml path)")
     builtins = builtin_names()
     if text in builtins:
-        path = Path(str(_scenario_dir() / f"{text}.toml"))
+        path = _scenario_dir() / f"{text}.toml"
         return _load(path, label=f"{text}.toml")
     path = Path(text)
     if not path.is_file():
@@ -244,6 +244,10 @@ class _Reader:
                 if t == prev.t_s and ((pedal is not None and prev.pedal is not None) or (shift_to is not None and prev.shift_to is not None)):
                     self.fail(f"{where} at t = {t:g} s sets the same input as events[{i - 1}] at the same time")
             out.append(Event(t_s=t, pedal=pedal, shift_to=shift_to))
+        from plant.driver import MAX_EVENTS  # the driver block holds events in fixed arrays
+
+        if len(out) > MAX_EVENTS:
+            self.fail(f"events: {len(out)} events, at most {MAX_EVENTS}")
         return tuple(out)
 
     def overrides(self, doc: dict, key: str) -> dict:

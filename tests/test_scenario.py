@@ -162,6 +162,16 @@ def test_pedal_and_shift_at_the_same_time_in_two_events_are_fine(tmp_path):
     assert s.events[-1] == Event(0.5, 0.6, None)
 
 
+def test_more_events_than_the_driver_block_holds_are_refused(tmp_path):
+    from plant.driver import MAX_EVENTS
+
+    many = "".join(f"[[events]]\nt = {0.6 + 0.001 * i:.3f}\npedal = 0.5\n" for i in range(MAX_EVENTS - 1))
+    msg = error_of(write(tmp_path, MINIMAL + many))
+    assert msg == f"my.toml: events: {MAX_EVENTS + 1} events, at most {MAX_EVENTS}"
+    s = load_scenario(write(tmp_path, MINIMAL + many[: many.rindex("[[events]]")]))
+    assert len(s.events) == MAX_EVENTS
+
+
 def test_plant_overrides_are_checked_against_the_plant_table(tmp_path):
     pytest.importorskip("plant.params")
     text = MINIMAL + "[plant]\ntau_x_s = 5.0\n"
