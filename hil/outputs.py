@@ -19,7 +19,6 @@ from typing import Callable
 import numpy as np
 
 from hil.metrics import compute_metrics
-from hil.plot import plot_run
 from hil.signals import write_csv
 
 RUN_FILES = ("signals.csv", "metrics.json", "plot.png")
@@ -62,6 +61,8 @@ def write_run(
     `sim_wall_s` is the wall time of the stepping loop alone (s); `extra_metrics` are merged
     into metrics.json at the top level; `extra_files(folder)` may write more files into the
     temporary folder before it is renamed into place."""
+    from hil.plot import plot_run  # matplotlib: only when a run is written, not for every command
+
     out = check_out_dir(out_dir, force)
     metrics = {"scenario": scenario.name, "source": scenario.source, **compute_metrics(signals, dt_s)}
     metrics["timing"] = {"sim_wall_s": sim_wall_s, "realtime_factor": realtime_factor(metrics["duration_s"], sim_wall_s)}
@@ -69,8 +70,11 @@ def write_run(
         metrics.update(extra_metrics)
 
     parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=parent))
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=parent))
+    except OSError as e:
+        raise OutputError(f"{out}: cannot create ({e.strerror})") from None
     try:
         _apply_umask(tmp)
         write_csv(tmp / "signals.csv", signals)
@@ -81,6 +85,9 @@ def write_run(
         if extra_files is not None:
             extra_files(tmp)
         _move_into_place(tmp, out, force)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise OutputError(f"{out}: cannot write the run's files ({e.strerror or e})") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
