@@ -61,6 +61,7 @@ UNITS: dict[str, str] = {name: unit for name, _, unit, _ in SIGNAL_FIELDS}
 # 10 significant digits keep 1 ms over a 600 s run (600.001), 0.001 mm and 0.01 rad/s, and
 # energies of a few MJ to better than 0.01 J.
 FLOAT_FORMAT = "%.10g"
+CSV_CHUNK_ROWS = 20_000
 
 
 class SignalsError(ValueError):
@@ -71,12 +72,13 @@ def write_csv(path: str | Path, signals: np.ndarray) -> None:
     """Write `signals` (a SIGNALS_DTYPE array) to `path` with a header of field names."""
     if signals.dtype != SIGNALS_DTYPE:
         raise SignalsError(f"{path}: signals must have SIGNALS_DTYPE, got {signals.dtype}")
-    fmt = ["%d" if signals.dtype[name].kind == "i" else FLOAT_FORMAT for name in signals.dtype.names]
-    # savetxt on a structured array formats row tuples; the header line is written by hand so
-    # that it has no comment character.
+    row_fmt = ",".join("%d" if signals.dtype[name].kind == "i" else FLOAT_FORMAT for name in signals.dtype.names) + "\n"
+    # One %-format per row over tolist() tuples is about twice as fast as np.savetxt; chunks
+    # bound the memory of the text of long runs.
     with open(path, "w", newline="") as f:
         f.write(",".join(signals.dtype.names) + "\n")
-        np.savetxt(f, signals, fmt=fmt, delimiter=",")
+        for i in range(0, len(signals), CSV_CHUNK_ROWS):
+            f.write("".join([row_fmt % row for row in signals[i : i + CSV_CHUNK_ROWS].tolist()]))
 
 
 def read_csv(path: str | Path) -> np.ndarray:

@@ -224,3 +224,42 @@ def test_table_shows_incomplete_shift_as_dashes():
     assert lines[0].split() == ["shift", "t_request", "t_lockup", "duration", "energy", "slip_acc", "jerk_peak", "w_e_min"]
     assert lines[2].split()[:4] == ["2->3", "0.500", "-", "-"]
     assert lines[-1].startswith("cut: 1 shift(s), all completed: NO; w_e min 150.0 rad/s over 1.2 s")
+
+
+# -- signals.csv --------------------------------------------------------------------------------
+
+
+def test_signals_csv_keeps_1ms_0001mm_and_001rad_s_over_a_long_run(tmp_path):
+    from hil.signals import CONTRACT_COLUMNS, SIGNALS_DTYPE, write_csv
+
+    n = 5000
+    s = np.zeros(n, SIGNALS_DTYPE)
+    k = np.arange(n)
+    s["t"] = 595.0 + k * 0.001  # late in a 600 s run, where digits run out first
+    s["w_e"] = 649.987654321 - k * 1e-4
+    s["x_c"] = 8.9994321 - k * 1e-6
+    s["E_clutch"] = 2.5e6 + k * 0.0123
+    s["phase"] = k % 7
+    s["gear_request"] = 7
+    path = tmp_path / "signals.csv"
+    write_csv(path, s)
+    header = path.read_text().splitlines()[0].split(",")
+    assert tuple(header[:14]) == CONTRACT_COLUMNS
+    r = read_csv(path)
+    assert np.all(np.diff(np.round(r["t"] / 0.001)) == 1)
+    assert np.max(np.abs(r["w_e"] - s["w_e"])) < 0.01 * 1e-3
+    assert np.max(np.abs(r["x_c"] - s["x_c"])) < 0.001 * 1e-3
+    assert np.max(np.abs(r["E_clutch"] - s["E_clutch"])) < 0.01
+    np.testing.assert_array_equal(r["phase"], s["phase"])
+    assert path.read_text().splitlines()[1].split(",")[1:3] == ["0", "0"]  # ints written as ints
+
+
+def test_signals_csv_with_other_columns_is_refused(tmp_path):
+    from hil.signals import SignalsError
+
+    path = tmp_path / "other.csv"
+    path.write_text("t,w_e\n0,1\n")
+    with pytest.raises(SignalsError, match="other.csv: header does not match"):
+        read_csv(path)
+    with pytest.raises(SignalsError, match="cannot read"):
+        read_csv(tmp_path / "missing.csv")
