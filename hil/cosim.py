@@ -30,10 +30,9 @@ DRIVER_PERIOD_TICKS = 10  # DRIVER frame cycle time in hil/amt.dbc (a test keeps
 
 
 @dataclass
-class Rig:
-    """All records of one closed loop (plant, driver, TCU), reset to a scenario's start."""
+class PlantSide:
+    """Records of the plant node: plant block and driver block, reset to a scenario's start."""
 
-    scenario: object
     plant_p: np.void
     plant_dw: np.void
     plant_u: np.void
@@ -41,10 +40,25 @@ class Rig:
     drv_p: np.void
     drv_dw: np.void
     drv_y: np.void
+
+
+@dataclass
+class TcuSide:
+    """Records of the TCU node, reset to a scenario's start."""
+
     tcu_p: np.void
     tcu_dw: np.void
     tcu_u: np.void
     tcu_y: np.void
+
+
+@dataclass
+class Rig:
+    """All records of one closed loop (plant, driver, TCU)."""
+
+    scenario: object
+    plant: PlantSide
+    tcu: TcuSide
     n_ticks: int
 
 
@@ -73,27 +87,39 @@ def initial_state(plant_p, scenario):
     return 0, w_e, 0.0, 0.0, 0.0, 0.0
 
 
-def build_rig(scenario, where: str | None = None) -> Rig:
-    """Records for `scenario`, validated (parameter overrides) and reset to its start."""
-    where = f"{scenario.source}: " if where is None else where
+def _where(scenario, where):
+    return f"{scenario.source}: " if where is None else where
+
+
+def build_plant_side(scenario, where: str | None = None) -> PlantSide:
+    """Plant and driver records for `scenario`, validated and reset to its start."""
+    where = _where(scenario, where)
     overrides = {"grade_pct": scenario.grade_pct, **scenario.plant_overrides}
     plant_p = make_plant_params(overrides, wear=scenario.wear, where=where)
     plant_dw, plant_u, plant_y = new_plant_records()
     gear, w_e, w_c, w_w, x_c, T_e = initial_state(plant_p, scenario)
     plant_reset(plant_p, plant_dw, plant_y, gear, w_e, w_c, w_w, x_c, T_e)
-
     drv_p = make_driver_params([(e.t_s, e.pedal, e.shift_to) for e in scenario.events], where=where)
     drv_dw, drv_y = new_driver_records()
     driver_reset(drv_p, drv_dw, drv_y)
+    return PlantSide(plant_p, plant_dw, plant_u, plant_y, drv_p, drv_dw, drv_y)
 
+
+def build_tcu_side(scenario, where: str | None = None) -> TcuSide:
+    """TCU records for `scenario` (its overrides and kiss-point belief), reset to its start."""
+    where = _where(scenario, where)
     tcu_over = dict(scenario.tcu_overrides)
     if scenario.kiss_point_estimate_mm is not None:
         tcu_over["x_kiss_init_mm"] = scenario.kiss_point_estimate_mm
     tcu_p = make_tcu_params(tcu_over, where=where)
     tcu_dw, tcu_u, tcu_y = state_record(TCU_DW), state_record(TCU_U), state_record(TCU_Y)
-    tcu_reset(tcu_p, tcu_dw, tcu_y, gear)
-    return Rig(scenario, plant_p, plant_dw, plant_u, plant_y, drv_p, drv_dw, drv_y,
-               tcu_p, tcu_dw, tcu_u, tcu_y, scenario.n_ticks)
+    tcu_reset(tcu_p, tcu_dw, tcu_y, scenario.initial_gear)
+    return TcuSide(tcu_p, tcu_dw, tcu_u, tcu_y)
+
+
+def build_rig(scenario, where: str | None = None) -> Rig:
+    """Records for `scenario`, validated (parameter overrides) and reset to its start."""
+    return Rig(scenario, build_plant_side(scenario, where), build_tcu_side(scenario, where), scenario.n_ticks)
 
 
 @njit
@@ -180,8 +206,9 @@ def run_ticks(pp, pdw, pu, py, dp, ddw, dy, tp, tdw, tu, ty, sig, k0, n, driver_
 
 def run_rig(rig: Rig) -> SimResult:
     sig = np.zeros(rig.n_ticks, SIGNALS_DTYPE)
-    args = (rig.plant_p, rig.plant_dw, rig.plant_u, rig.plant_y, rig.drv_p, rig.drv_dw, rig.drv_y,
-            rig.tcu_p, rig.tcu_dw, rig.tcu_u, rig.tcu_y, sig)
+    ps, ts = rig.plant, rig.tcu
+    args = (ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
+            ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y, sig)
     run_ticks(*args, 0, 0, DRIVER_PERIOD_TICKS)  # compile (or load from cache) outside the timing
     t0 = time.perf_counter()
     run_ticks(*args, 0, rig.n_ticks, DRIVER_PERIOD_TICKS)
