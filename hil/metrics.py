@@ -21,6 +21,9 @@ Definitions (docs/scenarios.md repeats them for users):
   torsional modes (a few Hz) and drops the tick-to-tick steps of the stick-slip clutch.
 - `w_e_min_rad_s`: lowest engine speed from t_request to t_lockup (or the run's end).
 - `phase_durations_s`: time spent in each of the four shift phases within the shift.
+- `driver_requests`: each change of the driver's `gear_request`, `served` when a shift to that
+  gear was requested (by the TCU) and completed before the driver's next request, or that gear
+  was already engaged: a shift the TCU refused shows up here.
 """
 from __future__ import annotations
 
@@ -41,6 +44,7 @@ PHASE_NAMES: dict[int, str] = {
     6: "SAFE",
 }
 ENGAGED, NEUTRAL = 0, 5
+GEAR_NONE = 7  # the driver's "no request" (docs/architecture.md)
 SHIFT_PHASES = (1, 2, 3, 4)
 AT_REST_PHASES = (ENGAGED, NEUTRAL)
 
@@ -58,16 +62,20 @@ def compute_metrics(signals: np.ndarray, dt_s: float = 0.001) -> dict:
     if not (math.isfinite(dt_s) and dt_s > 0):
         raise ValueError(f"dt_s = {dt_s!r} s must be a positive number")
     n = len(signals)
-    shifts = [_shift_metrics(signals, start, end, dt_s) for start, end in _shifts(signals)]
+    found = _shifts(signals)
+    shifts = [_shift_metrics(signals, start, end, dt_s) for start, end in found]
+    requests = _driver_requests(signals, found)
     return {
         "duration_s": _f(n * dt_s),
         "n_ticks": int(n),
         "n_shifts": len(shifts),
         "all_shifts_completed": all(s["completed"] for s in shifts),
+        "all_requests_served": all(r["served"] for r in requests),
         "w_e_min_rad_s": _f(signals["w_e"].min()) if n else None,
         "tcu_status_any": int(np.bitwise_or.reduce(signals["tcu_status"])) if n else 0,
         "plant_status_any": int(np.bitwise_or.reduce(signals["plant_status"])) if n else 0,
         "shifts": shifts,
+        "driver_requests": requests,
         "timing": {"sim_wall_s": None, "realtime_factor": None},
     }
 
@@ -99,6 +107,27 @@ def _shifts(sig: np.ndarray) -> list[tuple[int, int | None]]:
         if end is None:
             break
         after = end + 1
+    return out
+
+
+def _driver_requests(sig: np.ndarray, found: list[tuple[int, int | None]]) -> list[dict]:
+    """Each change of the driver's gear request, and whether it was served: a shift to that
+    gear was requested by the TCU and completed before the driver's next request, or the gear
+    was already engaged. A refused or lost request shows up here and nowhere else."""
+    gr = sig["gear_request"]
+    if len(gr) == 0:
+        return []
+    ticks = np.flatnonzero((gr[1:] != gr[:-1]) & (gr[1:] != GEAR_NONE)) + 1
+    if gr[0] != GEAR_NONE:
+        ticks = np.concatenate([[0], ticks])
+    out = []
+    for i, r in enumerate(ticks):
+        g = int(gr[r])
+        nxt = ticks[i + 1] if i + 1 < len(ticks) else len(gr)
+        served = any(
+            r <= start < nxt and end is not None and int(sig["target_gear"][end]) == g for start, end in found
+        ) or (int(sig["gear"][r]) == g and sig["phase"][r] in AT_REST_PHASES and int(sig["target_gear"][r]) == g)
+        out.append({"t": _f(sig["t"][r]), "gear": g, "served": bool(served)})
     return out
 
 

@@ -149,8 +149,11 @@ def format_table(metrics: dict) -> str:
     wall, rtf = timing.get("sim_wall_s"), timing.get("realtime_factor")
     speed = f"; stepping {wall:.3f} s wall, {rtf:.1f}x real time" if wall is not None and rtf is not None else ""
     done = "yes" if metrics["all_shifts_completed"] else "NO"
+    reqs = metrics.get("driver_requests", [])
+    served = sum(r["served"] for r in reqs)
     lines.append(
         f"{metrics.get('scenario', 'run')}: {metrics['n_shifts']} shift(s), all completed: {done}; "
+        f"driver requests served: {served}/{len(reqs)}; "
         f"w_e min {_num(metrics['w_e_min_rad_s'], 1)} rad/s over {metrics['duration_s']:g} s{speed}"
     )
     return "\n".join(lines)

@@ -21,6 +21,7 @@ def upshift_2_3(n=3000):
     s = np.zeros(n, SIGNALS_DTYPE)
     k = np.arange(n)
     s["t"] = k * DT
+    s["gear_request"] = np.where(k >= 495, 3, 7)  # the driver asked 5 ms before the TCU acted
     s["target_gear"] = np.where(k >= 500, 3, 2)
     s["gear"] = np.where(k < 700, 2, np.where(k < 900, 0, 3))
     s["phase"] = np.select([k < 501, k < 700, k < 900, k < 1000, k < 1400], [0, 1, 2, 3, 4], 0)
@@ -61,6 +62,8 @@ def test_completed_upshift_has_hand_computed_indexes():
         {"slipping_opening": 0.199, "synchronization": 0.200, "go_to_slipping": 0.100, "slipping_closing": 0.400}
     )
     assert m["w_e_min_rad_s"] == pytest.approx(90.0)
+    assert m["driver_requests"] == [{"t": pytest.approx(0.495), "gear": 3, "served": True}]
+    assert m["all_requests_served"] is True
     assert m["timing"] == {"sim_wall_s": None, "realtime_factor": None}
 
 
@@ -85,12 +88,31 @@ def test_two_shifts_in_a_row_are_found_separately():
     second = upshift_2_3(2000)
     second["t"] += 2.0
     second["target_gear"] += 1
+    second["gear_request"] = np.where(second["gear_request"] == 7, 3, 4)
     second["gear"] = np.where(second["gear"] == 0, 0, second["gear"] + 1)
     second["E_clutch"] += first["E_clutch"][-1]
     m = compute_metrics(np.concatenate([first, second]))
     assert [(s["from_gear"], s["to_gear"]) for s in m["shifts"]] == [(2, 3), (3, 4)]
     assert [s["t_request"] for s in m["shifts"]] == pytest.approx([0.5, 2.5])
     assert m["shifts"][0]["energy_J"] == pytest.approx(m["shifts"][1]["energy_J"], rel=1e-9)
+    assert [(r["gear"], r["served"]) for r in m["driver_requests"]] == [(3, True), (4, True)]
+
+
+def test_request_the_tcu_never_acted_on_is_reported_unserved():
+    s = upshift_2_3()
+    s["gear_request"][2200:] = 4  # the TCU stays in 3rd: a refused shift
+    m = compute_metrics(s)
+    assert m["all_shifts_completed"] is True
+    assert m["all_requests_served"] is False
+    assert m["driver_requests"][-1] == {"t": pytest.approx(2.2), "gear": 4, "served": False}
+
+
+def test_request_for_the_engaged_gear_is_served_without_a_shift():
+    s = upshift_2_3()
+    s["gear_request"][2200:] = 3
+    s["gear_request"][2100:2200] = 7
+    m = compute_metrics(s)
+    assert [(r["gear"], r["served"]) for r in m["driver_requests"]] == [(3, True), (3, True)]
 
 
 def test_launch_from_neutral_starts_at_the_request_and_ends_at_lockup():
@@ -98,6 +120,7 @@ def test_launch_from_neutral_starts_at_the_request_and_ends_at_lockup():
     s = np.zeros(n, SIGNALS_DTYPE)
     k = np.arange(n)
     s["t"] = k * DT
+    s["gear_request"] = np.where(k >= 195, 1, 7)
     s["target_gear"] = np.where(k >= 200, 1, 0)
     s["gear"] = np.where(k >= 230, 1, 0)
     s["phase"] = np.select([k < 210, k < 400, k < 1200], [5, 3, 4], 0)
@@ -118,10 +141,13 @@ def test_shift_to_neutral_completes_in_neutral_without_slip_index():
     k = np.arange(n)
     s["t"] = k * DT
     s["gear"] = np.where(k < 300, 3, 0)
+    s["gear_request"] = np.where(k >= 95, 0, 7)
     s["target_gear"] = np.where(k >= 100, 0, 3)
     s["phase"] = np.select([k < 100, k < 300], [0, 1], 5)
     s["locked"] = (k < 150).astype(np.int64)
-    (sh,) = compute_metrics(s)["shifts"]
+    m = compute_metrics(s)
+    (sh,) = m["shifts"]
+    assert m["all_requests_served"] is True
     assert (sh["from_gear"], sh["to_gear"], sh["completed"]) == (3, 0, True)
     assert sh["t_lockup"] == pytest.approx(0.300)
     assert sh["slip_accel_lockup_rad_s2"] is None
@@ -132,10 +158,12 @@ def test_run_without_shifts_reports_engine_minimum_and_status_bits():
     s["t"] = np.arange(100) * DT
     s["w_e"] = np.linspace(300.0, 250.0, 100)
     s["locked"] = 1
+    s["gear_request"] = 7
     s["tcu_status"][10] = 0b01
     s["tcu_status"][20] = 0b100
     m = compute_metrics(s)
     assert m["shifts"] == [] and m["all_shifts_completed"] is True
+    assert m["driver_requests"] == [] and m["all_requests_served"] is True
     assert m["w_e_min_rad_s"] == pytest.approx(250.0)
     assert m["tcu_status_any"] == 0b101 and m["plant_status_any"] == 0
     assert m["duration_s"] == pytest.approx(0.1) and m["n_ticks"] == 100
