@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import socket
 from dataclasses import dataclass
 
 import can
@@ -70,7 +71,9 @@ def check_private_netns() -> None:
     if own == init:
         raise BusError("udp_multicast: refusing to run in the host's network namespace; run inside a private one "
                        "(e.g. `unshare -n`, then `ip link set lo up` and `ip route add 224.0.0.0/4 dev lo`)")
-    others = sorted(set(os.listdir("/sys/class/net")) - {"lo"})
+    # if_nameindex asks the kernel about this namespace (/sys/class/net shows the namespace
+    # sysfs was mounted in, which `unshare -n` does not change)
+    others = sorted({name for _, name in socket.if_nameindex()} - {"lo"})
     if others:
         raise BusError(f"udp_multicast: this network namespace has interfaces other than lo ({', '.join(others)}); refusing")
 
