@@ -62,20 +62,19 @@ def parse_bus(spec: str) -> BusSpec:
 
 
 def check_private_netns() -> None:
-    """Raise BusError unless this process runs in a private, loopback-only network namespace."""
-    try:
-        own = os.stat("/proc/self/ns/net").st_ino
-        init = os.stat("/proc/1/ns/net").st_ino
-    except OSError as exc:
-        raise BusError(f"udp_multicast: cannot tell the network namespace ({exc}); refusing") from None
-    if own == init:
-        raise BusError("udp_multicast: refusing to run in the host's network namespace; run inside a private one "
-                       "(e.g. `unshare -n`, then `ip link set lo up` and `ip route add 224.0.0.0/4 dev lo`)")
+    """Raise BusError unless this process runs in a loopback-only (private) network namespace."""
+    try:  # where the init process's namespace is visible, being in it is a refusal by itself
+        if os.stat("/proc/self/ns/net").st_ino == os.stat("/proc/1/ns/net").st_ino:
+            raise BusError("udp_multicast: refusing to run in the host's network namespace; run inside a private one "
+                           "(e.g. `unshare -n`, then `ip link set lo up` and `ip route add 224.0.0.0/4 dev lo`)")
+    except OSError:
+        pass  # not visible (as in this sandbox): the interface check below decides
     # if_nameindex asks the kernel about this namespace (/sys/class/net shows the namespace
     # sysfs was mounted in, which `unshare -n` does not change)
     others = sorted({name for _, name in socket.if_nameindex()} - {"lo"})
     if others:
-        raise BusError(f"udp_multicast: this network namespace has interfaces other than lo ({', '.join(others)}); refusing")
+        raise BusError(f"udp_multicast: refusing: this network namespace has interfaces other than lo ({', '.join(others)}); "
+                       "run inside a private one (e.g. `unshare -n`, then `ip link set lo up` and `ip route add 224.0.0.0/4 dev lo`)")
 
 
 def open_bus(spec: BusSpec, **kwargs) -> can.BusABC:
