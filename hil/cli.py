@@ -3,9 +3,11 @@
     amt-hil scenarios                      list the built-in scenarios
     amt-hil check SCENARIO...              validate scenario files without running them
     amt-hil sim SCENARIO --out DIR         closed loop in-process (no CAN): signals, metrics, plot
+    amt-hil run SCENARIO --bus BUS --mode lockstep|realtime --out DIR [--trace FILE]
+                                           HIL run over CAN (hil/run_command.py)
 
 Each subcommand is one `add_<name>(subparsers)` function in COMMANDS that registers its parser
-and its handler; the HIL run over a bus (`amt-hil run`) is added the same way.
+and its handler.
 
 Bad input of any kind (options, scenario files, output folder) prints one line
 `amt-hil: error: <reason>` to stderr and exits with status 2; Ctrl-C exits with 130 and leaves
@@ -92,8 +94,15 @@ def cmd_sim(args) -> int:
     return EXIT_OK
 
 
-# One entry per subcommand; `run` (HIL over a bus) goes here as add_run.
-COMMANDS: list[Callable] = [add_scenarios, add_check, add_sim]
+def add_run(sub) -> None:
+    # the HIL run lives with the rig's nodes (hil/run_command.py)
+    from hil.run_command import add_run as add
+
+    add(sub)
+
+
+# One entry per subcommand, in the order `amt-hil --help` lists them.
+COMMANDS: list[Callable] = [add_scenarios, add_check, add_sim, add_run]
 
 
 def build_parser() -> argparse.ArgumentParser:

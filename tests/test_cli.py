@@ -56,6 +56,7 @@ def test_scenarios_lists_every_builtin_with_duration():
         (("sim", "upshifts", "--out", "o", "--speed", "2"), ["unrecognized arguments: --speed 2"]),
         (("sim", "no-such", "--out", "o"), ["no-such: no such file, and not a built-in scenario"]),
         (("check", "missing.toml"), ["missing.toml: no such file"]),
+        (("run", "upshifts", "--out", "o", "--mode", "fast"), ["argument --mode: invalid choice: 'fast'"]),
     ],
 )
 def test_bad_command_line_is_one_line_and_status_2(tmp_path, args, fragments):
