@@ -237,20 +237,22 @@ class MessageCodec:
         return s.minimum if x < s.minimum else s.maximum
 
     def _unknown(self, values):
+        raise self._bad_values(values, None)
+
+    def _key_problems(self, values) -> str:
         extra = sorted(set(values) - set(self.names))
         missing = [n for n in self.names if n not in values]
-        raise CodecError(
-            f"message {self.name}: unknown signals {extra}, missing {missing} (expected {', '.join(self.names)})"
-        )
+        parts = ([f"unknown signals {extra}"] if extra else []) + ([f"missing signals {missing}"] if missing else [])
+        return f"{', '.join(parts)} (expected {', '.join(self.names)})" if parts else ""
 
     def _bad_length(self, data):
         raise FrameLengthError(f"message {self.name}: frame of {len(data)} bytes, expected {self.length}")
 
     def _bad_values(self, values, exc) -> CodecError:
         if isinstance(values, Mapping):
-            missing = [n for n in self.names if n not in values]
-            if missing:
-                return CodecError(f"message {self.name}: missing signals {missing}")
+            problems = self._key_problems(values)
+            if problems:
+                return CodecError(f"message {self.name}: {problems}")
             bad = [n for n in self.names if not isinstance(values[n], (int, float))]
             return CodecError(f"message {self.name}: non-numeric value for signals {bad}: {exc}")
         try:
