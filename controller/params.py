@@ -1,0 +1,162 @@
+"""The TCU's parameter table: every tunable of the gearshift controller with unit, range, source.
+
+`source="paper"` values are Glielmo et al. (2006): the model constants of Section II (the TCU's
+nominal model of the car, not the plant's truth) and the C2/C3/C4 integral gains of Section IV-B.
+Everything else is the project's choice (Table II of the paper, the per-gear proportional
+gains, is lost; our replacement is the bandwidth design of `controller.design`, see
+docs/controller.md). Derived constants (per-gear gains, filter coefficients, tick counts, the
+inverse clutch map) are filled by `controller.design.tcu_design` so that the 1 kHz step only
+multiplies, adds and compares.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from blocks.params import Param, ParamTable
+
+N_GEARS = 5
+N_INV_TAB = 128   # intervals of the TCU's inverse clutch map (uniform in torque)
+KISS_BUF = 16     # ring buffer of kiss-point samples (n_kiss_avg <= KISS_BUF)
+
+P = Param
+I64 = np.int64
+TCU = ParamTable(
+    "tcu",
+    [
+        P("dt_s", 0.001, "s", 1e-4, 0.01, "tick period of the TCU step"),
+        # the TCU's nominal model of the car (Section II; used for feedforward and gain design)
+        P("J_e", 0.2, "kg m^2", 0.01, 2.0, "engine inertia of the TCU's model", "paper"),
+        P("J_c", 0.004, "kg m^2", 1e-4, 0.1, "clutch-side inertia Jc + Jeq of the TCU's model", "paper"),
+        P("J_w", 133.0, "kg m^2", 10.0, 2000.0, "vehicle inertia at the wheels of the TCU's model", "paper"),
+        P("i_d", 3.94, "-", 1.0, 10.0, "final drive ratio", "paper"),
+        P("i_g", (3.08, 2.23, 1.52, 1.16, 0.91), "-", 0.3, 6.0, "gear ratios 1st..5th", "paper", shape=(N_GEARS,)),
+        P("T_e_min_nm", -20.0, "N m", -200.0, 0.0, "lowest engine torque the TCU requests"),
+        P("T_e_max_nm", 224.0, "N m", 10.0, 1000.0, "highest engine torque the TCU requests (Stilo 2.4 peak)"),
+        # driver interpretation and engine speed limits
+        P("T_e_pedal0_nm", 0.0, "N m", -50.0, 50.0, "driver torque demand at pedal 0 (pedal map: linear to T_e_max at pedal 1)"),
+        P("T_e_rate_nm_s", 2000.0, "N m/s", 50.0, 1e5, "rate limit of the torque request while engaged (drivability filter)"),
+        P("w_e_min_rad_s", 80.0, "rad/s", 10.0, 300.0, "no-kill bound (12): the engine speed must stay above this"),
+        P("w_e_guard_rad_s", 15.0, "rad/s", 1.0, 100.0, "no-kill guard band above w_e_min where the TCU starts to protect the engine"),
+        P("w_e_idle_rad_s", 100.0, "rad/s", 30.0, 300.0, "idle speed the TCU holds in neutral"),
+        P("w_e_limit_rad_s", 650.0, "rad/s", 100.0, 2000.0, "engine speed above which the TCU cuts the torque request"),
+        P("kp_gov_nm_rad_s", 3.0, "N m/(rad/s)", 0.0, 100.0, "gain of the idle and over-speed governors while engaged"),
+        P("w_e_shift_min_rad_s", 110.0, "rad/s", 10.0, 1000.0, "a shift is refused if the new gear's engine speed would be below this"),
+        P("w_e_shift_max_rad_s", 620.0, "rad/s", 10.0, 2000.0, "a shift is refused if the new gear's engine speed would be above this"),
+        # actuator knowledge
+        P("x_full_mm", 9.0, "mm", 2.0, 12.0, "bearing travel: clutch fully closed"),
+        P("x_rate_max_mm_s", 200.0, "mm/s", 5.0, 5000.0, "fastest bearing reference rate the TCU asks for (actuator limit)"),
+        P("T_s_max_nm", 20.0, "N m", 0.0, 200.0, "synchronizer torque request limit"),
+        P("T_c_ref_max_nm", 300.0, "N m", 10.0, 2000.0, "clutch torque reference limit (C2 output)"),
+        # the TCU's nominal clutch characteristic: quadratic toe then linear, shifted by the kiss estimate
+        P("x_kiss_init_mm", 3.6, "mm", 0.5, 8.0, "initial kiss-point estimate (medium wear belief)"),
+        P("x_toe_mm", 0.6, "mm", 0.05, 3.0, "toe length of the TCU's nominal characteristic"),
+        P("k_lin_nm_mm", 64.7, "N m/mm", 5.0, 1000.0, "slope of the linear part of the TCU's nominal characteristic"),
+        # estimators
+        P("tau_est_s", 0.008, "s", 0.001, 0.1, "dirty-derivative / low-pass time constant of the clutch torque estimator (7)"),
+        P("tau_acc_s", 0.05, "s", 0.005, 1.0, "dirty-derivative time constant of the wheel acceleration estimate"),
+        # loop design (docs/controller.md): C(s) = KP (1 + KI/s)
+        P("KI2_1_s", 1.9, "1/s", 0.0, 100.0, "C2 (clutch speed -> Tc_ref) integral rate KI", "paper"),
+        P("b2_1_s", 25.0, "1/s", 1.0, 200.0, "C2 design bandwidth: KP2[g] = b2 * Jv[g], same closed loop in every gear"),
+        P("KI3_1_s", 25.0, "1/s", 0.0, 500.0, "C3 (engine speed -> Te - Tc) integral rate KI", "paper"),
+        P("b3_1_s", 60.0, "1/s", 1.0, 500.0, "C3 design bandwidth: KP3 = b3 * J_e"),
+        P("KP4_mm_nm", 0.01, "mm/(N m)", 0.0, 1.0, "C4 (clutch torque -> x_c trim) proportional gain", "paper"),
+        P("KI4_mm_nms", 0.5, "mm/(N m s)", 0.0, 50.0, "C4 integral gain (parallel form)", "paper"),
+        P("x_trim_max_mm", 3.0, "mm", 0.0, 9.0, "C4 integrator limit (trim around the inverse-map feedforward)"),
+        P("b5_1_s", 60.0, "1/s", 1.0, 1000.0, "synchronizer speed loop bandwidth: KP5 = b5 * J_c"),
+        P("KI5_1_s", 10.0, "1/s", 0.0, 500.0, "synchronizer speed loop integral rate"),
+        # slipping-opening
+        P("x_open_rate_mm_s", 60.0, "mm/s", 1.0, 5000.0, "bearing ramp rate while the clutch releases its torque"),
+        P("T_open_margin_nm", 20.0, "N m", 0.0, 300.0, "capacity above the transmitted torque where the slow opening ramp starts"),
+        P("x_open_depth_mm", 2.0, "mm", 0.0, 9.0, "how far below the kiss estimate the open clutch is parked"),
+        P("x_open_margin_mm", 0.3, "mm", 0.0, 3.0, "the clutch counts as open this far below the kiss estimate ..."),
+        P("T_open_th_nm", 8.0, "N m", 0.5, 100.0, "... and with |Tc_hat| below this"),
+        # synchronization
+        P("t_sync_s", 0.08, "s", 0.005, 2.0, "time of the linear clutch speed ramp to the new gear's speed"),
+        P("t_sync_max_s", 0.8, "s", 0.05, 10.0, "synchronization timeout: abort to neutral"),
+        P("w_slip_sync_rad_s", 10.0, "rad/s", 0.0, 100.0, "engine speed goal above the new gear's clutch speed (positive slip)"),
+        P("a_e_up_rad_s2", 1000.0, "rad/s^2", 10.0, 1e4, "engine speed reference rate, rising"),
+        P("a_e_dn_rad_s2", 70.0, "rad/s^2", 1.0, 1e4, "engine speed reference rate, falling with the clutch open (|T_e_min|/J_e is 100)"),
+        # go-to-slipping
+        P("x_gts_margin_mm", 0.2, "mm", 0.0, 2.0, "go-to-slipping stops this far before the kiss estimate"),
+        P("x_gts_tol_mm", 0.05, "mm", 0.001, 1.0, "bearing position tolerance for reaching the go-to-slipping target"),
+        P("w_gts_tol_rad_s", 5.0, "rad/s", 0.1, 100.0, "engine speed tolerance to its goal before slipping-closing"),
+        P("t_gts_max_s", 0.3, "s", 0.01, 5.0, "go-to-slipping timeout: continue into slipping-closing"),
+        # slipping-closing references
+        P("t_sc_min_s", 0.12, "s", 0.01, 5.0, "shortest slipping-closing reference"),
+        P("t_sc_max_s", 2.5, "s", 0.05, 10.0, "longest slipping-closing reference"),
+        P("t_rise_s", 0.1, "s", 0.005, 2.0, "clutch torque (vehicle acceleration reference) rise time"),
+        P("sc_torque_frac", 0.7, "-", 0.1, 1.0, "share of the engine's torque authority the slip reference may use"),
+        P("T_c_target_min_nm", 10.0, "N m", 0.0, 200.0, "least clutch torque at lock-up (keeps the slip positive)"),
+        P("a_c_max_rad_s2", 400.0, "rad/s^2", 1.0, 5000.0, "bound on the clutch acceleration reference"),
+        P("w_lock_min_rad_s", 115.0, "rad/s", 20.0, 500.0, "least engine speed at lock-up (launch)"),
+        P("w_e_launch_rad_s", 150.0, "rad/s", 30.0, 600.0, "engine speed held for a launch"),
+        P("pedal_launch_min", 0.02, "1", 0.0, 1.0, "a launch waits at the kiss point until the pedal exceeds this"),
+        P("w_standstill_rad_s", 0.5, "rad/s", 0.0, 10.0, "wheel speed below which the car counts as standing"),
+        P("launch_gear_max", 2, "-", 1, 5, "highest gear the TCU launches in", dtype=I64),
+        P("w_lock_tol_rad_s", 1.0, "rad/s", 0.02, 20.0, "lock-up detection: |w_e - w_c| below this ..."),
+        P("n_lock_ticks", 5, "ticks", 1, 1000, "... for this many ticks in a row", dtype=I64),
+        P("t_lock_extra_s", 0.3, "s", 0.0, 5.0, "after the reference ends, close the clutch if still not locked"),
+        P("x_close_rate_mm_s", 60.0, "mm/s", 1.0, 5000.0, "bearing ramp to full travel after lock-up (or forced)"),
+        # kiss-point learning (Section IV-F)
+        P("T_kiss_detect_nm", 10.0, "N m", 1.0, 100.0, "estimated clutch torque that marks the start of transmission"),
+        P("n_kiss_detect", 3, "ticks", 1, 100, "ticks in a row above T_kiss_detect", dtype=I64),
+        P("n_kiss_avg", 4, "shifts", 1, KISS_BUF, "kiss samples averaged (the most recent shifts)", dtype=I64),
+        P("x_kiss_step_max_mm", 0.5, "mm", 0.0, 5.0, "largest change of the kiss estimate per shift"),
+        P("x_kiss_min_mm", 1.0, "mm", 0.0, 9.0, "lowest kiss estimate"),
+        P("x_kiss_max_mm", 7.0, "mm", 0.0, 9.0, "highest kiss estimate"),
+        # SAFE fallback
+        P("n_fault_debounce", 3, "ticks", 1, 1000, "invalid input ticks in a row before SAFE (outputs held meanwhile)", dtype=I64),
+        P("n_recover", 50, "ticks", 1, 100000, "valid input ticks in a row before leaving SAFE", dtype=I64),
+        P("T_safe_max_nm", 60.0, "N m", 0.0, 1000.0, "limp-home torque request limit in SAFE while in gear"),
+        P("T_safe_open_nm", 0.0, "N m", -50.0, 50.0, "torque request in SAFE with the clutch open (the ECU's idle governor takes over)"),
+        P("t_safe_open_s", 0.1, "s", 0.0, 5.0, "in SAFE, the gear is pulled out this long after the clutch is told to open"),
+    ],
+    derived=[
+        ("inv_dt", np.float64, ()),
+        ("i_tot", np.float64, (N_GEARS + 1,)),      # ig*id per gear, index 0 = neutral
+        ("jv", np.float64, (N_GEARS + 1,)),         # Jv = Jc + Jw/(ig id)^2 (6), kg m^2
+        ("inv_jv", np.float64, (N_GEARS + 1,)),
+        ("inv_jev", np.float64, (N_GEARS + 1,)),    # 1/(Je + Jv)
+        ("kp2", np.float64, (N_GEARS + 1,)),        # N m/(rad/s)
+        ("ki2_dt", np.float64, (N_GEARS + 1,)),     # N m/(rad/s) per tick
+        ("kp3", np.float64, ()),
+        ("ki3_dt", np.float64, ()),
+        ("ki4_dt", np.float64, ()),
+        ("kp5", np.float64, ()),
+        ("ki5_dt", np.float64, ()),
+        ("i3_lim", np.float64, ()),                 # integrator limits, same unit as the output
+        ("i2_lim", np.float64, ()),
+        ("i5_lim", np.float64, ()),
+        ("est_a", np.float64, ()),                  # zoh low-pass coefficients of the estimator
+        ("est_b", np.float64, ()),
+        ("inv_tau_est", np.float64, ()),
+        ("acc_a", np.float64, ()),
+        ("acc_b", np.float64, ()),
+        ("inv_tau_acc", np.float64, ()),
+        ("x_step_mm", np.float64, ()),              # per-tick bearing steps
+        ("x_open_step_mm", np.float64, ()),
+        ("x_close_step_mm", np.float64, ()),
+        ("T_e_step_nm", np.float64, ()),
+        ("w_e_up_step", np.float64, ()),            # per-tick engine reference steps, rad/s
+        ("w_e_dn_step", np.float64, ()),
+        ("n_sync", np.int64, ()),
+        ("inv_n_sync", np.float64, ()),
+        ("inv_t_sync", np.float64, ()),
+        ("n_sync_max", np.int64, ()),
+        ("n_gts_max", np.int64, ()),
+        ("n_sc_min", np.int64, ()),
+        ("n_sc_max", np.int64, ()),
+        ("n_rise", np.int64, ()),
+        ("n_lock_extra", np.int64, ()),
+        ("n_safe_open", np.int64, ()),
+        ("k_t_sc", np.float64, ()),                 # 1.5 Je / frac: slip-profile duration numerator, kg m^2
+        ("inv_guard", np.float64, ()),
+        ("c_toe_nm_mm2", np.float64, ()),
+        ("T_toe_nm", np.float64, ()),
+        ("inv_k_lin", np.float64, ()),
+        ("inv_dT_tab", np.float64, ()),
+        ("inv_tab_mm", np.float64, (N_INV_TAB + 1,)),  # x - x_kiss at T = i * dT
+        ("x_off_detect_mm", np.float64, ()),
+        ("inv_count", np.float64, (KISS_BUF + 1,)),   # 1/n for averaging n samples
+    ],
+)

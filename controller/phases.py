@@ -1,0 +1,166 @@
+"""Phase codes and the phase machine (Fig. 6 of the paper plus neutral, launch and SAFE).
+
+| from | event (measured) | to |
+|---|---|---|
+| ENGAGED | accepted request for gear g != current (1..5) or 0 | SLIPPING_OPENING |
+| ENGAGED | w_e < w_e_min + w_e_guard (no-kill guard) | SLIPPING_OPENING (to neutral) |
+| SLIPPING_OPENING | clutch open (x_c <= x_kiss_est - margin, abs(Tc_hat) small): gear_cmd = 0; then gear_meas == 0 | SYNCHRONIZATION, or NEUTRAL if the target is 0 |
+| SYNCHRONIZATION | gear_meas == target | GO_TO_SLIPPING |
+| SYNCHRONIZATION | t > t_sync_max | NEUTRAL (status SYNC_TIMEOUT) |
+| GO_TO_SLIPPING | (x_c reached x_kiss_est - margin and w_e near its goal) or torque seen or timeout; a launch also waits for the pedal | SLIPPING_CLOSING |
+| SLIPPING_CLOSING | abs(w_e - w_c) < w_lock_tol for n_lock_ticks | ENGAGED (kiss learning) |
+| NEUTRAL | accepted request for gear g (launch from standstill, or rolling) | SYNCHRONIZATION |
+| any | inputs invalid for n_fault_debounce ticks | SAFE (controller.safe) |
+
+Requests are edge-triggered: the TCU acts on a gear request when it differs from the last one
+it handled, so a refused request stays refused until the driver asks for something else.
+"""
+from blocks.jit import njit
+from controller.clutch_model import offset_mm
+from controller.kiss import kiss_arm, kiss_learn
+from controller.references import plan_slipping_closing
+from controller.laws import engine_goal_rad_s, pedal_torque_nm
+from controller.status import (
+    ST_GTS_TIMEOUT, ST_KISS_UPDATED, ST_NOKILL, ST_REFUSED_BUSY, ST_REFUSED_GEAR, ST_REFUSED_SPEED,
+    ST_SHIFT_DONE, ST_SHIFT_STARTED, ST_SYNC_TIMEOUT,
+)
+
+ENGAGED = 0
+SLIPPING_OPENING = 1
+SYNCHRONIZATION = 2
+GO_TO_SLIPPING = 3
+SLIPPING_CLOSING = 4
+NEUTRAL = 5
+SAFE = 6
+PHASE_NAMES = ("ENGAGED", "SLIPPING_OPENING", "SYNCHRONIZATION", "GO_TO_SLIPPING",
+               "SLIPPING_CLOSING", "NEUTRAL", "SAFE")
+N_GEARS = 5
+GEAR_NONE = 7
+
+
+@njit
+def enter_phase(p, dw, u, phase):
+    """Switch to `phase` and set up its references; the laws do the bumpless part."""
+    dw["phase"] = phase
+    dw["k_phase"] = 0
+    dw["entry"] = 1
+    if phase == SLIPPING_OPENING:
+        dw["w_e_hold_rad_s"] = u["w_e_meas_rad_s"]
+        dw["opened"] = 0
+        dw["x_slow_mm"] = dw["x_kiss_est_mm"] + offset_mm(p, abs(dw["T_c_hat_nm"]) + p["T_open_margin_nm"])
+    elif phase == SYNCHRONIZATION:
+        w_c = u["w_c_meas_rad_s"]
+        dw["w_c0_sync_rad_s"] = w_c
+        dw["sync_dir"] = -1.0 if p["i_tot"][dw["target_gear"]] * u["w_w_meas_rad_s"] < w_c else 1.0
+    elif phase == GO_TO_SLIPPING:
+        kiss_arm(dw)
+    elif phase == SLIPPING_CLOSING:
+        plan_slipping_closing(p, dw, dw["target_gear"], u["w_e_meas_rad_s"], u["w_c_meas_rad_s"],
+                              dw["a_w_rad_s2"], pedal_torque_nm(p, u["pedal"]))
+        dw["lock_count"] = 0
+    elif phase == ENGAGED:
+        dw["gear"] = dw["target_gear"]
+        dw["launch"] = 0
+    elif phase == NEUTRAL:
+        dw["gear"] = 0
+        dw["target_gear"] = 0
+        dw["launch"] = 0
+
+
+@njit
+def _accept(p, dw, u, r):
+    """Decide on a new request r from ENGAGED or NEUTRAL; returns status bits."""
+    if r == GEAR_NONE:
+        return 0
+    if r < 0 or r > N_GEARS:
+        return ST_REFUSED_GEAR
+    ph = dw["phase"]
+    if ph == ENGAGED:
+        if r == dw["gear"]:
+            return 0
+        if r != 0:
+            w_new = p["i_tot"][r] * u["w_w_meas_rad_s"]
+            if w_new < p["w_e_shift_min_rad_s"] or w_new > p["w_e_shift_max_rad_s"]:
+                return ST_REFUSED_SPEED
+        dw["target_gear"] = r
+        enter_phase(p, dw, u, SLIPPING_OPENING)
+        return ST_SHIFT_STARTED
+    # NEUTRAL
+    if r == 0:
+        return 0
+    w_new = p["i_tot"][r] * u["w_w_meas_rad_s"]
+    if w_new > p["w_e_shift_max_rad_s"]:
+        return ST_REFUSED_SPEED
+    if w_new < p["w_lock_min_rad_s"]:
+        # too slow to lock at once: a launch (standing or rolling), only in the low gears
+        if r > p["launch_gear_max"]:
+            return ST_REFUSED_SPEED
+        dw["launch"] = 1
+    else:
+        dw["launch"] = 0
+    dw["target_gear"] = r
+    enter_phase(p, dw, u, SYNCHRONIZATION)
+    return ST_SHIFT_STARTED
+
+
+@njit
+def phase_update(p, dw, u):
+    """Evaluate this tick's transitions (requests and measured events); returns status bits."""
+    st = 0
+    ph = dw["phase"]
+    r = u["gear_request"]
+    if r != dw["req_last"]:
+        dw["req_last"] = r
+        if ph == ENGAGED or ph == NEUTRAL:
+            st |= _accept(p, dw, u, r)
+            if st & ST_SHIFT_STARTED:
+                return st
+        elif r != GEAR_NONE and r != dw["target_gear"]:
+            st |= ST_REFUSED_BUSY if 0 <= r <= N_GEARS else ST_REFUSED_GEAR
+
+    w_e = u["w_e_meas_rad_s"]
+    w_c = u["w_c_meas_rad_s"]
+    if ph == ENGAGED:
+        if w_e < p["w_e_min_rad_s"] + p["w_e_guard_rad_s"]:
+            dw["target_gear"] = 0
+            enter_phase(p, dw, u, SLIPPING_OPENING)
+            st |= ST_NOKILL
+    elif ph == SLIPPING_OPENING:
+        if dw["opened"] == 0:
+            if (u["x_c_meas_mm"] <= dw["x_kiss_est_mm"] - p["x_open_margin_mm"]
+                    and abs(dw["T_c_hat_nm"]) < p["T_open_th_nm"]):
+                dw["opened"] = 1
+        elif u["gear_meas"] == 0:
+            if dw["target_gear"] == 0:
+                enter_phase(p, dw, u, NEUTRAL)
+                st |= ST_SHIFT_DONE
+            else:
+                enter_phase(p, dw, u, SYNCHRONIZATION)
+    elif ph == SYNCHRONIZATION:
+        if u["gear_meas"] == dw["target_gear"]:
+            enter_phase(p, dw, u, GO_TO_SLIPPING)
+        elif dw["k_phase"] >= p["n_sync_max"]:
+            enter_phase(p, dw, u, NEUTRAL)
+            st |= ST_SYNC_TIMEOUT
+    elif ph == GO_TO_SLIPPING:
+        pedal_ok = dw["launch"] == 0 or u["pedal"] >= p["pedal_launch_min"]
+        x_ok = u["x_c_meas_mm"] >= dw["x_kiss_est_mm"] - p["x_gts_margin_mm"] - p["x_gts_tol_mm"]
+        w_ok = w_e >= engine_goal_rad_s(p, dw, u) - p["w_gts_tol_rad_s"]
+        torque = dw["kiss_run"] > 0
+        late = dw["k_phase"] >= p["n_gts_max"]
+        if pedal_ok and (torque or (x_ok and w_ok) or late):
+            if late and not torque and not (x_ok and w_ok):
+                st |= ST_GTS_TIMEOUT
+            enter_phase(p, dw, u, SLIPPING_CLOSING)
+    elif ph == SLIPPING_CLOSING:
+        if abs(w_e - w_c) < p["w_lock_tol_rad_s"]:
+            dw["lock_count"] += 1
+        else:
+            dw["lock_count"] = 0
+        if dw["lock_count"] >= p["n_lock_ticks"]:
+            if kiss_learn(p, dw):
+                st |= ST_KISS_UPDATED
+            dw["shift_count"] += 1
+            enter_phase(p, dw, u, ENGAGED)
+            st |= ST_SHIFT_DONE
+    return st

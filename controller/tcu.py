@@ -1,0 +1,303 @@
+"""The TCU block: the five-phase gearshift controller of Glielmo et al. (2006) at 1 kHz.
+
+Records (numpy structured, `blocks.params.state_record`):
+- parameters `p`: `make_tcu_params(overrides=None, where="")` validates the overrides against
+  `controller.params.TCU` (ParamError with `where` in front of the message) and fills the
+  derived constants (`tcu_init`). Read `p["name"]`.
+- states `TCU_DW`, inputs `TCU_U`, outputs `TCU_Y` (field lists below).
+
+Functions (all jitted with `blocks.jit.njit`):
+- `tcu_init(p)`: derived constants into `p` (per-gear gains, filter coefficients, tick counts,
+  the inverse clutch map). `make_tcu_params` calls it.
+- `tcu_reset(p, dw, y, gear)`: start in `gear` 1..5 (ENGAGED, clutch closed) or 0 (NEUTRAL,
+  clutch open at standstill); the kiss estimate starts at `p["x_kiss_init_mm"]`. The first
+  step then starts its filters and commands from the measurements it gets (bumpless start:
+  the torque request ramps from the ECU's reported torque).
+- `tcu_reset_kiss(p, dw, x_kiss_mm)`: replace the kiss estimate and forget learned samples.
+- `tcu_step(p, dw, u, y) -> status`: one tick. Never raises, never allocates; `status` bits
+  are `controller.status.ST_*`, also in `y["status"]`; `y["fault_flags"]` has `FLT_*`.
+
+The TCU sees only TCU_U: measured speeds, measured bearing position, the ECU's torque
+estimate, the gear the gearbox reports, the pedal and the driver's gear request.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from blocks.jit import njit
+from blocks.params import state_record
+from controller.design import tcu_design
+from controller.estimator import estimator_reset, estimator_step
+from controller.kiss import kiss_reset
+from controller.laws import (
+    law_engaged, law_go_to_slipping, law_neutral, law_slipping_closing, law_slipping_opening,
+    law_synchronization,
+)
+from controller.params import KISS_BUF, TCU
+from controller.phases import (
+    ENGAGED, GEAR_NONE, GO_TO_SLIPPING, NEUTRAL, SAFE, SLIPPING_CLOSING, SLIPPING_OPENING,
+    SYNCHRONIZATION, enter_phase, phase_update,
+)
+from controller.safe import inputs_plausible, law_safe, safe_enter
+from controller.saturation import clamp
+from controller.status import (
+    FLT_GEAR_MISMATCH, FLT_INPUT_IMPLAUSIBLE, FLT_INPUT_INVALID, FLT_SAFE_LATCHED, ST_INPUT_HOLD,
+    ST_SAFE,
+)
+
+F = np.float64
+I = np.int64
+
+TCU_U = np.dtype([
+    ("w_e_meas_rad_s", F),   # engine speed sensor
+    ("w_c_meas_rad_s", F),   # clutch (gearbox input shaft) speed sensor
+    ("w_w_meas_rad_s", F),   # wheel speed sensor
+    ("x_c_meas_mm", F),      # bearing position sensor, 0 = open
+    ("T_e_est_nm", F),       # engine torque as the ECU reports it
+    ("gear_meas", I),        # gear the gearbox reports, 0 = neutral
+    ("pedal", F),            # accelerator pedal 0..1
+    ("gear_request", I),     # driver's desired gear 0..5, 7 = no request
+    ("inputs_valid", I),     # 1 = all frames fresh and good
+])
+
+TCU_Y = np.dtype([
+    ("T_e_ref_nm", F),       # engine torque request
+    ("x_c_ref_mm", F),       # bearing position request, 0 = open .. x_full = closed
+    ("T_s_ref_nm", F),       # synchronizer torque magnitude request, >= 0
+    ("gear_cmd", I),         # gear the gearbox actuator should be in
+    ("phase", I),            # controller.phases code
+    ("target_gear", I),      # gear being shifted to (or held)
+    ("w_e_ref_rad_s", F),    # engine speed reference (measured value while engaged)
+    ("w_c_ref_rad_s", F),    # clutch speed reference (measured value outside sync/closing)
+    ("T_c_hat_nm", F),       # clutch torque estimate, eq. (7)
+    ("x_kiss_est_mm", F),    # kiss-point estimate
+    ("status", I),           # ST_* bits of this tick
+    ("fault_flags", I),      # FLT_* bits
+    ("T_c_ref_nm", F),       # clutch torque reference (C2 output; Tc_hat outside closing)
+    ("shift_count", I),      # completed lock-ups since reset
+])
+
+TCU_DW = np.dtype([
+    ("phase", I), ("k_phase", I), ("entry", I), ("first", I),
+    ("gear", I), ("target_gear", I), ("gear_cmd", I), ("req_last", I), ("launch", I),
+    ("opened", I), ("lock_count", I), ("shift_count", I),
+    # integrators of C2, C3, C4, C5
+    ("i2", F), ("i3", F), ("i4", F), ("i5", F),
+    # estimator states and estimates
+    ("est_we", F), ("est_te", F), ("est_xc", F), ("est_ww", F),
+    ("T_c_hat_nm", F), ("x_c_lp_mm", F), ("a_w_rad_s2", F),
+    # last commands and references (bumpless transfer starts from these)
+    ("T_e_ref_nm", F), ("x_c_ref_mm", F), ("T_s_ref_nm", F), ("T_c_ref_nm", F),
+    ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F),
+    # phase references
+    ("w_e_hold_rad_s", F), ("x_slow_mm", F), ("w_c0_sync_rad_s", F), ("sync_dir", F),
+    ("sc_s0", F), ("sc_a0", F), ("sc_a_tgt", F), ("sc_n", I), ("sc_inv_n", F), ("sc_inv_T", F),
+    ("sc_inv_n_rise", F),
+    # kiss-point learning
+    ("x_kiss_est_mm", F), ("kiss_detected", I), ("kiss_run", I), ("kiss_cand_mm", F),
+    ("kiss_sample_mm", F), ("kiss_buf", F, (KISS_BUF,)), ("kiss_n", I), ("kiss_head", I),
+    # input faults and SAFE
+    ("bad_count", I), ("good_count", I), ("safe_mode", I), ("k_safe", I), ("pedal_last", F),
+    ("fault_latched", I),
+])
+
+
+@njit
+def tcu_init(p):
+    """Derived constants of the TCU parameter record (runs once, outside the 1 kHz path)."""
+    tcu_design(p)
+
+
+def make_tcu_params(overrides: dict | None = None, where: str = ""):
+    """A validated TCU parameter record with its derived constants.
+
+    `overrides` maps parameter names of `controller.params.TCU` to values; unknown names, wrong
+    shapes and out-of-range values raise `blocks.params.ParamError` prefixed with `where`."""
+    p = TCU.record(overrides, where=where)
+    prefix = f"{where}tcu."
+    if p["x_kiss_min_mm"] > p["x_kiss_max_mm"]:
+        raise _err(f"{prefix}x_kiss_min_mm = {p['x_kiss_min_mm']:g} mm is above x_kiss_max_mm = {p['x_kiss_max_mm']:g} mm")
+    if p["x_kiss_init_mm"] + p["x_toe_mm"] >= p["x_full_mm"]:
+        raise _err(f"{prefix}x_kiss_init_mm + x_toe_mm = {p['x_kiss_init_mm'] + p['x_toe_mm']:g} mm must be below x_full_mm = {p['x_full_mm']:g} mm")
+    if p["w_e_shift_min_rad_s"] >= p["w_e_shift_max_rad_s"]:
+        raise _err(f"{prefix}w_e_shift_min_rad_s must be below w_e_shift_max_rad_s")
+    if p["t_sc_min_s"] > p["t_sc_max_s"]:
+        raise _err(f"{prefix}t_sc_min_s = {p['t_sc_min_s']:g} s is above t_sc_max_s = {p['t_sc_max_s']:g} s")
+    if p["w_e_min_rad_s"] + p["w_e_guard_rad_s"] >= p["w_e_shift_min_rad_s"]:
+        raise _err(f"{prefix}w_e_min_rad_s + w_e_guard_rad_s must be below w_e_shift_min_rad_s "
+                   "(a shift would land inside the no-kill guard)")
+    tcu_init(p)
+    return p
+
+
+def _err(msg):
+    from blocks.params import ParamError
+    return ParamError(msg)
+
+
+def new_tcu_records():
+    """(dw, u, y) zeroed records."""
+    return state_record(TCU_DW), state_record(TCU_U), state_record(TCU_Y)
+
+
+@njit
+def tcu_reset_kiss(p, dw, x_kiss_mm):
+    kiss_reset(p, dw, x_kiss_mm)
+
+
+@njit
+def tcu_reset(p, dw, y, gear):
+    """Start engaged in `gear` (1..5) or in neutral at standstill (0; other values: neutral)."""
+    g = gear if 1 <= gear <= 5 else 0
+    dw["gear"] = g
+    dw["target_gear"] = g
+    dw["gear_cmd"] = g
+    dw["phase"] = ENGAGED if g > 0 else NEUTRAL
+    dw["k_phase"] = 0
+    dw["entry"] = 1
+    dw["first"] = 1
+    dw["req_last"] = GEAR_NONE
+    dw["launch"] = 0
+    dw["opened"] = 0
+    dw["lock_count"] = 0
+    dw["shift_count"] = 0
+    dw["i2"] = 0.0
+    dw["i3"] = 0.0
+    dw["i4"] = 0.0
+    dw["i5"] = 0.0
+    dw["T_e_ref_nm"] = 0.0
+    dw["x_c_ref_mm"] = p["x_full_mm"] if g > 0 else 0.0
+    dw["T_s_ref_nm"] = 0.0
+    dw["T_c_ref_nm"] = 0.0
+    dw["w_e_ref_rad_s"] = 0.0
+    dw["w_c_ref_rad_s"] = 0.0
+    dw["bad_count"] = 0
+    dw["good_count"] = 0
+    dw["safe_mode"] = 0
+    dw["k_safe"] = 0
+    dw["pedal_last"] = 0.0
+    dw["fault_latched"] = 0
+    kiss_reset(p, dw, p["x_kiss_init_mm"])
+    estimator_reset(p, dw, 0.0, 0.0, dw["x_c_ref_mm"], 0.0)
+    _outputs(p, dw, y, 0, 0)
+
+
+@njit
+def _first_tick(p, dw, u):
+    """Filters and commands start from the measurements: nothing jumps on the first tick."""
+    estimator_reset(p, dw, u["w_e_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
+    dw["T_e_ref_nm"] = clamp(u["T_e_est_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
+    dw["x_c_ref_mm"] = clamp(u["x_c_meas_mm"], 0.0, p["x_full_mm"])
+    dw["w_e_ref_rad_s"] = u["w_e_meas_rad_s"]
+    dw["w_c_ref_rad_s"] = u["w_c_meas_rad_s"]
+    dw["pedal_last"] = u["pedal"]
+    dw["first"] = 0
+
+
+@njit
+def _run_law(p, dw, u):
+    ph = dw["phase"]
+    entry = dw["entry"] != 0
+    if ph == ENGAGED:
+        st = law_engaged(p, dw, u, entry)
+    elif ph == SLIPPING_OPENING:
+        st = law_slipping_opening(p, dw, u, entry)
+    elif ph == SYNCHRONIZATION:
+        st = law_synchronization(p, dw, u, entry)
+    elif ph == GO_TO_SLIPPING:
+        st = law_go_to_slipping(p, dw, u, entry)
+    elif ph == SLIPPING_CLOSING:
+        st = law_slipping_closing(p, dw, u, entry)
+    else:
+        st = law_neutral(p, dw, u, entry)
+    dw["entry"] = 0
+    dw["k_phase"] += 1
+    return st
+
+
+@njit
+def _outputs(p, dw, y, status, faults):
+    """Copy the commands out, each within its bounds (the last line of defence)."""
+    y["T_e_ref_nm"] = clamp(dw["T_e_ref_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
+    y["x_c_ref_mm"] = clamp(dw["x_c_ref_mm"], 0.0, p["x_full_mm"])
+    y["T_s_ref_nm"] = clamp(dw["T_s_ref_nm"], 0.0, p["T_s_max_nm"])
+    g = dw["gear_cmd"]
+    y["gear_cmd"] = g if 0 <= g <= 5 else 0
+    y["phase"] = dw["phase"]
+    y["target_gear"] = dw["target_gear"]
+    y["w_e_ref_rad_s"] = dw["w_e_ref_rad_s"]
+    y["w_c_ref_rad_s"] = dw["w_c_ref_rad_s"]
+    y["T_c_hat_nm"] = dw["T_c_hat_nm"]
+    y["x_kiss_est_mm"] = dw["x_kiss_est_mm"]
+    y["T_c_ref_nm"] = dw["T_c_ref_nm"]
+    y["shift_count"] = dw["shift_count"]
+    y["status"] = status
+    y["fault_flags"] = faults
+
+
+@njit
+def tcu_step(p, dw, u, y):
+    """One 1 ms tick of the TCU: inputs `u` -> commands `y`. Returns the status bits."""
+    st = 0
+    faults = 0
+    good = u["inputs_valid"] != 0
+    if not good:
+        faults |= FLT_INPUT_INVALID
+    if inputs_plausible(u) == 0:
+        faults |= FLT_INPUT_IMPLAUSIBLE
+        good = False
+
+    if not good:
+        dw["bad_count"] += 1
+        dw["good_count"] = 0
+        if dw["phase"] != SAFE:
+            if dw["bad_count"] < p["n_fault_debounce"] or dw["first"] != 0:
+                # hold: states frozen, last commands repeated
+                st |= ST_INPUT_HOLD
+                _outputs(p, dw, y, st, faults | (FLT_SAFE_LATCHED if dw["fault_latched"] else 0))
+                return st
+            safe_enter(p, dw, dw["phase"])
+            dw["phase"] = SAFE
+            dw["fault_latched"] = 1
+        law_safe(p, dw)
+        st |= ST_SAFE
+        _outputs(p, dw, y, st, faults | FLT_SAFE_LATCHED)
+        return st
+
+    dw["bad_count"] = 0
+    if dw["first"] != 0:
+        _first_tick(p, dw, u)
+    dw["pedal_last"] = u["pedal"]
+    estimator_step(p, dw, u["w_e_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
+
+    if dw["phase"] == SAFE:
+        dw["good_count"] += 1
+        if dw["good_count"] < p["n_recover"]:
+            law_safe(p, dw)
+            st |= ST_SAFE
+            _outputs(p, dw, y, st, faults | FLT_SAFE_LATCHED)
+            return st
+        _leave_safe(p, dw, u)
+
+    st |= phase_update(p, dw, u)
+    st |= _run_law(p, dw, u)
+    if dw["phase"] == ENGAGED and u["gear_meas"] != dw["gear"]:
+        faults |= FLT_GEAR_MISMATCH
+    _outputs(p, dw, y, st, faults)
+    return st
+
+
+@njit
+def _leave_safe(p, dw, u):
+    dw["fault_latched"] = 0
+    g = u["gear_meas"]
+    locked = abs(u["w_e_meas_rad_s"] - u["w_c_meas_rad_s"]) < p["w_lock_tol_rad_s"]
+    # the request that is pending now was made before or during the fault: not acted on
+    dw["req_last"] = u["gear_request"]
+    if g > 0 and locked and u["x_c_meas_mm"] > dw["x_kiss_est_mm"]:
+        dw["target_gear"] = g
+        enter_phase(p, dw, u, ENGAGED)
+    else:
+        dw["target_gear"] = 0
+        dw["w_e_ref_rad_s"] = u["w_e_meas_rad_s"]
+        enter_phase(p, dw, u, NEUTRAL)
