@@ -164,6 +164,10 @@ def _check_message(db, path, name: str, need: Need) -> MessageSpec:
         sig = names.get(sig_name)
         if sig is None:
             raise DbcError(f"{pre}: missing signal {sig_name} (the {need.receiver} node needs it)")
+        if need.receiver not in sig.receivers:
+            raise DbcError(
+                f"{pre}: signal {sig_name} receivers {', '.join(sig.receivers) or 'none'}: must include {need.receiver}"
+            )
         if unit is not None and (sig.unit or "") != unit:
             raise DbcError(f"{pre}: signal {sig_name} has unit {sig.unit or '(none)'!r}: must be {unit!r}")
     for sig_name, codes in need.codes.items():
