@@ -53,6 +53,7 @@ class PlantNode:
         self.rtt_s = np.full(n_ticks, np.nan)
         self._cmd_index = -1
         self._last_counter = None
+        self._n_bad_since_good = 0
         self.n_late = 0
         self.n_unknown = 0
         self.n_safe_ticks = 0
@@ -96,27 +97,34 @@ class PlantNode:
             self.n_unknown += 1
             return False
         fresh = port.accept(msg.data, k)
-        if port is self.cmd_port:
-            if fresh:
-                counter = port.receiver.counter
-                step = 1 if self._last_counter is None else (counter - self._last_counter) % 16
-                self._last_counter = counter
-                self._cmd_index += step
-                if k < self.n_ticks:
-                    self.rtt_s[k] = time.perf_counter() - self._t_pub
-            return True
-        return False
+        if port is not self.cmd_port:
+            return False
+        if fresh:
+            # The alive counter says which TCU step this command came from, across lost frames.
+            counter = port.receiver.counter
+            step = 1 if self._last_counter is None else (counter - self._last_counter) % 16
+            self._last_counter = counter
+            self._cmd_index += step
+            self._n_bad_since_good = 0
+        else:
+            self._n_bad_since_good += 1  # a reply came, unusable; its slot is counted on resync
+        if k < self.n_ticks and np.isnan(self.rtt_s[k]):
+            self.rtt_s[k] = time.perf_counter() - self._t_pub
+        return True
+
+    def replied(self, k: int) -> bool:
+        """True once the TCU has answered tick k (good or bad frame)."""
+        return self._cmd_index + self._n_bad_since_good >= k
 
     def await_command(self, k: int, timeout_s: float) -> bool:
-        """Receive until a TCU_Command frame arrives or `timeout_s` passes. True if one came."""
+        """Receive until the TCU's reply to tick k arrives or `timeout_s` passes. True if it came."""
         deadline = time.perf_counter() + timeout_s
-        while True:
-            remaining = deadline - time.perf_counter()
-            msg = self.bus.recv(timeout=max(0.0, remaining))
+        while not self.replied(k):
+            msg = self.bus.recv(timeout=max(0.0, deadline - time.perf_counter()))
             if msg is None:
                 return False
-            if self.handle(msg, k):
-                return True
+            self.handle(msg, k)
+        return True
 
     def apply_and_step(self, k: int, got_reply: bool) -> None:
         """Apply the latest good command (or the safe fallback), record row k, integrate tick k."""

@@ -29,7 +29,8 @@ BINDING = {
                    ("KissPointEst", "x_kiss_est_mm"), ("FaultFlags", "fault_flags"),
                    ("ShiftCount", "shift_count"), ("StatusFlags", "status_flags")),
 }
-PLANT_TX = ("PLANT_Speeds", "PLANT_Actuation", "DRIVER")
+# send order within a tick: PLANT_Speeds opens the tick, PLANT_Actuation (the TCU's trigger) closes it
+PLANT_TX = ("PLANT_Speeds", "DRIVER", "PLANT_Actuation")
 TCU_TX = ("TCU_Command", "TCU_Status")
 
 

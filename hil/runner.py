@@ -34,7 +34,7 @@ from hil.dbc import DEFAULT_DBC, load_dbc
 from hil.recorder import Recorder
 
 MODES = ("lockstep", "realtime")
-LOCKSTEP_REPLY_TIMEOUT_S = 5.0  # generous: the VM runs ~20x slower; a dead TCU is caught by the supervisor
+LOCKSTEP_REPLY_TIMEOUT_S = 1.0  # a lost reply costs this much; the VM runs ~20x slower; a dead TCU is caught by the supervisor
 START_TIMEOUT_S = 240.0  # node start-up incl. numba cache load (about 30 s inside the VM)
 SUPERVISE_PERIOD_S = 0.02
 
@@ -126,7 +126,10 @@ def _merge(plant, tcu_log):
 
 
 def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tcu_invalid, n, recorder):
-    counts = {**plant_counts, **tcu_counts}
+    counts = {}  # per message: the sender's count and the receiver's checks side by side
+    for side in (plant_counts, tcu_counts):
+        for name, c in side.items():
+            counts.setdefault(name, {}).update(c)
     rx = [v for v in counts.values() if "received" in v]
     load = matrix_load(matrix)
     return {

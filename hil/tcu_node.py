@@ -1,7 +1,9 @@
 """The TCU node: the controller under test, behind its CAN ports.
 
-It steps once per received PLANT_Actuation frame (the last sensor frame of a plant tick, good
-or bad: a corrupted frame still marks a tick) and replies with TCU_Command; TCU_Status goes out
+It steps once per plant tick: on the PLANT_Actuation frame (the last sensor frame of a tick,
+good or bad: a corrupted frame still marks a tick), or, when that frame was lost, on the next
+tick's PLANT_Speeds (so that its step count stays the plant's tick count), and replies with
+TCU_Command; TCU_Status goes out
 at its DBC period. Its inputs come only from the frames: every port checks counter, CRC, length
 and timeout, and `inputs_valid` is 0 unless every input is fresh and good, which sends the
 controller to its SAFE phase (docs/controller.md). Its time is its own step count (1 ms each).
@@ -35,6 +37,8 @@ class TcuNode:
         self.rx = rx_ports(db, TCU_RX, where)
         self.tx = tx_ports(db, TCU_TX, where)
         self.trigger_id = next(p.frame_id for p in self.rx.values() if p.name == TRIGGER)
+        self.speeds_id = next(p.frame_id for p in self.rx.values() if p.name == "PLANT_Speeds")
+        self._tick_open = False  # a tick's first sensor frame came, its trigger not yet
         self.log = np.zeros(max_steps, LOG_DTYPE)
         self.status = state_record(STATUS_DTYPE)
         self.j = 0
@@ -64,6 +68,7 @@ class TcuNode:
             else:
                 valid = 0
             faults |= port.receiver.fault_flags()
+        self._tick_open = False
         tu["inputs_valid"] = valid
         if not valid:
             self.n_invalid_steps += 1
@@ -106,6 +111,11 @@ class TcuNode:
         steps = 0
         msg = self.bus.recv(timeout=timeout_s)
         while msg is not None:
+            if msg.arbitration_id == self.speeds_id:
+                if self._tick_open:  # the last tick's trigger was lost: step for that tick first
+                    self.step()
+                    steps += 1
+                self._tick_open = True
             if self.handle(msg):
                 self.step()
                 steps += 1
