@@ -26,10 +26,10 @@ def test_generated_tables_follow_a_dbc_edit(tmp_path):
 
 def test_write_replaces_only_the_block_and_bad_pages_fail(tmp_path, capsys):
     page = tmp_path / "p.md"
-    page.write_text(f"intro\n{BEGIN}\nold\n{END}\noutro\n")
+    page.write_text(f"intro\n{BEGIN}\nSTALE-TEXT\n{END}\noutro\n")
     assert main(["--write", str(page)]) == 0
     text = page.read_text()
-    assert text.startswith(f"intro\n{BEGIN}\n") and text.endswith(f"{END}\noutro\n") and "old" not in text
+    assert text.startswith(f"intro\n{BEGIN}\n") and text.endswith(f"{END}\noutro\n") and "STALE-TEXT" not in text
     page.write_text("no markers")
     assert main(["--write", str(page)]) == 2
     assert "p.md: no generated block" in capsys.readouterr().err
