@@ -16,12 +16,8 @@ import numpy as np
 from blocks.jit import njit
 from plant.clutch import clutch_capacity_nm
 from plant.params import make_plant_params
-from plant.plant import PLANT_Y, load_torque_nm, new_plant_records, plant_reset, plant_step
-
-G_M_S2 = 9.81  # standard gravity, the value the docs state for the road load
-
-# status bits, from the plant's public constants
-from plant.plant import (  # noqa: E402
+from plant.plant import (  # noqa: F401  (status bits re-exported for the other test files)
+    PLANT_Y,
     ST_BAD_INPUT,
     ST_CLUTCH_LOCKED,
     ST_CLUTCH_UNLOCKED,
@@ -29,12 +25,13 @@ from plant.plant import (  # noqa: E402
     ST_ENGAGE_BLOCKED,
     ST_GEAR_ENGAGED,
     ST_STALLED,
+    load_torque_nm,
+    new_plant_records,
+    plant_reset,
+    plant_step,
 )
 
-__all__ = [
-    "ST_BAD_INPUT", "ST_CLUTCH_LOCKED", "ST_CLUTCH_UNLOCKED", "ST_DISENGAGE_REFUSED",
-    "ST_ENGAGE_BLOCKED", "ST_GEAR_ENGAGED", "ST_STALLED",
-]
+G_M_S2 = 9.81  # standard gravity, the value the docs state for the road load
 
 
 # ----------------------------------------------------------------------------- running the plant
