@@ -92,3 +92,10 @@ class ParamTable:
 def state_record(dtype: np.dtype):
     """A zeroed record (view into a one-element array) for states, inputs or outputs."""
     return np.zeros(1, dtype=dtype)[0]
+
+
+def copy_record(record):
+    """An independent copy of a record (a view into a new one-element array)."""
+    a = np.empty(1, record.dtype)
+    a[0] = record
+    return a[0]

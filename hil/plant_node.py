@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from blocks.params import state_record
+from blocks.params import copy_record, state_record
 from hil.cosim import record_plant
 from hil.ports import PLANT_TX, port_counts, rx_ports, tx_ports
 from hil.signals import SIGNALS_DTYPE
@@ -66,6 +66,14 @@ class PlantNode:
         pu["x_c_ref_mm"] = py["x_c_mm"]
         pu["T_s_ref_nm"] = 0.0
         pu["gear_cmd"] = py["gear"]
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Load the compiled steps before the first tick (a real-time run's first deadline
+        must not wait for the numba cache), on scratch copies so the state is untouched."""
+        s = self.side
+        plant_step(s.plant_p, copy_record(s.plant_dw), copy_record(s.plant_u), copy_record(s.plant_y))
+        driver_step(s.drv_p, copy_record(s.drv_dw), copy_record(s.drv_y))
 
     # -- one tick, in three parts (the runner interleaves them with the TCU on a virtual bus)
 

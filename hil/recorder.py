@@ -62,6 +62,7 @@ class Recorder:
 
     def take(self, msg: can.Message) -> None:
         self._stamp(msg)
+        msg.channel = None  # the writers' own channel numbering (the virtual bus names it by string)
         self.n_frames += 1
         self.by_id[msg.arbitration_id] = self.by_id.get(msg.arbitration_id, 0) + 1
         if self.writer is not None:

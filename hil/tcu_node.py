@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from blocks.params import state_record
+from blocks.params import copy_record, state_record
 from controller.tcu import tcu_step
 from hil.e2e import FAULT_SAFE_MODE
 from hil.ports import TCU_TX, port_counts, rx_ports, tx_ports
@@ -46,6 +46,8 @@ class TcuNode:
         self.n_invalid_steps = 0
         self.shift_count = 0
         self._last_target = -1
+        # load the compiled step before the first tick, on scratch copies of the records
+        tcu_step(side.tcu_p, copy_record(side.tcu_dw), copy_record(side.tcu_u), copy_record(side.tcu_y))
 
     def handle(self, msg) -> bool:
         """Check and store a received frame; True if it is the tick trigger."""
