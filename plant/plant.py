@@ -303,10 +303,10 @@ def _substep(p, dw, h):
     # an engine cannot turn backwards
     if s[S_WE] < 0.0:
         if dw["locked"] == 1:
+            # the stopped engine holds the clutch shaft too; the clutch stays locked (the next
+            # substep's breakaway check lets it slip if the shaft torque exceeds the capacity)
             dw["E_event_J"] += 0.5 * (p["J_e"] * s[S_WE] * s[S_WE] + p["J_c"] * s[S_WC] * s[S_WC])
             s[S_WC] = 0.0
-            dw["locked"] = 0
-            dw["slip_dir"] = -1
         else:
             dw["E_event_J"] += 0.5 * p["J_e"] * s[S_WE] * s[S_WE]
         s[S_WE] = 0.0
