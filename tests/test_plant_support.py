@@ -13,7 +13,9 @@ import math
 
 import numpy as np
 
-from blocks.jit import njit
+import numba
+
+from blocks.jit import JIT_OPTIONS
 from plant.clutch import clutch_capacity_nm
 from plant.params import make_plant_params
 from plant.plant import (  # noqa: F401  (status bits re-exported for the other test files)
@@ -36,7 +38,10 @@ G_M_S2 = 9.81  # standard gravity, the value the docs state for the road load
 
 # ----------------------------------------------------------------------------- running the plant
 
-@njit
+# Not cached, on purpose: numba's cache of a function is keyed on its own file only, so a cached
+# caller keeps the old plant_step compiled inside it after plant/*.py changes. Compiling this
+# loop costs ~1.5 s per session; the plant's own functions still come from their cache.
+@numba.njit(**{**JIT_OPTIONS, "cache": False})
 def _run_ticks(p, dw, u, y, T_e, x_c, T_s, gear, out):
     """Step the plant once per command row; copy the outputs of tick k into out[k]."""
     for k in range(T_e.shape[0]):
