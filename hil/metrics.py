@@ -6,9 +6,12 @@ Definitions (docs/scenarios.md repeats them for users):
   Its request is the latest tick at or before that where the TCU's `target_gear` changed (since
   the previous shift ended), else the phase change itself: `t_request` is that tick's time,
   `from_gear` the engaged gear on the tick before, `to_gear` the target at the end.
-- It completes on the first later tick with phase ENGAGED and the clutch locked (`t_lockup`);
-  a shift to neutral completes on the first tick in phase NEUTRAL. If the run ends first, the
-  shift is incomplete and `t_lockup`, `duration_s` and `slip_accel_lockup_rad_s2` are None.
+- It ends when the phase is back at ENGAGED or NEUTRAL (see `_shifts`): `outcome` "completed"
+  on the first tick with phase ENGAGED and the clutch locked (`t_lockup`), or for a shift to
+  neutral on the first tick in NEUTRAL; "aborted" when it falls back to NEUTRAL with a gear as
+  target (synchronization timeout) or leaves ENGAGED again before locking; "incomplete" when
+  the run ends first. Only completed shifts have `t_lockup`, `duration_s` and
+  `slip_accel_lockup_rad_s2`; `t_end` is the end tick's time (None if incomplete).
 - `energy_J`: clutch dissipation, eq. (17), as the increase of the plant's cumulative `E_clutch`
   from the tick before the start to the end tick (lock-up, or the run's end).
 - `slip_accel_lockup_rad_s2`: eq. (16), d(w_e - w_c)/dt just before lock-up: the backward
@@ -63,7 +66,7 @@ def compute_metrics(signals: np.ndarray, dt_s: float = 0.001) -> dict:
         raise ValueError(f"dt_s = {dt_s!r} s must be a positive number")
     n = len(signals)
     found = _shifts(signals)
-    shifts = [_shift_metrics(signals, start, end, dt_s) for start, end in found]
+    shifts = [_shift_metrics(signals, start, end, outcome, dt_s) for start, end, outcome in found]
     requests = _driver_requests(signals, found)
     return {
         "duration_s": _f(n * dt_s),
@@ -80,37 +83,58 @@ def compute_metrics(signals: np.ndarray, dt_s: float = 0.001) -> dict:
     }
 
 
-def _shifts(sig: np.ndarray) -> list[tuple[int, int | None]]:
-    """(request index, end index or None) of every shift, in order.
+def _shifts(sig: np.ndarray) -> list[tuple[int, int | None, str]]:
+    """(request index, end index, outcome) of every shift, in order.
 
     A shift is anchored where the phase leaves ENGAGED/NEUTRAL for a shift phase; its request
     is the latest `target_gear` change at or before that tick since the previous shift ended
-    (the TCU may accept a request a tick before it changes phase)."""
-    phase, target = sig["phase"], sig["target_gear"]
+    (the TCU may accept a request a tick before it changes phase). It ends where the phase is
+    back at rest: "completed" at the first locked tick of that ENGAGED stretch (the plant may
+    lock a few ticks after the TCU declares lock-up), or on reaching NEUTRAL when the target
+    is neutral; "aborted" when it falls back to NEUTRAL with a gear as target (e.g. a
+    synchronization timeout) or leaves ENGAGED before the clutch locks; "incomplete" (end
+    None) when the run ends first."""
+    phase, target, locked = sig["phase"], sig["target_gear"], sig["locked"]
     at_rest = np.isin(phase, AT_REST_PHASES)
     leaves = np.flatnonzero(at_rest[:-1] & np.isin(phase[1:], SHIFT_PHASES)) + 1
     changes = np.flatnonzero(target[1:] != target[:-1]) + 1
-    done_engaged = (phase == ENGAGED) & (sig["locked"] == 1) & (target != 0)
-    done_neutral = (phase == NEUTRAL) & (target == 0)
-    done = np.flatnonzero(done_engaged | done_neutral)
+    rest = np.flatnonzero(at_rest)
+    locked_at = np.flatnonzero(locked == 1)
+    not_engaged = np.flatnonzero(phase != ENGAGED)
+    n = len(sig)
 
-    out: list[tuple[int, int | None]] = []
+    out: list[tuple[int, int | None, str]] = []
     after = 1  # a request belongs to this shift only if it came after the previous one ended
     for k in leaves:
         if k < after:
             continue
         i = np.searchsorted(changes, k, side="right") - 1
         request = int(changes[i]) if i >= 0 and changes[i] >= after else int(k)
-        j = np.searchsorted(done, k)
-        end = int(done[j]) if j < len(done) else None
-        out.append((request, end))
-        if end is None:
+        j = np.searchsorted(rest, k)
+        if j == len(rest):
+            out.append((request, None, "incomplete"))
             break
+        back = int(rest[j])
+        if phase[back] == NEUTRAL:
+            end, outcome = back, ("completed" if target[back] == 0 else "aborted")
+        else:
+            m = np.searchsorted(locked_at, back)
+            lock = int(locked_at[m]) if m < len(locked_at) else n
+            q = np.searchsorted(not_engaged, back)
+            stretch_end = int(not_engaged[q]) if q < len(not_engaged) else n
+            if lock < stretch_end:
+                end, outcome = lock, "completed"
+            elif stretch_end == n:
+                out.append((request, None, "incomplete"))
+                break
+            else:
+                end, outcome = back, "aborted"
+        out.append((request, end, outcome))
         after = end + 1
     return out
 
 
-def _driver_requests(sig: np.ndarray, found: list[tuple[int, int | None]]) -> list[dict]:
+def _driver_requests(sig: np.ndarray, found: list[tuple[int, int | None, str]]) -> list[dict]:
     """Each change of the driver's gear request, and whether it was served: a shift to that
     gear was requested by the TCU and completed before the driver's next request, or the gear
     was already engaged. A refused or lost request shows up here and nowhere else."""
@@ -125,16 +149,17 @@ def _driver_requests(sig: np.ndarray, found: list[tuple[int, int | None]]) -> li
         g = int(gr[r])
         nxt = ticks[i + 1] if i + 1 < len(ticks) else len(gr)
         served = any(
-            r <= start < nxt and end is not None and int(sig["target_gear"][end]) == g for start, end in found
+            r <= start < nxt and outcome == "completed" and int(sig["target_gear"][end]) == g
+            for start, end, outcome in found
         ) or (int(sig["gear"][r]) == g and sig["phase"][r] in AT_REST_PHASES and int(sig["target_gear"][r]) == g)
         out.append({"t": _f(sig["t"][r]), "gear": g, "served": bool(served)})
     return out
 
 
-def _shift_metrics(sig: np.ndarray, start: int, end: int | None, dt_s: float) -> dict:
+def _shift_metrics(sig: np.ndarray, start: int, end: int | None, outcome: str, dt_s: float) -> dict:
     n = len(sig)
-    completed = end is not None
-    last = end if completed else n - 1
+    completed = outcome == "completed"
+    last = end if end is not None else n - 1
     t = sig["t"]
 
     E_c = sig["E_clutch"]
@@ -167,7 +192,9 @@ def _shift_metrics(sig: np.ndarray, start: int, end: int | None, dt_s: float) ->
         "from_gear": int(sig["gear"][start - 1]),
         "to_gear": int(sig["target_gear"][last]),
         "completed": completed,
+        "outcome": outcome,
         "t_request": _f(t[start]),
+        "t_end": _f(t[end]) if end is not None else None,
         "t_lockup": _f(t[end]) if completed else None,
         "duration_s": _f(t[end] - t[start]) if completed else None,
         "energy_J": _f(energy),

@@ -137,6 +137,7 @@ def format_table(metrics: dict) -> str:
         ("slip_acc", "rad/s^2", lambda s: _num(s["slip_accel_lockup_rad_s2"], 1)),
         ("jerk_peak", "m/s^3", lambda s: _num(s["jerk_peak_m_s3"], 2)),
         ("w_e_min", "rad/s", lambda s: _num(s["w_e_min_rad_s"], 1)),
+        ("outcome", "", lambda s: s["outcome"]),
     ]
     header = [name for name, _, _ in cols]
     units = [f"[{u}]" if u else "" for _, u, _ in cols]

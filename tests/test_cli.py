@@ -222,8 +222,9 @@ def test_table_shows_incomplete_shift_as_dashes():
 
     m = {"scenario": "cut", **compute_metrics(upshift_2_3()[:1200])}
     lines = hil.outputs.format_table(m).splitlines()
-    assert lines[0].split() == ["shift", "t_request", "t_lockup", "duration", "energy", "slip_acc", "jerk_peak", "w_e_min"]
+    assert lines[0].split() == ["shift", "t_request", "t_lockup", "duration", "energy", "slip_acc", "jerk_peak", "w_e_min", "outcome"]
     assert lines[2].split()[:4] == ["2->3", "0.500", "-", "-"]
+    assert lines[2].split()[-1] == "incomplete"
     assert lines[-1].startswith("cut: 1 shift(s), all completed: NO; driver requests served: 0/1; w_e min 150.0 rad/s over 1.2 s")
 
 

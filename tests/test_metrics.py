@@ -180,3 +180,40 @@ def test_phase_names_match_the_controller():
     phases = pytest.importorskip("controller.phases")
     for code, name in PHASE_NAMES.items():
         assert getattr(phases, name) == code
+
+
+def test_lockup_is_the_first_locked_tick_when_the_plant_locks_after_the_tcu_declares_it():
+    s = upshift_2_3()
+    s["locked"][1397:1403] = 0
+    (sh,) = compute_metrics(s)["shifts"]
+    assert sh["outcome"] == "completed"
+    assert sh["t_lockup"] == pytest.approx(1.403) and sh["duration_s"] == pytest.approx(0.903)
+
+
+def test_synchronization_timeout_is_aborted_and_the_retry_from_neutral_is_a_shift_of_its_own():
+    n = 4000
+    s = np.zeros(n, SIGNALS_DTYPE)
+    k = np.arange(n)
+    s["t"] = k * DT
+    s["gear_request"] = np.where(k >= 100, 3, 7)
+    s["target_gear"] = np.where(k >= 100, 3, 2)
+    # opening 101-299, synchronization times out into NEUTRAL at 1100; the TCU retries at 2000
+    s["phase"] = np.select([k < 101, k < 300, k < 1100, k < 2000, k < 2300, k < 2600, k < 3000], [0, 1, 2, 5, 2, 3, 4], 0)
+    s["gear"] = np.select([k < 300, k < 2300], [2, 0], 3)
+    s["locked"] = ((k < 120) | (k >= 3000)).astype(np.int64)
+    m = compute_metrics(s)
+    first, second = m["shifts"]
+    assert (first["outcome"], first["completed"], first["to_gear"]) == ("aborted", False, 3)
+    assert first["t_end"] == pytest.approx(1.1) and first["t_lockup"] is None
+    assert first["phase_durations_s"]["synchronization"] == pytest.approx(0.8)
+    assert (second["from_gear"], second["outcome"]) == (0, "completed")
+    assert second["t_request"] == pytest.approx(2.0) and second["t_lockup"] == pytest.approx(3.0)
+    assert m["all_shifts_completed"] is False
+    assert m["driver_requests"] == [{"t": pytest.approx(0.1), "gear": 3, "served": True}]
+
+
+def test_run_that_ends_engaged_but_not_yet_locked_is_incomplete():
+    s = upshift_2_3()[:1450]
+    s["locked"][1397:] = 0
+    (sh,) = compute_metrics(s)["shifts"]
+    assert sh["outcome"] == "incomplete" and sh["t_end"] is None
