@@ -131,4 +131,8 @@ def _fail(e: Exception) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run through the package module, so that `python -m hil.cli` and the subcommand modules
+    # share one set of exception classes (this file would otherwise be loaded twice)
+    from hil.cli import main as _main
+
+    sys.exit(_main())

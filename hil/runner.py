@@ -37,6 +37,9 @@ MODES = ("lockstep", "realtime")
 LOCKSTEP_REPLY_TIMEOUT_S = 1.0  # a lost reply costs this much; the VM runs ~20x slower; a dead TCU is caught by the supervisor
 START_TIMEOUT_S = 240.0  # node start-up incl. numba cache load (about 30 s inside the VM)
 SUPERVISE_PERIOD_S = 0.02
+# Fault injection for the supervision tests: the TCU node process exits abruptly (status 3)
+# once it has made this many steps. Not an option of the command line on purpose.
+DIE_AT_ENV = "AMT_HIL_TCU_DIE_AT_STEP"
 
 
 class HilError(RuntimeError):
@@ -199,8 +202,11 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
         tcu = TcuNode(matrix.db, bus, build_tcu_side(scenario), n + 16)
         tcu.step_warm = None
         ready.set()
+        die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
         while not stop.is_set():
             tcu.poll(0.01)
+            if 0 <= die_at <= tcu.j:
+                os._exit(3)
         tcu.poll(0.0)
         np.save(Path(workdir) / "tcu_log.npy", tcu.log[: tcu.j])
         (Path(workdir) / "tcu_counts.json").write_text(json.dumps({"counts": tcu.counts(), "invalid": tcu.n_invalid_steps}))
