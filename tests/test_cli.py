@@ -265,3 +265,13 @@ def test_signals_csv_with_other_columns_is_refused(tmp_path):
         read_csv(path)
     with pytest.raises(SignalsError, match="cannot read"):
         read_csv(tmp_path / "missing.csv")
+
+
+def test_python_dash_m_reports_subcommand_errors_as_one_line(tmp_path):
+    # under -m this file is __main__; errors raised by subcommand modules must still be caught
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.cli", "run", "upshifts", "--bus", "nosuchbus", "--out", "o"],
+        capture_output=True, text=True, cwd=tmp_path, timeout=120,
+    )
+    assert_one_line_error(proc, "nosuchbus")
+    assert not (tmp_path / "o").exists()
