@@ -251,8 +251,6 @@ def _stop(proc, grace_s=3.0):
 
 
 def _run_two_processes(scenario, spec, mode, matrix, trace):
-    from hil.plant_node import PlantNode  # noqa: F401  (import errors surface here, not in a child)
-
     n = scenario.n_ticks
     ctx = mp.get_context("spawn")
     rec_bus = open_bus(spec)

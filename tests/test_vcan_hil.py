@@ -1,0 +1,86 @@
+"""The real HIL path: PLANT and TCU nodes in two processes over SocketCAN vcan0, recorded at
+the same time by can-utils' `candump -L vcan0`. Runs natively where vcan0 exists, otherwise
+inside the VM (tests/test_vcan_vm.py)."""
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import cantools
+import pytest
+
+from hil.dbc import DEFAULT_DBC, load_dbc
+from hil.e2e import USABLE, E2EReceiver, E2EStatus
+
+pytestmark = pytest.mark.vcan
+
+AMT = [sys.executable, "-m", "hil.cli"]
+
+
+@pytest.fixture(scope="module")
+def vcan_run(tmp_path_factory):
+    assert shutil.which("candump"), "can-utils' candump is needed on the vcan path"
+    d = tmp_path_factory.mktemp("vcan")
+    cap, out, trace = d / "candump.log", d / "out", d / "trace.asc"
+    with open(cap, "w") as f:
+        dump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=f)
+        time.sleep(1.0)  # candump's socket is bound before the first frame
+        try:
+            r = subprocess.run(AMT + ["run", "upshift-2-3", "--bus", "socketcan:vcan0", "--mode", "lockstep",
+                                      "--out", str(out), "--trace", str(trace)],
+                               capture_output=True, text=True, timeout=900)
+            time.sleep(1.0)
+        finally:
+            dump.terminate()
+            dump.wait(10)
+    assert r.returncode == 0, r.stderr
+    return cap, out, trace
+
+
+def test_candump_saw_every_frame_the_trace_says_was_sent(vcan_run):
+    cap, out, trace = vcan_run
+    dumped = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(cap))]
+    traced = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(trace))]
+    hil = json.loads((out / "metrics.json").read_text())["hil"]
+    assert hil["processes"] == 2
+    assert dumped == traced
+    assert len(dumped) == sum(v["sent"] for v in hil["frames"].values())
+
+
+def test_every_captured_frame_has_a_good_counter_and_crc(vcan_run):
+    cap, _, _ = vcan_run
+    matrix = load_dbc(DEFAULT_DBC)
+    receivers = {m.frame_id: E2EReceiver(m.e2e) for m in matrix.messages.values()}
+    statuses = [receivers[m.arbitration_id].check(bytes(m.data), 0) for m in can.LogReader(str(cap))]
+    assert statuses.count(E2EStatus.INITIAL) == len(receivers)
+    assert all(s is E2EStatus.OK or s is E2EStatus.INITIAL for s in statuses)
+    assert set(statuses) <= USABLE
+
+
+def test_cantools_decode_reads_the_capture(vcan_run):
+    cap, _, _ = vcan_run
+    r = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(DEFAULT_DBC)],
+                       stdin=open(cap), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    n = sum(1 for _ in open(cap))
+    assert len(lines) == n
+    assert sum("TCU_Command(" in line for line in lines) > 0
+    assert not any("Unknown frame id" in line for line in lines)
+
+
+def test_metrics_over_vcan_match_the_in_process_run(vcan_run, tmp_path):
+    _, out, _ = vcan_run
+    r = subprocess.run(AMT + ["sim", "upshift-2-3", "--out", str(tmp_path / "sim")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    hil = json.loads((out / "metrics.json").read_text())
+    sim = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+    assert len(hil["shifts"]) == len(sim["shifts"]) >= 1
+    for a, b in zip(hil["shifts"], sim["shifts"]):
+        assert (a["from_gear"], a["to_gear"]) == (b["from_gear"], b["to_gear"])
+        assert abs(a["duration_s"] - b["duration_s"]) <= 0.005
+        assert abs(a["energy_J"] - b["energy_J"]) <= 0.05 * abs(b["energy_J"]) + 5.0
+    assert abs(hil["w_e_min_rad_s"] - sim["w_e_min_rad_s"]) < 1.0
