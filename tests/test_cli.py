@@ -90,7 +90,7 @@ def test_check_accepts_good_files():
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.splitlines() == [
         "upshifts: ok: 'upshifts', 11 s, 5 event(s), wear b",
-        "launch: ok: 'launch', 3 s, 1 event(s), wear b",
+        "launch: ok: 'launch', 4 s, 1 event(s), wear b",
     ]
 
 
@@ -275,3 +275,36 @@ def test_python_dash_m_reports_subcommand_errors_as_one_line(tmp_path):
     )
     assert_one_line_error(proc, "nosuchbus")
     assert not (tmp_path / "o").exists()
+
+
+# -- end to end: the real closed loop ---------------------------------------------------------------
+
+
+def test_sim_end_to_end_on_the_fig10_upshift(tmp_path):
+    proc = amt_hil("sim", "upshift-2-3", "--out", "run", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "2->3" in proc.stdout and "wrote run/" in proc.stdout
+    out = tmp_path / "run"
+    sig = read_csv(out / "signals.csv")
+    m = json.loads((out / "metrics.json").read_text())
+
+    assert len(sig) == 2500 and sig["t"][-1] == pytest.approx(2.499)
+    assert m["scenario"] == "upshift-2-3" and m["n_ticks"] == 2500
+    (sh,) = m["shifts"]
+    assert (sh["from_gear"], sh["to_gear"], sh["outcome"]) == (2, 3, "completed")
+    # the driver asks at 0.5 s; the TCU hears it with the next 10 ms driver frame
+    assert 0.5 <= sh["t_request"] <= 0.51
+    assert m["all_requests_served"] is True
+    assert sig["gear"][-1] == 3 and sig["locked"][-1] == 1
+
+    # eq. (17) summed from the CSV agrees with the plant's own bookkeeping of E_clutch
+    k0, k1 = round(sh["t_request"] / 0.001), round(sh["t_lockup"] / 0.001)
+    slip_power = np.abs((sig["w_e"] - sig["w_c"]) * sig["T_c"])[k0:k1]
+    assert np.sum(slip_power) * 0.001 == pytest.approx(sh["energy_J"], rel=0.02)
+    assert sh["energy_J"] > 0
+
+    # w_e_min is what the CSV shows over the shift window
+    assert sh["w_e_min_rad_s"] == pytest.approx(sig["w_e"][k0 : k1 + 1].min(), abs=1e-6)
+    t = m["timing"]
+    assert t["sim_wall_s"] > 0 and t["realtime_factor"] == pytest.approx(2.5 / t["sim_wall_s"])
+    assert (out / "plot.png").stat().st_size > 10_000
