@@ -1,0 +1,71 @@
+"""Test plumbing shared by the whole suite: numba cache settings and the `vcan` marker.
+
+numba: every test process (and every process a test starts) compiles with
+`NUMBA_CPU_NAME=generic` into one `NUMBA_CACHE_DIR` (default `.numba_cache/` in the checkout),
+unless the caller set them. The VM of tests/test_vcan_vm.py emulates a CPU other than the
+host's; with a generic target and the same cache folder on both sides the guest loads what the
+host compiled instead of compiling ~18x slower. It is set here, at conftest import, because
+numba reads these variables when it is first imported, which is after this file is loaded.
+
+`@pytest.mark.vcan` tests need a SocketCAN `vcan0`:
+- `vcan0` exists (/sys/class/net/vcan0: inside the VM, or a Linux box with vcan): they run here;
+- it does not: they are skipped with "runs inside the VM (tests/test_vcan_vm.py)", and
+  tests/test_vcan_vm.py boots the VM and runs them all there, failing unless all of them pass;
+- inside the VM (`AMT_IN_VM=1`) they are never skipped: a missing vcan0 there is a failure.
+
+`AMT_VM_COLLECT=PATH` (set by tests/test_vcan_vm.py for a `--collect-only` run): write the
+vcan tests' node ids, their files and the union of their modules' `VM_WARM` lists (numba warm-up
+targets, see docs/vcan.md) to PATH as JSON.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+VCAN_CHANNEL = "vcan0"
+VM_SKIP_REASON = "runs inside the VM (tests/test_vcan_vm.py)"
+
+os.environ.setdefault("NUMBA_CPU_NAME", "generic")
+os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
+
+
+def vcan_present(channel: str = VCAN_CHANNEL) -> bool:
+    """True when the SocketCAN interface `channel` exists in this kernel/network namespace."""
+    return Path("/sys/class/net", channel).exists()
+
+
+def in_vm() -> bool:
+    return os.environ.get("AMT_IN_VM") == "1"
+
+
+def _write_collection(path: str, items) -> None:
+    warm: list[str] = []
+    for item in items:
+        module = getattr(item, "module", None)
+        for target in getattr(module, "VM_WARM", ()) if module is not None else ():
+            if target not in warm:
+                warm.append(target)
+    files = list(dict.fromkeys(item.nodeid.split("::", 1)[0] for item in items))
+    Path(path).write_text(json.dumps({"nodeids": [i.nodeid for i in items], "files": files, "warm": warm}))
+
+
+def pytest_collection_modifyitems(config, items):
+    vcan_items = [item for item in items if item.get_closest_marker("vcan") is not None]
+    collect_path = os.environ.get("AMT_VM_COLLECT")
+    if collect_path:
+        _write_collection(collect_path, vcan_items)
+    if vcan_present() or in_vm():
+        return
+    skip = pytest.mark.skip(reason=VM_SKIP_REASON)
+    for item in vcan_items:
+        item.add_marker(skip)
+
+
+@pytest.fixture
+def vcan_channel() -> str:
+    """The SocketCAN channel of the `vcan` tests ("vcan0"); use with interface="socketcan"."""
+    return VCAN_CHANNEL
