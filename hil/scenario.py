@@ -17,7 +17,7 @@ N_GEARS = 5
 
 DURATION_RANGE_S = (0.01, 600.0)
 W_E_RANGE_RAD_S = (0.0, 700.0)
-KISS_RANGE_MM = (0.5, 9.0)
+KISS_RANGE_MM = (0.5, 8.0)  # the range of the TCU's x_kiss_init_mm, which it initialises
 GRADE_RANGE_PCT = (-30.0, 30.0)
 WEARS = {"a": "new", "b": "medium wear", "c": "high wear"}
 
@@ -200,6 +200,8 @@ class _Reader:
         tcu_overrides = self.overrides(doc, "tcu")
         if "grade_pct" in plant_overrides:
             self.fail("plant.grade_pct: set the grade in [road] grade_pct, not in [plant]")
+        if "x_kiss_init_mm" in tcu_overrides:
+            self.fail("tcu.x_kiss_init_mm: set the TCU's initial belief in [clutch] kiss_point_estimate_mm, not in [tcu]")
         self.check_overrides("plant", plant_overrides, "plant.params", "PLANT")
         self.check_overrides("tcu", tcu_overrides, "controller.params", "TCU")
 

@@ -119,8 +119,8 @@ def test_integer_numbers_are_accepted_for_float_fields(tmp_path):
         ("w_e = 300.0", "w_e = -1.0", "my.toml: initial.w_e = -1 rad/s is out of range [0, 700]"),
         ('wear = "b"', 'wear = "d"', "my.toml: clutch.wear = 'd': expected one of 'a' (new), 'b' (medium wear), 'c' (high wear)"),
         ('wear = "b"\n', "", "my.toml: missing clutch.wear (a string)"),
-        ("kiss_point_estimate_mm = 3.2", "kiss_point_estimate_mm = 9.5", "my.toml: clutch.kiss_point_estimate_mm = 9.5 mm is out of range [0.5, 9]"),
-        ("kiss_point_estimate_mm = 3.2", "kiss_point_estimate_mm = 0.4", "my.toml: clutch.kiss_point_estimate_mm = 0.4 mm is out of range [0.5, 9]"),
+        ("kiss_point_estimate_mm = 3.2", "kiss_point_estimate_mm = 8.5", "my.toml: clutch.kiss_point_estimate_mm = 8.5 mm is out of range [0.5, 8]"),
+        ("kiss_point_estimate_mm = 3.2", "kiss_point_estimate_mm = 0.4", "my.toml: clutch.kiss_point_estimate_mm = 0.4 mm is out of range [0.5, 8]"),
         ("pedal = 0.3", "pedal = 1.2", "my.toml: events[0].pedal = 1.2 is out of range [0, 1]"),
         ("pedal = 0.3", "pedal = -0.1", "my.toml: events[0].pedal = -0.1 is out of range [0, 1]"),
         ("shift_to = 3", "shift_to = 7", "my.toml: events[1].shift_to = 7 is not a gear of this car (allowed 0..5"),
@@ -135,6 +135,7 @@ def test_integer_numbers_are_accepted_for_float_fields(tmp_path):
         ("[initial]\ngear = 2\nw_e = 300.0\n", "", "my.toml: missing table [initial]"),
         ("w_e = 300.0", "w_e = 300.0\n[road]\ngrade_pct = 31", "my.toml: road.grade_pct = 31 % is out of range [-30, 30]"),
         ("w_e = 300.0", "w_e = 300.0\n[plant]\ngrade_pct = 3", "my.toml: plant.grade_pct: set the grade in [road] grade_pct"),
+        ("w_e = 300.0", "w_e = 300.0\n[tcu]\nx_kiss_init_mm = 4.0", "my.toml: tcu.x_kiss_init_mm: set the TCU's initial belief in [clutch] kiss_point_estimate_mm"),
         ("w_e = 300.0", 'w_e = 300.0\n[plant]\ntau_x_s = "fast"', "my.toml: plant.tau_x_s must be a number or an array of numbers, got a string 'fast'"),
         ('name = "my-shift"', 'name = "my-shift"\nroad = 3', "my.toml: road must be a table, got an integer"),
         ("w_e = 300.0", "w_e = 300.0 +", "my.toml: TOML syntax error:"),
@@ -170,6 +171,14 @@ def test_more_events_than_the_driver_block_holds_are_refused(tmp_path):
     assert msg == f"my.toml: events: {MAX_EVENTS + 1} events, at most {MAX_EVENTS}"
     s = load_scenario(write(tmp_path, MINIMAL + many[: many.rindex("[[events]]")]))
     assert len(s.events) == MAX_EVENTS
+
+
+def test_kiss_estimate_range_is_the_tcus():
+    from controller.params import TCU
+    from hil.scenario import KISS_RANGE_MM
+
+    p = TCU.by_name["x_kiss_init_mm"]
+    assert KISS_RANGE_MM == (p.lo, p.hi)
 
 
 def test_plant_overrides_are_checked_against_the_plant_table(tmp_path):
