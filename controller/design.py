@@ -52,17 +52,22 @@ def tcu_design(p):
     p["i2_lim"] = p["T_c_ref_max_nm"]
     p["i5_lim"] = p["T_s_max_nm"]
 
-    a, b = lowpass_coeffs(p["tau_est_s"], dt)
+    a, b, g = lowpass_coeffs(p["tau_est_s"], dt)
     p["est_a"] = a
     p["est_b"] = b
-    p["inv_tau_est"] = 1.0 / p["tau_est_s"]
-    a, b = lowpass_coeffs(p["tau_acc_s"], dt)
+    p["est_g"] = g
+    a, b, g = lowpass_coeffs(p["tau_acc_s"], dt)
     p["acc_a"] = a
     p["acc_b"] = b
-    p["inv_tau_acc"] = 1.0 / p["tau_acc_s"]
+    p["acc_g"] = g
 
     p["x_step_mm"] = p["x_rate_max_mm_s"] * dt
-    p["x_open_step_mm"] = p["x_open_rate_mm_s"] * dt
+    # jerk = r_w * i_tot * dTc/dt / J_w (rigid car): the torque rate that gives j_max per gear
+    p["T_rate_nm_s"][0] = p["j_max_m_s3"] * p["J_w"] / p["r_w_m"]
+    for g in range(1, N_GEARS + 1):
+        p["T_rate_nm_s"][g] = p["j_max_m_s3"] * p["J_w"] / (p["r_w_m"] * p["i_tot"][g])
+    p["inv_t_fade_min"] = 1.0 / p["t_fade_min_s"]
+    p["inv_t_fade_max"] = 1.0 / p["t_fade_max_s"]
     p["x_close_step_mm"] = p["x_close_rate_mm_s"] * dt
     p["T_e_step_nm"] = p["T_e_rate_nm_s"] * dt
     p["w_e_up_step"] = p["a_e_up_rad_s2"] * dt
@@ -73,13 +78,13 @@ def tcu_design(p):
     p["inv_t_sync"] = 1.0 / (p["n_sync"] * dt)
     p["n_sync_max"] = _ticks(p["t_sync_max_s"], dt)
     p["n_gts_max"] = _ticks(p["t_gts_max_s"], dt)
-    p["n_sc_min"] = _ticks(p["t_sc_min_s"], dt)
     p["n_sc_max"] = _ticks(p["t_sc_max_s"], dt)
-    p["n_rise"] = _ticks(p["t_rise_s"], dt)
-    p["n_lock_extra"] = _ticks(p["t_lock_extra_s"], dt)
+    p["n_rise_min"] = _ticks(p["t_rise_min_s"], dt)
+    p["n_rise_max"] = _ticks(p["t_rise_max_s"], dt)
     p["n_safe_open"] = _ticks(p["t_safe_open_s"], dt)
-    # cubic slip profile: peak |ds/dt| = 1.5 s0 / T; engine torque spent on it <= frac * authority
-    p["k_t_sc"] = 1.5 * p["J_e"] / p["sc_torque_frac"]
+    # slip reference: Je * rate <= frac * (engine torque at lock-up - T_e_min)
+    p["k_r_max"] = p["sc_torque_frac"] / p["J_e"]
+    p["inv_tau_land"] = 1.0 / p["tau_land_s"]
     p["inv_guard"] = 1.0 / p["w_e_guard_rad_s"]
     clutch_model_init(p)
     p["inv_count"][0] = 0.0

@@ -15,7 +15,7 @@ from blocks.jit import njit
 from controller.clutch_model import offset_mm
 from controller.kiss import kiss_watch
 from controller.pi import pi_bumpless, pi_step
-from controller.references import slip_profile, smoothstep, sync_ramp, track
+from controller.references import slip_rate, smoothstep, sync_ramp, track
 from controller.saturation import clamp, rate_limit
 from controller.status import ST_LOCKUP_TIMEOUT, ST_NOKILL
 
@@ -51,6 +51,7 @@ def engine_speed_law(p, dw, w_e, w_e_ref, dw_e_ref, entry):
         dw["i3"] = pi_bumpless(dw["T_e_ref_nm"], ff, p["kp3"], e, p["i3_lim"])
     u, i = pi_step(p["kp3"], p["ki3_dt"], e, ff, dw["i3"], p["T_e_min_nm"], p["T_e_max_nm"], p["i3_lim"])
     dw["i3"] = i
+    dw["dw_e_ref_rad_s2"] = dw_e_ref
     return u
 
 
@@ -92,11 +93,21 @@ def law_engaged(p, dw, u, entry):
 @njit
 def law_slipping_opening(p, dw, u, entry):
     """Engine speed held, bearing ramps down: fast to where the capacity nears the transmitted
-    torque, then at x_open_rate (the torque fades), then parks below the kiss estimate."""
+    torque, then at the fade rate (the torque fades out in t_open_fade) to the open threshold,
+    then fast to the park position below the kiss estimate. In the fade the reference leads the
+    measured position by rate * tau_x, so the actuator moves at the fade rate whatever lag the
+    fast part left (a ramp on the reference would let the lag run out as a torque drop)."""
     dw["w_e_ref_rad_s"] = dw["w_e_hold_rad_s"]
     dw["T_e_ref_nm"] = engine_speed_law(p, dw, u["w_e_meas_rad_s"], dw["w_e_hold_rad_s"], 0.0, entry)
-    step = p["x_step_mm"] if dw["x_c_ref_mm"] > dw["x_slow_mm"] else p["x_open_step_mm"]
-    dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], park_mm(p, dw), step)
+    x = u["x_c_meas_mm"]
+    lead = dw["x_fade_lead_mm"]
+    if x > dw["x_slow_mm"]:
+        goal = dw["x_slow_mm"] - lead
+    elif x > dw["x_kiss_est_mm"] - p["x_open_margin_mm"]:
+        goal = x - lead
+    else:
+        goal = park_mm(p, dw)
+    dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], clamp(goal, 0.0, p["x_full_mm"]), p["x_step_mm"])
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = 0.0
     dw["w_c_ref_rad_s"] = u["w_c_meas_rad_s"]
@@ -169,15 +180,21 @@ def law_slipping_closing(p, dw, u, entry):
     k = dw["k_phase"]
     w_e = u["w_e_meas_rad_s"]
     w_c = u["w_c_meas_rad_s"]
-    s_ref, ds_ref = slip_profile(dw["sc_s0"], k * dw["sc_inv_n"], dw["sc_inv_T"])
     a0 = dw["sc_a0"]
-    a_ref = a0 + (dw["sc_a_tgt"] - a0) * smoothstep(k * dw["sc_inv_n_rise"])
+    sig = k * dw["sc_inv_n_rise"]
+    a_ref = a0 + (dw["sc_a_tgt"] - a0) * smoothstep(sig)
+    r = slip_rate(dw["s_ref_rad_s"], dw["sc_r0"], dw["sc_r_max"], sig, p["inv_tau_land"], p["r_end_rad_s2"])
     if not entry:
         dw["w_c_ref_rad_s"] += a_ref * p["dt_s"]
-    # the engine tracks the slip: w_e_ref follows the measured clutch speed (our choice, so a
-    # clutch speed tracking error cannot leave a slip at the end of the profile)
-    w_e_ref = w_c + s_ref
-    dw_e_ref = a_ref + ds_ref
+        s_next = dw["s_ref_rad_s"] - r * p["dt_s"]
+        dw["s_ref_rad_s"] = s_next if s_next > p["s_ref_min_rad_s"] else p["s_ref_min_rad_s"]
+    if dw["s_ref_rad_s"] <= p["s_ref_min_rad_s"]:
+        r = 0.0
+    # the engine tracks the slip: w_e_ref rides on the measured clutch speed (our choice, so a
+    # clutch speed error, e.g. the halfshaft's wind-up, cannot leave a slip at the end), and
+    # C1 differentiates what it rides on
+    w_e_ref = w_c + dw["s_ref_rad_s"]
+    dw_e_ref = dw["a_c_rad_s2"] - r
     floor = nokill_floor(p)
     if w_e_ref < floor:
         w_e_ref = floor
@@ -201,7 +218,7 @@ def law_slipping_closing(p, dw, u, entry):
     x_prev = dw["x_c_ref_mm"]
     lo = clamp(x_prev - p["x_step_mm"], 0.0, p["x_full_mm"])
     hi = clamp(x_prev + p["x_step_mm"], 0.0, p["x_full_mm"])
-    if k > dw["sc_n"] + p["n_lock_extra"]:
+    if k > p["n_sc_max"]:
         st |= ST_LOCKUP_TIMEOUT
         if room >= 1.0:
             dw["x_c_ref_mm"] = rate_limit(x_prev, p["x_full_mm"], p["x_close_step_mm"])

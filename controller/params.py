@@ -44,6 +44,7 @@ TCU = ParamTable(
         P("w_e_shift_max_rad_s", 620.0, "rad/s", 10.0, 2000.0, "a shift is refused if the new gear's engine speed would be above this"),
         # actuator knowledge
         P("x_full_mm", 9.0, "mm", 2.0, 12.0, "bearing travel: clutch fully closed"),
+        P("tau_x_s", 0.015, "s", 0.001, 0.2, "time constant of the bearing position loop (the TCU's model of the actuator)"),
         P("x_rate_max_mm_s", 200.0, "mm/s", 5.0, 5000.0, "fastest bearing reference rate the TCU asks for (actuator limit)"),
         P("T_s_max_nm", 20.0, "N m", 0.0, 200.0, "synchronizer torque request limit"),
         P("T_c_ref_max_nm", 300.0, "N m", 10.0, 2000.0, "clutch torque reference limit (C2 output)"),
@@ -56,7 +57,7 @@ TCU = ParamTable(
         P("tau_acc_s", 0.05, "s", 0.005, 1.0, "dirty-derivative time constant of the wheel acceleration estimate"),
         # loop design (docs/controller.md): C(s) = KP (1 + KI/s)
         P("KI2_1_s", 1.9, "1/s", 0.0, 100.0, "C2 (clutch speed -> Tc_ref) integral rate KI", "paper"),
-        P("b2_1_s", 25.0, "1/s", 1.0, 200.0, "C2 design bandwidth: KP2[g] = b2 * Jv[g], same closed loop in every gear"),
+        P("b2_1_s", 1.5, "1/s", 0.05, 200.0, "C2 design bandwidth: KP2[g] = b2 * Jv[g], same closed loop in every gear (b2 J_w / beta_tw < 1)"),
         P("KI3_1_s", 25.0, "1/s", 0.0, 500.0, "C3 (engine speed -> Te - Tc) integral rate KI", "paper"),
         P("b3_1_s", 60.0, "1/s", 1.0, 500.0, "C3 design bandwidth: KP3 = b3 * J_e"),
         P("KP4_mm_nm", 0.01, "mm/(N m)", 0.0, 1.0, "C4 (clutch torque -> x_c trim) proportional gain", "paper"),
@@ -64,12 +65,16 @@ TCU = ParamTable(
         P("x_trim_max_mm", 3.0, "mm", 0.0, 9.0, "C4 integrator limit (trim around the inverse-map feedforward)"),
         P("b5_1_s", 60.0, "1/s", 1.0, 1000.0, "synchronizer speed loop bandwidth: KP5 = b5 * J_c"),
         P("KI5_1_s", 10.0, "1/s", 0.0, 500.0, "synchronizer speed loop integral rate"),
+        # comfort: clutch torque fades (opening) and rises (closing) at a rate set by a vehicle jerk
+        P("r_w_m", 0.316, "m", 0.15, 1.0, "wheel rolling radius (the TCU's tyre size)"),
+        P("j_max_m_s3", 25.0, "m/s^3", 1.0, 1000.0, "vehicle jerk the clutch torque fades and rises are sized for"),
+        P("t_fade_min_s", 0.04, "s", 0.001, 2.0, "shortest torque fade while opening"),
+        P("t_fade_max_s", 0.3, "s", 0.001, 2.0, "longest torque fade while opening"),
         # slipping-opening
-        P("x_open_rate_mm_s", 60.0, "mm/s", 1.0, 5000.0, "bearing ramp rate while the clutch releases its torque"),
-        P("T_open_margin_nm", 20.0, "N m", 0.0, 300.0, "capacity above the transmitted torque where the slow opening ramp starts"),
+        P("T_open_margin_nm", 10.0, "N m", 0.0, 300.0, "capacity above the transmitted torque where the slow opening ramp starts"),
         P("x_open_depth_mm", 2.0, "mm", 0.0, 9.0, "how far below the kiss estimate the open clutch is parked"),
-        P("x_open_margin_mm", 0.3, "mm", 0.0, 3.0, "the clutch counts as open this far below the kiss estimate ..."),
-        P("T_open_th_nm", 8.0, "N m", 0.5, 100.0, "... and with |Tc_hat| below this"),
+        P("x_open_margin_mm", 0.3, "mm", 0.0, 3.0, "synchronization starts with the clutch this far below the kiss estimate"),
+        P("T_open_th_nm", 8.0, "N m", 0.5, 100.0, "the gear is pulled out once |Tc_hat| is below this (near the kiss point)"),
         # synchronization
         P("t_sync_s", 0.08, "s", 0.005, 2.0, "time of the linear clutch speed ramp to the new gear's speed"),
         P("t_sync_max_s", 0.8, "s", 0.05, 10.0, "synchronization timeout: abort to neutral"),
@@ -78,14 +83,17 @@ TCU = ParamTable(
         P("a_e_dn_rad_s2", 70.0, "rad/s^2", 1.0, 1e4, "engine speed reference rate, falling with the clutch open (|T_e_min|/J_e is 100)"),
         # go-to-slipping
         P("x_gts_margin_mm", 0.2, "mm", 0.0, 2.0, "go-to-slipping stops this far before the kiss estimate"),
-        P("x_gts_tol_mm", 0.05, "mm", 0.001, 1.0, "bearing position tolerance for reaching the go-to-slipping target"),
+        P("x_gts_tol_mm", 0.25, "mm", 0.001, 1.0, "bearing position tolerance for reaching the go-to-slipping target"),
         P("w_gts_tol_rad_s", 5.0, "rad/s", 0.1, 100.0, "engine speed tolerance to its goal before slipping-closing"),
         P("t_gts_max_s", 0.3, "s", 0.01, 5.0, "go-to-slipping timeout: continue into slipping-closing"),
         # slipping-closing references
-        P("t_sc_min_s", 0.12, "s", 0.01, 5.0, "shortest slipping-closing reference"),
-        P("t_sc_max_s", 2.5, "s", 0.05, 10.0, "longest slipping-closing reference"),
-        P("t_rise_s", 0.1, "s", 0.005, 2.0, "clutch torque (vehicle acceleration reference) rise time"),
+        P("t_rise_min_s", 0.05, "s", 0.005, 2.0, "shortest clutch torque rise (vehicle acceleration reference)"),
+        P("t_rise_max_s", 0.3, "s", 0.005, 2.0, "longest clutch torque rise"),
         P("sc_torque_frac", 0.7, "-", 0.1, 1.0, "share of the engine's torque authority the slip reference may use"),
+        P("tau_land_s", 0.02, "s", 0.001, 0.5, "landing: near zero the slip reference decays with this time constant ..."),
+        P("r_end_rad_s2", 10.0, "rad/s^2", 0.0, 200.0, "... plus this rate, the slip acceleration at lock-up of the reference"),
+        P("s_ref_min_rad_s", -1.0, "rad/s", -20.0, 0.0, "the slip reference stops this far below zero (lock-up happens on the way)"),
+        P("t_sc_max_s", 2.5, "s", 0.05, 10.0, "slipping-closing timeout: the clutch is then closed (no-kill permitting)"),
         P("T_c_target_min_nm", 10.0, "N m", 0.0, 200.0, "least clutch torque at lock-up (keeps the slip positive)"),
         P("a_c_max_rad_s2", 400.0, "rad/s^2", 1.0, 5000.0, "bound on the clutch acceleration reference"),
         P("w_lock_min_rad_s", 115.0, "rad/s", 20.0, 500.0, "least engine speed at lock-up (launch)"),
@@ -93,9 +101,8 @@ TCU = ParamTable(
         P("pedal_launch_min", 0.02, "1", 0.0, 1.0, "a launch waits at the kiss point until the pedal exceeds this"),
         P("w_standstill_rad_s", 0.5, "rad/s", 0.0, 10.0, "wheel speed below which the car counts as standing"),
         P("launch_gear_max", 2, "-", 1, 5, "highest gear the TCU launches in", dtype=I64),
-        P("w_lock_tol_rad_s", 1.0, "rad/s", 0.02, 20.0, "lock-up detection: |w_e - w_c| below this ..."),
+        P("w_lock_tol_rad_s", 0.1, "rad/s", 0.02, 20.0, "lock-up detection: |w_e - w_c| below this ..."),
         P("n_lock_ticks", 5, "ticks", 1, 1000, "... for this many ticks in a row", dtype=I64),
-        P("t_lock_extra_s", 0.3, "s", 0.0, 5.0, "after the reference ends, close the clutch if still not locked"),
         P("x_close_rate_mm_s", 60.0, "mm/s", 1.0, 5000.0, "bearing ramp to full travel after lock-up (or forced)"),
         # kiss-point learning (Section IV-F)
         P("T_kiss_detect_nm", 10.0, "N m", 1.0, 100.0, "estimated clutch torque that marks the start of transmission"),
@@ -129,12 +136,14 @@ TCU = ParamTable(
         ("i5_lim", np.float64, ()),
         ("est_a", np.float64, ()),                  # zoh low-pass coefficients of the estimator
         ("est_b", np.float64, ()),
-        ("inv_tau_est", np.float64, ()),
+        ("est_g", np.float64, ()),                  # foh dirty-derivative gain, 1/s
         ("acc_a", np.float64, ()),
         ("acc_b", np.float64, ()),
-        ("inv_tau_acc", np.float64, ()),
+        ("acc_g", np.float64, ()),
         ("x_step_mm", np.float64, ()),              # per-tick bearing steps
-        ("x_open_step_mm", np.float64, ()),
+        ("T_rate_nm_s", np.float64, (N_GEARS + 1,)),  # clutch torque rate that gives j_max, per gear
+        ("inv_t_fade_min", np.float64, ()),
+        ("inv_t_fade_max", np.float64, ()),
         ("x_close_step_mm", np.float64, ()),
         ("T_e_step_nm", np.float64, ()),
         ("w_e_up_step", np.float64, ()),            # per-tick engine reference steps, rad/s
@@ -144,12 +153,12 @@ TCU = ParamTable(
         ("inv_t_sync", np.float64, ()),
         ("n_sync_max", np.int64, ()),
         ("n_gts_max", np.int64, ()),
-        ("n_sc_min", np.int64, ()),
         ("n_sc_max", np.int64, ()),
-        ("n_rise", np.int64, ()),
-        ("n_lock_extra", np.int64, ()),
+        ("n_rise_min", np.int64, ()),
+        ("n_rise_max", np.int64, ()),
         ("n_safe_open", np.int64, ()),
-        ("k_t_sc", np.float64, ()),                 # 1.5 Je / frac: slip-profile duration numerator, kg m^2
+        ("k_r_max", np.float64, ()),               # frac / Je: slip rate per N m of authority
+        ("inv_tau_land", np.float64, ()),
         ("inv_guard", np.float64, ()),
         ("c_toe_nm_mm2", np.float64, ()),
         ("T_toe_nm", np.float64, ()),

@@ -4,7 +4,7 @@
 |---|---|---|
 | ENGAGED | accepted request for gear g != current (1..5) or 0 | SLIPPING_OPENING |
 | ENGAGED | w_e < w_e_min + w_e_guard (no-kill guard) | SLIPPING_OPENING (to neutral) |
-| SLIPPING_OPENING | clutch open (x_c <= x_kiss_est - margin, abs(Tc_hat) small): gear_cmd = 0; then gear_meas == 0 | SYNCHRONIZATION, or NEUTRAL if the target is 0 |
+| SLIPPING_OPENING | abs(Tc_hat) small near the kiss point: gear_cmd = 0; then gear_meas == 0 and x_c <= x_kiss_est - margin | SYNCHRONIZATION, or NEUTRAL if the target is 0 |
 | SYNCHRONIZATION | gear_meas == target | GO_TO_SLIPPING |
 | SYNCHRONIZATION | t > t_sync_max | NEUTRAL (status SYNC_TIMEOUT) |
 | GO_TO_SLIPPING | (x_c reached x_kiss_est - margin and w_e near its goal) or torque seen or timeout; a launch also waits for the pedal | SLIPPING_CLOSING |
@@ -19,6 +19,7 @@ from blocks.jit import njit
 from controller.clutch_model import offset_mm
 from controller.kiss import kiss_arm, kiss_learn
 from controller.references import plan_slipping_closing
+from controller.saturation import clamp
 from controller.laws import engine_goal_rad_s, pedal_torque_nm
 from controller.status import (
     ST_GTS_TIMEOUT, ST_KISS_UPDATED, ST_NOKILL, ST_REFUSED_BUSY, ST_REFUSED_GEAR, ST_REFUSED_SPEED,
@@ -47,7 +48,13 @@ def enter_phase(p, dw, u, phase):
     if phase == SLIPPING_OPENING:
         dw["w_e_hold_rad_s"] = u["w_e_meas_rad_s"]
         dw["opened"] = 0
-        dw["x_slow_mm"] = dw["x_kiss_est_mm"] + offset_mm(p, abs(dw["T_c_hat_nm"]) + p["T_open_margin_nm"])
+        x_slow = dw["x_kiss_est_mm"] + offset_mm(p, abs(dw["T_c_hat_nm"]) + p["T_open_margin_nm"])
+        dw["x_slow_mm"] = x_slow
+        # fade rate: the jerk-sized torque rate through the nominal slope, within the fade times;
+        # the bearing lead that makes the first-order actuator move at that rate
+        span = x_slow - dw["x_kiss_est_mm"] + p["x_open_margin_mm"]
+        rate = clamp(p["T_rate_nm_s"][dw["gear"]] * p["inv_k_lin"], span * p["inv_t_fade_max"], span * p["inv_t_fade_min"])
+        dw["x_fade_lead_mm"] = rate * p["tau_x_s"]
     elif phase == SYNCHRONIZATION:
         w_c = u["w_c_meas_rad_s"]
         dw["w_c0_sync_rad_s"] = w_c
@@ -56,7 +63,7 @@ def enter_phase(p, dw, u, phase):
         kiss_arm(dw)
     elif phase == SLIPPING_CLOSING:
         plan_slipping_closing(p, dw, dw["target_gear"], u["w_e_meas_rad_s"], u["w_c_meas_rad_s"],
-                              dw["a_w_rad_s2"], pedal_torque_nm(p, u["pedal"]))
+                              dw["a_w_rad_s2"], pedal_torque_nm(p, u["pedal"]), dw["dw_e_ref_rad_s2"])
         dw["lock_count"] = 0
     elif phase == ENGAGED:
         dw["gear"] = dw["target_gear"]
@@ -126,11 +133,12 @@ def phase_update(p, dw, u):
             enter_phase(p, dw, u, SLIPPING_OPENING)
             st |= ST_NOKILL
     elif ph == SLIPPING_OPENING:
+        # the gear may come out as soon as the clutch carries no torque (the fork's travel then
+        # overlaps the end of the opening); synchronization needs the clutch really open
         if dw["opened"] == 0:
-            if (u["x_c_meas_mm"] <= dw["x_kiss_est_mm"] - p["x_open_margin_mm"]
-                    and abs(dw["T_c_hat_nm"]) < p["T_open_th_nm"]):
+            if abs(dw["T_c_hat_nm"]) < p["T_open_th_nm"] and u["x_c_meas_mm"] <= dw["x_kiss_est_mm"] + p["x_open_margin_mm"]:
                 dw["opened"] = 1
-        elif u["gear_meas"] == 0:
+        elif u["gear_meas"] == 0 and u["x_c_meas_mm"] <= dw["x_kiss_est_mm"] - p["x_open_margin_mm"]:
             if dw["target_gear"] == 0:
                 enter_phase(p, dw, u, NEUTRAL)
                 st |= ST_SHIFT_DONE

@@ -5,17 +5,25 @@
   gear's speed ig id w_w (followed live) in t_sync.
 - Engine speed goal with the clutch open: a rate-limited tracker toward the new gear's speed
   plus a small positive slip (or the launch speed), at rates the engine can follow.
-- Slipping-closing (the no-lurch references): the slip reference is the cubic
-      s_ref(tau) = s0 (1 - 3 tau^2 + 2 tau^3),  tau = t / T,
-  so s_ref(T) = 0 and ds_ref/dt(T) = 0: with the slip tracked, the slip acceleration at
-  lock-up, the left side of (16), goes to zero. The clutch speed reference accelerates from the
-  measured a0 to the acceleration the car will have after lock-up with the driver's torque,
-      a_tgt = (T_lock + Jv a0) / (Je + Jv)    (engaged model, road load TL = -Jv a0),
-  through a smoothstep of length t_rise, so the clutch torque rises smoothly to
-  Jv (a_tgt - a0), which is what the clutch carries after lock-up: no torque step either.
-  T is the shortest time in [t_sc_min, t_sc_max] for which the engine's torque authority
-  T_lock - T_e_min, derated by sc_torque_frac, covers Je * peak|ds/dt| = 1.5 Je s0 / T, and,
-  for a launch, long enough for the car to reach w_lock_min.
+- Slipping-closing (the no-lurch references):
+  * clutch side: the clutch speed reference accelerates from the measured a0 to the
+    acceleration the car will have after lock-up with the driver's torque T_lock,
+        a_tgt = (T_lock + Jv a0) / (Je + Jv)      (engaged model, road load TL = -Jv a0),
+    through a smoothstep of length t_rise (sized so that the clutch torque rise gives the
+    jerk j_max, within [t_rise_min, t_rise_max]), so the clutch torque Jv (a_ref - a0) rises smoothly
+    to what the clutch carries after lock-up: no torque step at lock-up from the clutch side.
+  * slip: the slip reference s_ref (w_e_ref = w_c + s_ref) falls at the rate
+        r = min( r0 + (r_max - r0) smoothstep(t / t_rise),  s_ref / tau_land + r_end )
+    where r_max = frac (T_end - T_e_min) / Je uses a share of the engine's torque authority
+    and r0 continues the engine reference's slope at the phase start. The second term is the
+    landing: near zero the slip decays exponentially, so its acceleration at the zero
+    crossing (the left side of (16)) is r_end, a parameter: zero in the limit, small and
+    positive so that lock-up happens in finite time. (A cubic s0 (1 - 3 tau^2 + 2 tau^3)
+    reaches zero with zero slope, but its slope at a slip of 0.5 rad/s is still
+    sqrt(6 s0) / T, 70 rad/s^2 for a 120 rad/s upshift in 0.37 s: the landing is gentler.)
+  * launch (w_c below w_lock_min): r_max is further capped to s0 / T_req, with T_req the
+    time the car needs to bring the clutch to w_lock_min at a_tgt, so the engine is not
+    pulled down before the car has caught up.
 """
 from blocks.jit import njit
 from controller.saturation import clamp
@@ -29,12 +37,13 @@ def smoothstep(sig):
 
 
 @njit
-def slip_profile(s0, tau, inv_T):
-    """(s_ref, ds_ref/dt) of the cubic no-lurch slip profile; tau is clamped to [0, 1]."""
-    t = clamp(tau, 0.0, 1.0)
-    s = s0 * (1.0 - t * t * (3.0 - 2.0 * t))
-    ds = s0 * 6.0 * t * (t - 1.0) * inv_T
-    return s, ds
+def slip_rate(s_ref, r0, r_max, sig, inv_tau_land, r_end):
+    """Rate (rad/s^2, >= 0) at which the slip reference falls; sig = t / t_rise."""
+    r = r0 + (r_max - r0) * smoothstep(sig)
+    land = s_ref * inv_tau_land + r_end
+    if land < r:
+        r = land
+    return r if r > 0.0 else 0.0
 
 
 @njit
@@ -48,7 +57,7 @@ def sync_ramp(w0, w_tgt, k, inv_n, inv_t):
 
 @njit
 def track(prev, goal, up_step, dn_step):
-    """One tick of the rate-limited engine speed tracker: (next, slope per tick)."""
+    """One tick of the rate-limited engine speed tracker: (next, change this tick)."""
     d = goal - prev
     if d > up_step:
         d = up_step
@@ -58,42 +67,43 @@ def track(prev, goal, up_step, dn_step):
 
 
 @njit
-def plan_slipping_closing(p, dw, g, w_e, w_c, a_w, T_lock):
+def plan_slipping_closing(p, dw, g, w_e, w_c, a_w, T_lock, dw_e_ref):
     """Fix the slipping-closing references for gear g from the state at the phase start.
 
-    Runs once per shift: the few divisions by measured quantities are guarded (denominators
-    bounded away from zero) and nowhere in the per-tick path."""
+    `dw_e_ref` is the engine reference's slope on the previous tick (rad/s^2). Runs once per
+    shift: its two divisions by measured quantities are guarded (denominators bounded away
+    from zero) and are nowhere in the per-tick path."""
     jv = p["jv"][g]
     s0 = w_e - w_c
     if s0 < 0.0:
         s0 = 0.0
-    a0 = clamp(p["i_tot"][g] * a_w, -p["a_c_max_rad_s2"], p["a_c_max_rad_s2"])
+    a_lim = p["a_c_max_rad_s2"]
+    a0 = clamp(p["i_tot"][g] * a_w, -a_lim, a_lim)
     T_lock = clamp(T_lock, p["T_e_min_nm"], p["T_e_max_nm"])
-    a_tgt = clamp((T_lock + jv * a0) * p["inv_jev"][g], -p["a_c_max_rad_s2"], p["a_c_max_rad_s2"])
+    a_tgt = clamp((T_lock + jv * a0) * p["inv_jev"][g], -a_lim, a_lim)
     if jv * (a_tgt - a0) < p["T_c_target_min_nm"]:
         a_tgt = a0 + p["T_c_target_min_nm"] * p["inv_jv"][g]
-    # engine torque at lock-up, and what is left of the authority for pulling the slip down
+    # engine torque at lock-up; what lies between it and T_e_min may pull the slip down
     T_end = jv * (a_tgt - a0) + p["J_e"] * a_tgt
     authority = T_end - p["T_e_min_nm"]
-    if authority < 1.0:
-        authority = 1.0
-    T = p["k_t_sc"] * s0 / authority
+    if authority < 0.0:
+        authority = 0.0
+    r_max = p["k_r_max"] * authority
     if w_c < p["w_lock_min_rad_s"]:
         a_pos = a_tgt if a_tgt > 1.0 else 1.0
-        T_launch = (p["w_lock_min_rad_s"] - w_c) / a_pos + 0.5 * p["t_rise_s"]
-        if T_launch > T:
-            T = T_launch
-    n = int(T * p["inv_dt"] + 0.5)
-    n = n if n > p["n_sc_min"] else p["n_sc_min"]
-    n = n if n < p["n_sc_max"] else p["n_sc_max"]
-    n_rise = p["n_rise"] if 2 * p["n_rise"] <= n else n // 2
-    if n_rise < 1:
-        n_rise = 1
+        T_req = (p["w_lock_min_rad_s"] - w_c) / a_pos + 0.5 * p["t_rise_max_s"]
+        if s0 < r_max * T_req:
+            r_max = s0 / T_req
+    r0 = clamp(a0 - dw_e_ref, 0.0, r_max)
+    # torque rise sized for the jerk bound: the smoothstep's peak slope is 1.5 Tc / t_rise
+    n_rise = int(1.5 * jv * (a_tgt - a0) / p["T_rate_nm_s"][g] * p["inv_dt"] + 0.5)
+    n_rise = n_rise if n_rise > p["n_rise_min"] else p["n_rise_min"]
+    n_rise = n_rise if n_rise < p["n_rise_max"] else p["n_rise_max"]
+    dw["sc_inv_n_rise"] = 1.0 / n_rise
     dw["sc_s0"] = s0
+    dw["s_ref_rad_s"] = s0
+    dw["sc_r0"] = r0
+    dw["sc_r_max"] = r_max
     dw["sc_a0"] = a0
     dw["sc_a_tgt"] = a_tgt
-    dw["sc_n"] = n
-    dw["sc_inv_n"] = 1.0 / n
-    dw["sc_inv_T"] = p["inv_dt"] / n
-    dw["sc_inv_n_rise"] = 1.0 / n_rise
     dw["w_c_ref_rad_s"] = w_c

@@ -84,15 +84,15 @@ TCU_DW = np.dtype([
     # integrators of C2, C3, C4, C5
     ("i2", F), ("i3", F), ("i4", F), ("i5", F),
     # estimator states and estimates
-    ("est_we", F), ("est_te", F), ("est_xc", F), ("est_ww", F),
-    ("T_c_hat_nm", F), ("x_c_lp_mm", F), ("a_w_rad_s2", F),
+    ("est_we", F), ("est_wc", F), ("est_te", F), ("est_xc", F), ("est_ww", F),
+    ("T_c_hat_nm", F), ("x_c_lp_mm", F), ("a_w_rad_s2", F), ("a_c_rad_s2", F),
     # last commands and references (bumpless transfer starts from these)
     ("T_e_ref_nm", F), ("x_c_ref_mm", F), ("T_s_ref_nm", F), ("T_c_ref_nm", F),
     ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F),
     # phase references
-    ("w_e_hold_rad_s", F), ("x_slow_mm", F), ("w_c0_sync_rad_s", F), ("sync_dir", F),
-    ("sc_s0", F), ("sc_a0", F), ("sc_a_tgt", F), ("sc_n", I), ("sc_inv_n", F), ("sc_inv_T", F),
-    ("sc_inv_n_rise", F),
+    ("w_e_hold_rad_s", F), ("x_slow_mm", F), ("x_fade_lead_mm", F), ("w_c0_sync_rad_s", F), ("sync_dir", F),
+    ("sc_s0", F), ("s_ref_rad_s", F), ("sc_r0", F), ("sc_r_max", F), ("sc_a0", F), ("sc_a_tgt", F),
+    ("sc_inv_n_rise", F), ("dw_e_ref_rad_s2", F),
     # kiss-point learning
     ("x_kiss_est_mm", F), ("kiss_detected", I), ("kiss_run", I), ("kiss_cand_mm", F),
     ("kiss_sample_mm", F), ("kiss_buf", F, (KISS_BUF,)), ("kiss_n", I), ("kiss_head", I),
@@ -121,8 +121,6 @@ def make_tcu_params(overrides: dict | None = None, where: str = ""):
         raise _err(f"{prefix}x_kiss_init_mm + x_toe_mm = {p['x_kiss_init_mm'] + p['x_toe_mm']:g} mm must be below x_full_mm = {p['x_full_mm']:g} mm")
     if p["w_e_shift_min_rad_s"] >= p["w_e_shift_max_rad_s"]:
         raise _err(f"{prefix}w_e_shift_min_rad_s must be below w_e_shift_max_rad_s")
-    if p["t_sc_min_s"] > p["t_sc_max_s"]:
-        raise _err(f"{prefix}t_sc_min_s = {p['t_sc_min_s']:g} s is above t_sc_max_s = {p['t_sc_max_s']:g} s")
     if p["w_e_min_rad_s"] + p["w_e_guard_rad_s"] >= p["w_e_shift_min_rad_s"]:
         raise _err(f"{prefix}w_e_min_rad_s + w_e_guard_rad_s must be below w_e_shift_min_rad_s "
                    "(a shift would land inside the no-kill guard)")
@@ -171,6 +169,7 @@ def tcu_reset(p, dw, y, gear):
     dw["T_c_ref_nm"] = 0.0
     dw["w_e_ref_rad_s"] = 0.0
     dw["w_c_ref_rad_s"] = 0.0
+    dw["dw_e_ref_rad_s2"] = 0.0
     dw["bad_count"] = 0
     dw["good_count"] = 0
     dw["safe_mode"] = 0
@@ -178,14 +177,14 @@ def tcu_reset(p, dw, y, gear):
     dw["pedal_last"] = 0.0
     dw["fault_latched"] = 0
     kiss_reset(p, dw, p["x_kiss_init_mm"])
-    estimator_reset(p, dw, 0.0, 0.0, dw["x_c_ref_mm"], 0.0)
+    estimator_reset(p, dw, 0.0, 0.0, 0.0, dw["x_c_ref_mm"], 0.0)
     _outputs(p, dw, y, 0, 0)
 
 
 @njit
 def _first_tick(p, dw, u):
     """Filters and commands start from the measurements: nothing jumps on the first tick."""
-    estimator_reset(p, dw, u["w_e_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
+    estimator_reset(p, dw, u["w_e_meas_rad_s"], u["w_c_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
     dw["T_e_ref_nm"] = clamp(u["T_e_est_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
     dw["x_c_ref_mm"] = clamp(u["x_c_meas_mm"], 0.0, p["x_full_mm"])
     dw["w_e_ref_rad_s"] = u["w_e_meas_rad_s"]
@@ -268,7 +267,7 @@ def tcu_step(p, dw, u, y):
     if dw["first"] != 0:
         _first_tick(p, dw, u)
     dw["pedal_last"] = u["pedal"]
-    estimator_step(p, dw, u["w_e_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
+    estimator_step(p, dw, u["w_e_meas_rad_s"], u["w_c_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
 
     if dw["phase"] == SAFE:
         dw["good_count"] += 1
