@@ -5,6 +5,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.metrics import PHASE_NAMES, compute_metrics
 from hil.signals import SIGNALS_DTYPE
@@ -217,3 +219,38 @@ def test_run_that_ends_engaged_but_not_yet_locked_is_incomplete():
     s["locked"][1397:] = 0
     (sh,) = compute_metrics(s)["shifts"]
     assert sh["outcome"] == "incomplete" and sh["t_end"] is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    stretches=st.lists(
+        st.tuples(st.sampled_from([0, 1, 2, 3, 4, 5, 6]), st.integers(1, 60), st.integers(0, 5), st.booleans()),
+        min_size=1,
+        max_size=25,
+    )
+)
+def test_any_phase_sequence_gives_ordered_non_overlapping_shifts(stretches):
+    phase, target, locked = [], [], []
+    for code, length, gear, lock in stretches:
+        phase += [code] * length
+        target += [gear] * length
+        locked += [int(lock)] * length
+    n = len(phase)
+    s = np.zeros(n, SIGNALS_DTYPE)
+    s["t"] = np.arange(n) * DT
+    s["phase"], s["target_gear"], s["locked"] = phase, target, locked
+    s["gear_request"] = 7
+    s["w_e"] = np.linspace(300.0, 200.0, n)
+    m = compute_metrics(s)
+    assert json.loads(json.dumps(m, allow_nan=False)) == m
+    last_end = -1.0
+    for sh in m["shifts"]:
+        assert sh["t_request"] > last_end
+        if sh["outcome"] == "incomplete":
+            assert sh["t_end"] is None and sh is m["shifts"][-1]
+            break
+        assert sh["t_request"] <= sh["t_end"]
+        assert (sh["t_lockup"] is not None) == (sh["outcome"] == "completed")
+        assert sum(sh["phase_durations_s"].values()) <= sh["t_end"] - sh["t_request"] + 1e-9
+        last_end = sh["t_end"]
+    assert m["all_shifts_completed"] == all(sh["outcome"] == "completed" for sh in m["shifts"])
