@@ -53,7 +53,7 @@ PLANT = ParamTable(
         P("x_rate_max_mm_s", 200.0, "mm/s", 5.0, 5000.0, "bearing position rate limit"),
         # gearbox and synchronizer
         P("T_s_max_nm", 20.0, "N m", 0.0, 200.0, "synchronizer torque limit on the clutch shaft"),
-        P("w_sync_tol_rad_s", 2.0, "rad/s", 0.05, 50.0, "a gear engages only when |w_c - ig id w_w| is below this"),
+        P("w_sync_tol_rad_s", 2.0, "rad/s", 0.05, 50.0, "a gear engages only when abs(w_c - ig id w_w) is below this"),
         P("t_disengage_s", 0.02, "s", 0.0, 0.5, "shift fork time to pull a gear out to neutral"),
         P("T_disengage_max_nm", 20.0, "N m", 0.1, 1000.0, "a gear cannot be pulled out above this shaft torque (clutch side)"),
         # vehicle and road
