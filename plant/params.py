@@ -100,6 +100,29 @@ PLANT = ParamTable(
 )
 
 
+# RK4's stability interval on the negative real axis: |R(h lambda)| < 1 for h |lambda| below this
+RK4_REAL_STABILITY = 2.785293563405282
+
+
+def fastest_pole_1_s(p):
+    """(|lambda| in 1/s, what it is) of the fastest pole the RK4 substeps integrate: the
+    slipping clutch shaft J_c on the halfshaft damper (largest in top gear, ~5700 1/s with the
+    paper's numbers), the bearing position loop 1/tau_x, or the engine torque lag 1/tau_e."""
+    poles = {"bearing position loop (tau_x_s)": 1.0 / p["tau_x_s"]}
+    if p["tau_e_s"] > 0.0:
+        poles["engine torque lag (tau_e_s)"] = 1.0 / p["tau_e_s"]
+    J_c, J_w, k, b = p["J_c"], p["J_w"], p["k_tw"], p["beta_tw"]
+    for g in range(N_GEARS):
+        i = p["i_g"][g] * p["i_d"]
+        # slipping: [w_c, w_w, twist]; the clutch torque does not depend on the state
+        A = np.array([[-b / (i * i * J_c), b / (i * J_c), -k / (i * J_c)],
+                      [b / (i * J_w), -b / J_w, k / J_w],
+                      [1.0 / i, -1.0, 0.0]])
+        poles[f"slipping clutch shaft in gear {g + 1} (beta_tw / (i^2 J_c))"] = float(np.max(np.abs(np.linalg.eigvals(A))))
+    name = max(poles, key=poles.get)
+    return poles[name], name
+
+
 def make_plant_params(overrides: dict | None = None, wear: str | None = None, where: str = ""):
     """A validated plant parameter record with derived constants filled in.
 
@@ -118,6 +141,14 @@ def make_plant_params(overrides: dict | None = None, wear: str | None = None, wh
     if p["x_kiss_mm"] + p["x_toe_mm"] >= p["x_full_mm"]:
         raise ValueError(
             f"{where}plant.x_kiss_mm + x_toe_mm = {p['x_kiss_mm'] + p['x_toe_mm']:g} mm must be below x_full_mm = {p['x_full_mm']:g} mm"
+        )
+    lam, what = fastest_pole_1_s(p)
+    h = p["dt_s"] / p["n_substeps"]
+    if h * lam >= RK4_REAL_STABILITY:
+        n_min = int(np.floor(p["dt_s"] * lam / RK4_REAL_STABILITY)) + 1
+        raise ValueError(
+            f"{where}plant.n_substeps = {p['n_substeps']} with dt_s = {p['dt_s']:g} s: RK4 substeps of {h:g} s are "
+            f"unstable for the {what}, {lam:.0f} 1/s; substeps must be below {RK4_REAL_STABILITY / lam:.3g} s (n_substeps >= {n_min})"
         )
     plant_init(p)
     return p
