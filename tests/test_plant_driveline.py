@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant.params import N_GEARS, make_plant_params
+from plant.params import N_GEARS, PLANT, make_plant_params
+from plant.plant import plant_init
 from test_plant_support import (
     ST_CLUTCH_LOCKED,
     ST_CLUTCH_UNLOCKED,
@@ -194,7 +195,8 @@ def bounded_run(p, gear, config):
     i = ratio(p, gear)
     n = 10000
     if config == "locked":
-        init = (gear, 200.0, 200.0, 200.0 / i, 9.0, 112.0)
+        # reset coasting (T_e = 0), then a 112 N m torque step: the step excites the resonance
+        init = (gear, 200.0, 200.0, 200.0 / i, 9.0, 0.0)
         return simulate(p, init, n, T_e=112.0, x_c=9.0)
     if config == "slipping":
         x = position_for_capacity_mm(p, 30.0)
@@ -230,11 +232,13 @@ def test_long_runs_with_constant_inputs_stay_bounded_in_every_gear(gear, config)
     assert np.all(out["w_e_rad_s"] >= 0.0) and np.all(out["w_e_rad_s"] <= w_lim)
     T_max = p["T_e_max_nm"] * ratio(p, gear)
     assert np.all(np.abs(out["twist_rad"]) <= 2.0 * T_max / p["k_tw"])
-    # no growth: any oscillation left in the last second is no larger than in the first
+    # No growth: the oscillation of the twist rate in the last second is no larger than the
+    # largest of the seconds before (1.25 allows for the rev limiter's limit cycle, whose
+    # amplitude wanders; an unstable integrator grows by orders of magnitude per second).
     second = int(round(1.0 / p["dt_s"]))
-    first = np.ptp(np.diff(out["twist_rad"][:second]))
-    last = np.ptp(np.diff(out["twist_rad"][-second:]))
-    assert last <= first + 1e-12
+    rate = np.diff(np.r_[y0["twist_rad"], out["twist_rad"]]).reshape(-1, second)
+    amplitude = np.ptp(rate, axis=1)
+    assert amplitude[-1] <= 1.25 * amplitude[:-1].max() + 1e-12, amplitude
     # and the energy books still close after 10 s (an unstable integrator breaks them first)
     res = energy_residual_j(y0, out)
     assert np.max(np.abs(res)) <= 1e-8 * energy_throughput_j(y0, out)  # as test_plant_energy.BALANCE_RTOL
@@ -266,13 +270,27 @@ def test_rk4_substeps_are_stable_exactly_where_h_lambda_is_inside_rk4s_stability
     roots = np.roots([1 / 24, 1 / 6, 1 / 2, 1.0])
     RK4_REAL_LIMIT = -roots[np.abs(roots.imag) < 1e-12].real[0]  # 2.785
     n_min = p["dt_s"] * abs(lam.real) / RK4_REAL_LIMIT
-    results = {}
-    for n_sub in range(1, 6):
-        q = make_plant_params(overrides={"n_substeps": n_sub})
+    def run(n_sub):
+        # make_plant_params refuses unstable substeps; build the record around that check
+        q = PLANT.record({"n_substeps": n_sub})
+        plant_init(q)
         x = position_for_capacity_mm(q, 30.0)
         i5 = ratio(q, 5)
-        y0, out, _ = simulate(q, (5, 400.0, 150.0, 150.0 / i5, x, 60.0), 500, T_e=60.0, x_c=x)
-        twist = out["twist_rad"]
-        results[n_sub] = bool(np.all(np.isfinite(twist)) and np.max(np.abs(twist)) < 1.0)
+        return simulate(q, (5, 400.0, 150.0, 150.0 / i5, x, 60.0), 500, T_e=60.0, x_c=x)[1]
+
+    reference = run(10)["w_c_rad_s"]
+    results = {}
+    for n_sub in range(1, 6):
+        w_c = run(n_sub)["w_c_rad_s"]
+        # stable: within 1 rad/s of the 0.1 ms run (RK4 at <= 0.33 ms differs by < 1e-6 rad/s;
+        # an unstable run ends hundreds of rad/s off, or NaN)
+        results[n_sub] = bool(np.all(np.isfinite(w_c)) and np.max(np.abs(w_c - reference)) < 1.0)
     assert results == {n: n > n_min for n in range(1, 6)}, (results, n_min)
+    # and make_plant_params draws the line at the same place
+    for n_sub in range(1, 6):
+        if n_sub > n_min:
+            make_plant_params(overrides={"n_substeps": n_sub})
+        else:
+            with pytest.raises(ValueError, match="unstable"):
+                make_plant_params(overrides={"n_substeps": n_sub})
     assert 10 > 4 * n_min  # the default keeps h |lambda| below 0.6

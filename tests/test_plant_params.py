@@ -40,22 +40,53 @@ def test_out_of_range_parameter_is_refused_with_its_name_and_range(par, side):
     assert "\n" not in msg
 
 
+def _rk4_h_lambda(values):
+    """h |lambda_max| of the RK4 substeps for parameter `values` (the test's own linear model:
+    slipping clutch shaft on the halfshaft in every gear, bearing loop, engine lag)."""
+    v = {**PLANT.defaults(), **values}
+    lam = [1.0 / v["tau_x_s"]] + ([1.0 / v["tau_e_s"]] if v["tau_e_s"] > 0 else [])
+    J_c, J_w, k, b = v["J_c"], v["J_w"], v["k_tw"], v["beta_tw"]
+    for ig in v["i_g"]:
+        i = ig * v["i_d"]
+        A = [[-b / (i * i * J_c), b / (i * J_c), -k / (i * J_c)], [b / (i * J_w), -b / J_w, k / J_w], [1 / i, -1, 0]]
+        lam.append(np.max(np.abs(np.linalg.eigvals(np.array(A)))))
+    return v["dt_s"] / v["n_substeps"] * max(lam)
+
+
+RK4_LIMIT = 2.785293563405282  # RK4: |R(z)| < 1 on the negative real axis for |z| below this
+
+
 @pytest.mark.parametrize("par", PARAMS, ids=[p.name for p in PARAMS])
-def test_range_limits_themselves_are_accepted(par):
+def test_range_limits_themselves_are_accepted_unless_a_cross_check_refuses_them(par):
     for bound in (par.lo, par.hi):
         value = tuple([bound] * par.shape[0]) if par.shape else bound
         values = {par.name: value}
-        x = {"x_kiss_mm": PLANT.by_name["x_kiss_mm"].value, "x_toe_mm": PLANT.by_name["x_toe_mm"].value,
-             "x_full_mm": PLANT.by_name["x_full_mm"].value}
-        if par.name in x:
-            x[par.name] = bound
+        x = {n: values.get(n, PLANT.by_name[n].value) for n in ("x_kiss_mm", "x_toe_mm", "x_full_mm")}
         if x["x_kiss_mm"] + x["x_toe_mm"] >= x["x_full_mm"]:
             # a legal value that breaks the curve's geometry: refused by the cross-check, by name
             with pytest.raises(ValueError, match="x_full_mm"):
                 make_plant_params(overrides=values)
-            continue
-        p = make_plant_params(overrides=values)
-        np.testing.assert_array_equal(p[par.name], value)
+        elif _rk4_h_lambda(values) >= RK4_LIMIT:
+            # a legal value that makes the fixed RK4 substeps unstable: refused, naming them
+            with pytest.raises(ValueError, match=r"plant\.n_substeps = .* unstable .*\(n_substeps >= \d+\)"):
+                make_plant_params(overrides=values)
+        else:
+            p = make_plant_params(overrides=values)
+            np.testing.assert_array_equal(p[par.name], value)
+
+
+def test_substeps_too_long_for_the_fastest_pole_are_refused_with_the_needed_count():
+    # slipping in 5th: beta_tw / (i^2 J_c) ~ 5700 1/s, so 1 ms needs n_substeps > 2.06
+    assert _rk4_h_lambda({"n_substeps": 2}) > RK4_LIMIT > _rk4_h_lambda({"n_substeps": 3})
+    with pytest.raises(ValueError) as info:
+        make_plant_params(overrides={"n_substeps": 2}, where="my.toml: ")
+    msg = str(info.value)
+    assert msg.startswith("my.toml: plant.n_substeps = 2") and "gear 5" in msg and msg.endswith("(n_substeps >= 3)")
+    make_plant_params(overrides={"n_substeps": 3})
+    # a fast engine lag is a pole too: 1/tau_e = 1e5 1/s needs 36 substeps of a 1 ms tick
+    with pytest.raises(ValueError, match=r"engine torque lag .* \(n_substeps >= 36\)"):
+        make_plant_params(overrides={"tau_e_s": 1e-5})
+    make_plant_params(overrides={"tau_e_s": 1e-5, "n_substeps": 36})
 
 
 def test_non_finite_wrong_shape_unknown_and_non_integer_values_are_refused():
