@@ -77,13 +77,18 @@ class SimResult:
 def initial_state(plant_p, scenario):
     """Plant initial state (gear, w_e, w_c, w_w, x_c, T_e) of a scenario.
 
-    In a gear: clutch closed and locked, car at the speed the engine speed gives in that gear.
-    In neutral: standstill, clutch open, mainshaft at rest, engine at the given speed (idle).
+    In a gear: clutch closed and locked, car at the speed the engine speed gives in that gear,
+    engine delivering what the pedal at t = 0 asks of the engine ECU (linear pedal map to
+    T_e_max), so that a run starts in steady driving rather than with a torque step.
+    In neutral: standstill, clutch open, mainshaft at rest, engine at the given speed (idle),
+    no torque.
     """
     g = scenario.initial_gear
     w_e = scenario.initial_w_e_rad_s
     if g > 0:
-        return g, w_e, w_e, w_e / plant_p["i_tot"][g], plant_p["x_full_mm"], 0.0
+        pedal0 = next((e.pedal for e in scenario.events if e.t_s == 0.0 and e.pedal is not None), 0.0)
+        T_e = pedal0 * plant_p["T_e_max_nm"]
+        return g, w_e, w_e, w_e / plant_p["i_tot"][g], plant_p["x_full_mm"], T_e
     return 0, w_e, 0.0, 0.0, 0.0, 0.0
 
 

@@ -452,7 +452,8 @@ def plant_reset(p, dw, y, gear, w_e_rad_s, w_c_rad_s, w_w_rad_s, x_c_mm, T_e_nm)
 
     gear: 0..5; speeds in rad/s; x_c_mm bearing position; T_e_nm engine torque (also the held
     command). The clutch starts locked if the speeds are equal and it can carry the torque. In a
-    gear, the halfshaft starts pre-twisted by the road load so the run starts without a jolt.
+    gear, the halfshaft starts with the twist of the rigid driveline accelerating under T_e and
+    the road load, so the run starts without a jolt.
     Returns status bits.
     """
     for i in range(N_S):
@@ -478,7 +479,12 @@ def plant_reset(p, dw, y, gear, w_e_rad_s, w_c_rad_s, w_w_rad_s, x_c_mm, T_e_nm)
     dw["n_bad_inputs"] = 0
     dw["rng"] = p["noise_seed"]
     if gear > 0:
-        s[S_TH] = load_torque_nm(p, w_w_rad_s) / p["k_tw"]
+        # quasi-static twist: the shaft torque of the rigid driveline accelerating under T_e
+        # and the road load, so that a run starts without a jolt
+        i = p["i_tot"][gear]
+        T_l = load_torque_nm(p, w_w_rad_s)
+        a_w = (T_e_nm * i - T_l) / (p["J_w"] + (p["J_e"] + p["J_c"]) * i * i)
+        s[S_TH] = (T_l + p["J_w"] * a_w) / p["k_tw"]
     dw["slip_dir"] = 1 if w_e_rad_s >= w_c_rad_s else -1
     dw["locked"] = 0
     if w_e_rad_s == w_c_rad_s:

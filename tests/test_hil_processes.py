@@ -56,7 +56,9 @@ def test_two_process_lockstep_over_udp_multicast_matches_the_in_process_sim(udp_
     sim = simulate(load_scenario("upshift-2-3")).signals
     hil = read_csv(out / "signals.csv")
     assert np.max(np.abs(hil["w_e"] - sim["w_e"])) < 1.0
-    assert np.max(np.abs(hil["x_c"] - sim["x_c"])) < 0.05
+    # a phase change may move by one tick: the bearing then differs by at most one tick of its
+    # fastest ramp (rate limit 200 mm/s * 1 ms = 0.2 mm)
+    assert np.max(np.abs(hil["x_c"] - sim["x_c"])) < 0.2
     ms = compute_metrics(sim)["shifts"]
     assert [(s["from_gear"], s["to_gear"]) for s in m["shifts"]] == [(s["from_gear"], s["to_gear"]) for s in ms]
     for a, b in zip(m["shifts"], ms):

@@ -81,7 +81,9 @@ def test_lockstep_signals_match_the_in_process_sim_up_to_can_quantisation(upshif
     # the closed loop keeps the two runs within a fraction of a rad/s and of a millimetre.
     assert np.max(np.abs(hil["w_e"] - sim["w_e"])) < 1.0
     assert np.max(np.abs(hil["w_c"] - sim["w_c"])) < 1.0
-    assert np.max(np.abs(hil["x_c"] - sim["x_c"])) < 0.05
+    # a phase change may move by one tick: the bearing then differs by at most one tick of its
+    # fastest ramp (rate limit 200 mm/s * 1 ms = 0.2 mm)
+    assert np.max(np.abs(hil["x_c"] - sim["x_c"])) < 0.2
     np.testing.assert_array_equal(hil["gear"][:100], sim["gear"][:100])
     m_sim, m_hil = compute_metrics(sim), compute_metrics(hil)
     assert len(m_sim["shifts"]) == len(m_hil["shifts"]) >= 1
