@@ -69,6 +69,7 @@ def tcu_design(p):
     p["inv_t_fade_min"] = 1.0 / p["t_fade_min_s"]
     p["inv_t_fade_max"] = 1.0 / p["t_fade_max_s"]
     p["x_close_step_mm"] = p["x_close_rate_mm_s"] * dt
+    p["x_trim_step_mm"] = p["x_trim_rate_mm_s"] * dt
     p["T_e_step_nm"] = p["T_e_rate_nm_s"] * dt
     p["w_e_up_step"] = p["a_e_up_rad_s2"] * dt
     p["w_e_dn_step"] = p["a_e_dn_rad_s2"] * dt

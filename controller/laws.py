@@ -14,8 +14,10 @@ C5 (synchronizer, ours): T_s_ref = Jc |dw_c_ref/dt| + C5(|w_c_ref - w_c| toward 
 from blocks.jit import njit
 from controller.clutch_model import offset_mm
 from controller.kiss import kiss_watch
-from controller.pi import pi_bumpless, pi_step
-from controller.references import slip_rate, smoothstep, sync_ramp, track
+from controller.pi import pi_bumpless, pi_step, pi_step_rate
+from controller.references import (
+    clutch_accel_target, launch_rate_cap, slip_rate, smoothstep, sync_ramp, track,
+)
 from controller.saturation import clamp, rate_limit
 from controller.status import ST_LOCKUP_TIMEOUT, ST_NOKILL
 
@@ -93,20 +95,23 @@ def law_engaged(p, dw, u, entry):
 @njit
 def law_slipping_opening(p, dw, u, entry):
     """Engine speed held, bearing ramps down: fast to where the capacity nears the transmitted
-    torque, then at the fade rate (the torque fades out in t_open_fade) to the open threshold,
-    then fast to the park position below the kiss estimate. In the fade the reference leads the
+    torque (by the TCU's map, or earlier if the clutch starts to slip: the map may be wrong),
+    then at the fade rate to where the clutch carries no torque, then fast to the park
+    position below the kiss estimate. In the fade the reference leads the
     measured position by rate * tau_x, so the actuator moves at the fade rate whatever lag the
     fast part left (a ramp on the reference would let the lag run out as a torque drop)."""
     dw["w_e_ref_rad_s"] = dw["w_e_hold_rad_s"]
     dw["T_e_ref_nm"] = engine_speed_law(p, dw, u["w_e_meas_rad_s"], dw["w_e_hold_rad_s"], 0.0, entry)
     x = u["x_c_meas_mm"]
     lead = dw["x_fade_lead_mm"]
-    if x > dw["x_slow_mm"]:
-        goal = dw["x_slow_mm"] - lead
-    elif x > dw["x_kiss_est_mm"] - p["x_open_margin_mm"]:
-        goal = x - lead
-    else:
+    slipping = abs(u["w_e_meas_rad_s"] - u["w_c_meas_rad_s"]) >= p["w_slip_detect_rad_s"]
+    if dw["opened"] != 0 or x <= dw["x_kiss_est_mm"] - p["x_open_margin_mm"]:
         goal = park_mm(p, dw)
+    elif x > dw["x_slow_mm"] and not slipping:
+        goal = dw["x_slow_mm"] - lead
+    else:
+        # capacity at the transmitted torque (by the map, or the clutch slips already)
+        goal = x - lead
     dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], clamp(goal, 0.0, p["x_full_mm"]), p["x_step_mm"])
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = 0.0
@@ -147,8 +152,13 @@ def law_synchronization(p, dw, u, entry):
 
 @njit
 def law_go_to_slipping(p, dw, u, entry):
-    """New gear in: bearing fast to just before the kiss estimate; engine toward its goal."""
-    x_tgt = dw["x_kiss_est_mm"] - p["x_gts_margin_mm"]
+    """New gear in: engine toward its goal; bearing fast to just before the kiss estimate once
+    the engine runs faster than the clutch (a downshift's blip may still be rising: touching
+    the disks with a negative slip would drag the engine up through the clutch)."""
+    if u["w_e_meas_rad_s"] - u["w_c_meas_rad_s"] >= p["w_slip_gts_rad_s"]:
+        x_tgt = dw["x_kiss_est_mm"] - p["x_gts_margin_mm"]
+    else:
+        x_tgt = park_mm(p, dw)
     dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], clamp(x_tgt, 0.0, p["x_full_mm"]), p["x_step_mm"])
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = 0.0
@@ -182,8 +192,14 @@ def law_slipping_closing(p, dw, u, entry):
     w_c = u["w_c_meas_rad_s"]
     a0 = dw["sc_a0"]
     sig = k * dw["sc_inv_n_rise"]
-    a_ref = a0 + (dw["sc_a_tgt"] - a0) * smoothstep(sig)
+    a_tgt = clutch_accel_target(p, g, a0, pedal_torque_nm(p, u["pedal"]))
+    a_ref = a0 + (a_tgt - a0) * smoothstep(sig)
     r = slip_rate(dw["s_ref_rad_s"], dw["sc_r0"], dw["sc_r_max"], sig, p["inv_tau_land"], p["r_end_rad_s2"])
+    room = p["w_lock_min_rad_s"] - w_c
+    if room > 1.0:
+        r_cap = launch_rate_cap(dw["s_ref_rad_s"], a_ref, room)
+        if r_cap < r:
+            r = r_cap
     if not entry:
         dw["w_c_ref_rad_s"] += a_ref * p["dt_s"]
         s_next = dw["s_ref_rad_s"] - r * p["dt_s"]
@@ -203,10 +219,10 @@ def law_slipping_closing(p, dw, u, entry):
     dw["T_e_ref_nm"] = engine_speed_law(p, dw, w_e, w_e_ref, dw_e_ref, entry)
 
     # no-kill: inside the guard band the clutch torque ceiling shrinks to zero at w_e_min
-    room = (w_e - p["w_e_min_rad_s"]) * p["inv_guard"]
-    if room < 1.0:
+    guard = (w_e - p["w_e_min_rad_s"]) * p["inv_guard"]
+    if guard < 1.0:
         st |= ST_NOKILL
-    Tc_hi = p["T_c_ref_max_nm"] * clamp(room, 0.0, 1.0)
+    Tc_hi = p["T_c_ref_max_nm"] * clamp(guard, 0.0, 1.0)
     Tc_ff = p["jv"][g] * (a_ref - a0)
     e2 = dw["w_c_ref_rad_s"] - w_c
     if entry:
@@ -220,14 +236,15 @@ def law_slipping_closing(p, dw, u, entry):
     hi = clamp(x_prev + p["x_step_mm"], 0.0, p["x_full_mm"])
     if k > p["n_sc_max"]:
         st |= ST_LOCKUP_TIMEOUT
-        if room >= 1.0:
+        if guard >= 1.0:
             dw["x_c_ref_mm"] = rate_limit(x_prev, p["x_full_mm"], p["x_close_step_mm"])
     else:
         x_ff = dw["x_kiss_est_mm"] + offset_mm(p, Tc_ref)
         e4 = Tc_ref - abs(dw["T_c_hat_nm"])
         if entry:
             dw["i4"] = pi_bumpless(x_prev, x_ff, p["KP4_mm_nm"], e4, p["x_trim_max_mm"])
-        x, i4 = pi_step(p["KP4_mm_nm"], p["ki4_dt"], e4, x_ff, dw["i4"], lo, hi, p["x_trim_max_mm"])
+        x, i4 = pi_step_rate(p["KP4_mm_nm"], p["ki4_dt"], e4, x_ff, dw["i4"], lo, hi, p["x_trim_max_mm"],
+                             p["x_trim_step_mm"])
         dw["i4"] = i4
         dw["x_c_ref_mm"] = x
     dw["T_s_ref_nm"] = 0.0

@@ -53,7 +53,7 @@ TCU = ParamTable(
         P("x_toe_mm", 0.6, "mm", 0.05, 3.0, "toe length of the TCU's nominal characteristic"),
         P("k_lin_nm_mm", 64.7, "N m/mm", 5.0, 1000.0, "slope of the linear part of the TCU's nominal characteristic"),
         # estimators
-        P("tau_est_s", 0.008, "s", 0.001, 0.1, "dirty-derivative / low-pass time constant of the clutch torque estimator (7)"),
+        P("tau_est_s", 0.004, "s", 0.001, 0.1, "dirty-derivative / low-pass time constant of the clutch torque estimator (7)"),
         P("tau_acc_s", 0.05, "s", 0.005, 1.0, "dirty-derivative time constant of the wheel acceleration estimate"),
         # loop design (docs/controller.md): C(s) = KP (1 + KI/s)
         P("KI2_1_s", 1.9, "1/s", 0.0, 100.0, "C2 (clutch speed -> Tc_ref) integral rate KI", "paper"),
@@ -63,6 +63,7 @@ TCU = ParamTable(
         P("KP4_mm_nm", 0.01, "mm/(N m)", 0.0, 1.0, "C4 (clutch torque -> x_c trim) proportional gain", "paper"),
         P("KI4_mm_nms", 0.5, "mm/(N m s)", 0.0, 50.0, "C4 integral gain (parallel form)", "paper"),
         P("x_trim_max_mm", 3.0, "mm", 0.0, 9.0, "C4 integrator limit (trim around the inverse-map feedforward)"),
+        P("x_trim_rate_mm_s", 20.0, "mm/s", 0.1, 1000.0, "C4 integrator rate limit (searching an unknown kiss point)"),
         P("b5_1_s", 60.0, "1/s", 1.0, 1000.0, "synchronizer speed loop bandwidth: KP5 = b5 * J_c"),
         P("KI5_1_s", 10.0, "1/s", 0.0, 500.0, "synchronizer speed loop integral rate"),
         # comfort: clutch torque fades (opening) and rises (closing) at a rate set by a vehicle jerk
@@ -72,6 +73,7 @@ TCU = ParamTable(
         P("t_fade_max_s", 0.3, "s", 0.001, 2.0, "longest torque fade while opening"),
         # slipping-opening
         P("T_open_margin_nm", 10.0, "N m", 0.0, 300.0, "capacity above the transmitted torque where the slow opening ramp starts"),
+        P("w_slip_detect_rad_s", 0.5, "rad/s", 0.02, 20.0, "measured |w_e - w_c| above which the clutch counts as slipping"),
         P("x_open_depth_mm", 2.0, "mm", 0.0, 9.0, "how far below the kiss estimate the open clutch is parked"),
         P("x_open_margin_mm", 0.3, "mm", 0.0, 3.0, "synchronization starts with the clutch this far below the kiss estimate"),
         P("T_open_th_nm", 8.0, "N m", 0.5, 100.0, "the gear is pulled out once |Tc_hat| is below this (near the kiss point)"),
@@ -83,6 +85,7 @@ TCU = ParamTable(
         P("a_e_dn_rad_s2", 70.0, "rad/s^2", 1.0, 1e4, "engine speed reference rate, falling with the clutch open (|T_e_min|/J_e is 100)"),
         # go-to-slipping
         P("x_gts_margin_mm", 0.2, "mm", 0.0, 2.0, "go-to-slipping stops this far before the kiss estimate"),
+        P("w_slip_gts_rad_s", 5.0, "rad/s", 0.0, 100.0, "the bearing approaches the kiss point only with at least this slip"),
         P("x_gts_tol_mm", 0.25, "mm", 0.001, 1.0, "bearing position tolerance for reaching the go-to-slipping target"),
         P("w_gts_tol_rad_s", 5.0, "rad/s", 0.1, 100.0, "engine speed tolerance to its goal before slipping-closing"),
         P("t_gts_max_s", 0.3, "s", 0.01, 5.0, "go-to-slipping timeout: continue into slipping-closing"),
@@ -93,11 +96,11 @@ TCU = ParamTable(
         P("tau_land_s", 0.02, "s", 0.001, 0.5, "landing: near zero the slip reference decays with this time constant ..."),
         P("r_end_rad_s2", 10.0, "rad/s^2", 0.0, 200.0, "... plus this rate, the slip acceleration at lock-up of the reference"),
         P("s_ref_min_rad_s", -1.0, "rad/s", -20.0, 0.0, "the slip reference stops this far below zero (lock-up happens on the way)"),
-        P("t_sc_max_s", 2.5, "s", 0.05, 10.0, "slipping-closing timeout: the clutch is then closed (no-kill permitting)"),
+        P("t_sc_max_s", 4.0, "s", 0.05, 10.0, "slipping-closing timeout: the clutch is then closed (no-kill permitting)"),
         P("T_c_target_min_nm", 10.0, "N m", 0.0, 200.0, "least clutch torque at lock-up (keeps the slip positive)"),
         P("a_c_max_rad_s2", 400.0, "rad/s^2", 1.0, 5000.0, "bound on the clutch acceleration reference"),
-        P("w_lock_min_rad_s", 115.0, "rad/s", 20.0, 500.0, "least engine speed at lock-up (launch)"),
-        P("w_e_launch_rad_s", 150.0, "rad/s", 30.0, 600.0, "engine speed held for a launch"),
+        P("w_lock_min_rad_s", 110.0, "rad/s", 20.0, 500.0, "least engine speed at lock-up (launch)"),
+        P("w_e_launch_rad_s", 140.0, "rad/s", 30.0, 600.0, "engine speed held for a launch"),
         P("pedal_launch_min", 0.02, "1", 0.0, 1.0, "a launch waits at the kiss point until the pedal exceeds this"),
         P("w_standstill_rad_s", 0.5, "rad/s", 0.0, 10.0, "wheel speed below which the car counts as standing"),
         P("launch_gear_max", 2, "-", 1, 5, "highest gear the TCU launches in", dtype=I64),
@@ -145,6 +148,7 @@ TCU = ParamTable(
         ("inv_t_fade_min", np.float64, ()),
         ("inv_t_fade_max", np.float64, ()),
         ("x_close_step_mm", np.float64, ()),
+        ("x_trim_step_mm", np.float64, ()),
         ("T_e_step_nm", np.float64, ()),
         ("w_e_up_step", np.float64, ()),            # per-tick engine reference steps, rad/s
         ("w_e_dn_step", np.float64, ()),

@@ -4,7 +4,7 @@
 |---|---|---|
 | ENGAGED | accepted request for gear g != current (1..5) or 0 | SLIPPING_OPENING |
 | ENGAGED | w_e < w_e_min + w_e_guard (no-kill guard) | SLIPPING_OPENING (to neutral) |
-| SLIPPING_OPENING | abs(Tc_hat) small near the kiss point: gear_cmd = 0; then gear_meas == 0 and x_c <= x_kiss_est - margin | SYNCHRONIZATION, or NEUTRAL if the target is 0 |
+| SLIPPING_OPENING | abs(Tc_hat) small while slipping or near the kiss point: gear_cmd = 0; then gear_meas == 0 and x_c <= x_kiss_est - margin | SYNCHRONIZATION, or NEUTRAL if the target is 0 |
 | SYNCHRONIZATION | gear_meas == target | GO_TO_SLIPPING |
 | SYNCHRONIZATION | t > t_sync_max | NEUTRAL (status SYNC_TIMEOUT) |
 | GO_TO_SLIPPING | (x_c reached x_kiss_est - margin and w_e near its goal) or torque seen or timeout; a launch also waits for the pedal | SLIPPING_CLOSING |
@@ -136,7 +136,9 @@ def phase_update(p, dw, u):
         # the gear may come out as soon as the clutch carries no torque (the fork's travel then
         # overlaps the end of the opening); synchronization needs the clutch really open
         if dw["opened"] == 0:
-            if abs(dw["T_c_hat_nm"]) < p["T_open_th_nm"] and u["x_c_meas_mm"] <= dw["x_kiss_est_mm"] + p["x_open_margin_mm"]:
+            slipping = abs(w_e - w_c) >= p["w_slip_detect_rad_s"]
+            near = u["x_c_meas_mm"] <= dw["x_kiss_est_mm"] + p["x_open_margin_mm"]
+            if abs(dw["T_c_hat_nm"]) < p["T_open_th_nm"] and (slipping or near):
                 dw["opened"] = 1
         elif u["gear_meas"] == 0 and u["x_c_meas_mm"] <= dw["x_kiss_est_mm"] - p["x_open_margin_mm"]:
             if dw["target_gear"] == 0:

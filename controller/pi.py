@@ -31,6 +31,25 @@ def pi_step(kp, ki_dt, e, ff, integ, lo, hi, i_lim):
 
 
 @njit
+def pi_step_rate(kp, ki_dt, e, ff, integ, lo, hi, i_lim, i_step):
+    """`pi_step` whose integrator moves at most `i_step` per tick (a search speed: C4 must not
+    wind up while the clutch travels its dead zone toward an unknown kiss point)."""
+    u_raw = ff + kp * e + integ
+    d = clamp(ki_dt * e, -i_step, i_step)
+    if u_raw > hi:
+        u = hi
+        if d > 0.0:
+            d = 0.0
+    elif u_raw >= lo:
+        u = u_raw
+    else:
+        u = lo
+        if d < 0.0:
+            d = 0.0
+    return u, clamp(integ + d, -i_lim, i_lim)
+
+
+@njit
 def pi_bumpless(u_prev, ff, kp, e, i_lim):
     """Integrator value that makes this tick's output equal `u_prev` (bumpless transfer)."""
     return clamp(u_prev - ff - kp * e, -i_lim, i_lim)

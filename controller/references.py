@@ -7,7 +7,8 @@
   plus a small positive slip (or the launch speed), at rates the engine can follow.
 - Slipping-closing (the no-lurch references):
   * clutch side: the clutch speed reference accelerates from the measured a0 to the
-    acceleration the car will have after lock-up with the driver's torque T_lock,
+    acceleration the car will have after lock-up with the driver's torque T_lock (the pedal
+    map, followed every tick: the driver may press on during a launch),
         a_tgt = (T_lock + Jv a0) / (Je + Jv)      (engaged model, road load TL = -Jv a0),
     through a smoothstep of length t_rise (sized so that the clutch torque rise gives the
     jerk j_max, within [t_rise_min, t_rise_max]), so the clutch torque Jv (a_ref - a0) rises smoothly
@@ -21,9 +22,11 @@
     positive so that lock-up happens in finite time. (A cubic s0 (1 - 3 tau^2 + 2 tau^3)
     reaches zero with zero slope, but its slope at a slip of 0.5 rad/s is still
     sqrt(6 s0) / T, 70 rad/s^2 for a 120 rad/s upshift in 0.37 s: the landing is gentler.)
-  * launch (w_c below w_lock_min): r_max is further capped to s0 / T_req, with T_req the
-    time the car needs to bring the clutch to w_lock_min at a_tgt, so the engine is not
-    pulled down before the car has caught up.
+  * launch (w_c below w_lock_min): the rate is further capped to
+        s_ref a_ref / (w_lock_min - w_c),
+    the rate at which the slip reaches zero just when the clutch, accelerating at a_ref,
+    reaches w_lock_min: the engine is not pulled down before the car has caught up. This is
+    the one division per tick of the TCU (guarded: only while w_lock_min - w_c > 1 rad/s).
 """
 from blocks.jit import njit
 from controller.saturation import clamp
@@ -47,6 +50,14 @@ def slip_rate(s_ref, r0, r_max, sig, inv_tau_land, r_end):
 
 
 @njit
+def launch_rate_cap(s_ref, a_ref, room):
+    """Launch cap of the slip rate: slip zero when the clutch has covered `room` (rad/s) at
+    `a_ref` (rad/s^2). `room` > 1 is the caller's guard."""
+    a = a_ref if a_ref > 1.0 else 1.0
+    return s_ref * a / room
+
+
+@njit
 def sync_ramp(w0, w_tgt, k, inv_n, inv_t):
     """(w_c_ref, dw_c_ref/dt) of the linear synchronization ramp at tick k of the phase."""
     f = k * inv_n
@@ -67,33 +78,37 @@ def track(prev, goal, up_step, dn_step):
 
 
 @njit
+def clutch_accel_target(p, g, a0, T_lock):
+    """Clutch acceleration after lock-up with engine torque T_lock (N m) in gear g, the road
+    load read from the measured acceleration a0 with the clutch open: (T_lock + Jv a0)/(Je + Jv),
+    at least enough for T_c_target_min of clutch torque."""
+    jv = p["jv"][g]
+    a_lim = p["a_c_max_rad_s2"]
+    T = clamp(T_lock, p["T_e_min_nm"], p["T_e_max_nm"])
+    a_tgt = clamp((T + jv * a0) * p["inv_jev"][g], -a_lim, a_lim)
+    if jv * (a_tgt - a0) < p["T_c_target_min_nm"]:
+        a_tgt = a0 + p["T_c_target_min_nm"] * p["inv_jv"][g]
+    return a_tgt
+
+
+@njit
 def plan_slipping_closing(p, dw, g, w_e, w_c, a_w, T_lock, dw_e_ref):
     """Fix the slipping-closing references for gear g from the state at the phase start.
 
     `dw_e_ref` is the engine reference's slope on the previous tick (rad/s^2). Runs once per
-    shift: its two divisions by measured quantities are guarded (denominators bounded away
-    from zero) and are nowhere in the per-tick path."""
+    shift: its division by a measured quantity (the torque rise) is guarded."""
     jv = p["jv"][g]
     s0 = w_e - w_c
     if s0 < 0.0:
         s0 = 0.0
-    a_lim = p["a_c_max_rad_s2"]
-    a0 = clamp(p["i_tot"][g] * a_w, -a_lim, a_lim)
-    T_lock = clamp(T_lock, p["T_e_min_nm"], p["T_e_max_nm"])
-    a_tgt = clamp((T_lock + jv * a0) * p["inv_jev"][g], -a_lim, a_lim)
-    if jv * (a_tgt - a0) < p["T_c_target_min_nm"]:
-        a_tgt = a0 + p["T_c_target_min_nm"] * p["inv_jv"][g]
+    a0 = clamp(p["i_tot"][g] * a_w, -p["a_c_max_rad_s2"], p["a_c_max_rad_s2"])
+    a_tgt = clutch_accel_target(p, g, a0, T_lock)
     # engine torque at lock-up; what lies between it and T_e_min may pull the slip down
     T_end = jv * (a_tgt - a0) + p["J_e"] * a_tgt
     authority = T_end - p["T_e_min_nm"]
     if authority < 0.0:
         authority = 0.0
     r_max = p["k_r_max"] * authority
-    if w_c < p["w_lock_min_rad_s"]:
-        a_pos = a_tgt if a_tgt > 1.0 else 1.0
-        T_req = (p["w_lock_min_rad_s"] - w_c) / a_pos + 0.5 * p["t_rise_max_s"]
-        if s0 < r_max * T_req:
-            r_max = s0 / T_req
     r0 = clamp(a0 - dw_e_ref, 0.0, r_max)
     # torque rise sized for the jerk bound: the smoothstep's peak slope is 1.5 Tc / t_rise
     n_rise = int(1.5 * jv * (a_tgt - a0) / p["T_rate_nm_s"][g] * p["inv_dt"] + 0.5)
@@ -105,5 +120,4 @@ def plan_slipping_closing(p, dw, g, w_e, w_c, a_w, T_lock, dw_e_ref):
     dw["sc_r0"] = r0
     dw["sc_r_max"] = r_max
     dw["sc_a0"] = a0
-    dw["sc_a_tgt"] = a_tgt
     dw["w_c_ref_rad_s"] = w_c

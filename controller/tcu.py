@@ -91,7 +91,7 @@ TCU_DW = np.dtype([
     ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F),
     # phase references
     ("w_e_hold_rad_s", F), ("x_slow_mm", F), ("x_fade_lead_mm", F), ("w_c0_sync_rad_s", F), ("sync_dir", F),
-    ("sc_s0", F), ("s_ref_rad_s", F), ("sc_r0", F), ("sc_r_max", F), ("sc_a0", F), ("sc_a_tgt", F),
+    ("sc_s0", F), ("s_ref_rad_s", F), ("sc_r0", F), ("sc_r_max", F), ("sc_a0", F),
     ("sc_inv_n_rise", F), ("dw_e_ref_rad_s2", F),
     # kiss-point learning
     ("x_kiss_est_mm", F), ("kiss_detected", I), ("kiss_run", I), ("kiss_cand_mm", F),
