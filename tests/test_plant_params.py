@@ -3,6 +3,7 @@ parameter and its range; the paper's values are the ones the table says come fro
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -134,3 +135,8 @@ def test_derived_constants_are_filled_from_the_parameters():
     alpha = math.atan(0.10)
     assert math.isclose(p["F_grade_n"], p["m_kg"] * 9.81 * math.sin(alpha), rel_tol=1e-15)
     assert p["n_disengage"] == round(p["t_disengage_s"] / p["dt_s"])
+
+
+def test_the_parameter_table_in_docs_plant_md_is_the_generated_one():
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "plant.md").read_text()
+    assert PLANT.markdown() in doc
