@@ -378,7 +378,14 @@ def _gearbox_tick(p, dw):
     dw["gear_target"] = g_cmd if dw["gear"] == 0 else 0
     if dw["gear"] == 0 and g_cmd > 0:
         s = dw["s"]
-        if abs(s[S_WC] - p["i_tot"][g_cmd] * s[S_WW]) >= p["w_sync_tol_rad_s"] and dw["T_s_cmd_nm"] <= 0.0:
+        if abs(s[S_WC] - p["i_tot"][g_cmd] * s[S_WW]) < p["w_sync_tol_rad_s"]:
+            # speeds already match: the gear goes in before any synchronizer torque acts
+            dw["gear"] = g_cmd
+            dw["gear_target"] = 0
+            s[S_TH] = 0.0
+            dw["n_engagements"] += 1
+            status |= ST_GEAR_ENGAGED
+        elif dw["T_s_cmd_nm"] <= 0.0:
             status |= ST_ENGAGE_BLOCKED
     return status
 
