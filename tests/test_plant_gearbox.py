@@ -81,16 +81,20 @@ def test_engagement_is_blocked_without_synchronizer_torque_and_reported():
     np.testing.assert_array_equal(out["w_c_rad_s"], init[2])
 
 
-def test_a_gear_goes_in_without_synchronizer_when_speeds_already_match():
+@pytest.mark.parametrize("T_s", [0.0, 20.0])
+def test_a_gear_whose_speeds_already_match_goes_in_at_once_without_synchronizer_torque(T_s):
     p = make_plant_params()
     w_w = 30.0
     i3 = ratio(p, 3)
     # within the tolerance but not exactly equal
     init = (0, 250.0, i3 * w_w + 0.5 * p["w_sync_tol_rad_s"], w_w, 0.0, 0.0)
-    y0, out, _ = simulate(p, init, 20, T_e=0.0, x_c=0.0, T_s=0.0, gear=3)
+    y0, out, _ = simulate(p, init, 20, T_e=0.0, x_c=0.0, T_s=T_s, gear=3)
     assert first_tick_with(out, ST_GEAR_ENGAGED) == 0
     assert first_tick_with(out, ST_ENGAGE_BLOCKED) is None
     assert np.all(out["gear"] == 3)
+    # no synchronizer torque ever acted: it would have thrown the tiny J_c through zero
+    # mismatch inside the first substep (20 N m / J_c * 0.1 ms = 0.5 rad/s)
+    assert np.all(out["T_s_nm"] == 0.0) and np.all(out["E_sync_J"] == 0.0)
 
 
 def test_gear_pull_out_is_refused_while_the_shaft_is_loaded_then_done_when_unloaded():
