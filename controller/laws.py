@@ -72,9 +72,11 @@ def engine_goal_rad_s(p, dw, u):
 
 @njit
 def _engine_tracking(p, dw, u, entry):
-    w_ref, d = track(dw["w_e_ref_rad_s"], engine_goal_rad_s(p, dw, u), p["w_e_up_step"], p["w_e_dn_step"])
+    w_ref, v = track(dw["w_e_ref_rad_s"], dw["w_e_slope"], engine_goal_rad_s(p, dw, u), p["k_track"],
+                     p["w_e_up_step"], p["w_e_dn_step"], p["w_e_jerk_step"])
     dw["w_e_ref_rad_s"] = w_ref
-    dw["T_e_ref_nm"] = engine_speed_law(p, dw, u["w_e_meas_rad_s"], w_ref, d * p["inv_dt"], entry)
+    dw["w_e_slope"] = v
+    dw["T_e_ref_nm"] = engine_speed_law(p, dw, u["w_e_meas_rad_s"], w_ref, v * p["inv_dt"], entry)
 
 
 @njit

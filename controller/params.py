@@ -82,6 +82,8 @@ TCU = ParamTable(
         P("t_sync_max_s", 0.8, "s", 0.05, 10.0, "synchronization timeout: abort to neutral"),
         P("w_slip_sync_rad_s", 10.0, "rad/s", 0.0, 100.0, "engine speed goal above the new gear's clutch speed (positive slip)"),
         P("a_e_up_rad_s2", 1000.0, "rad/s^2", 10.0, 1e4, "engine speed reference rate, rising"),
+        P("j_e_ref_rad_s3", 20000.0, "rad/s^3", 100.0, 1e7, "engine speed reference jerk limit (C1 feedforward changes by J_e times this)"),
+        P("tau_track_s", 0.03, "s", 0.002, 1.0, "engine speed reference: time constant of the approach to its goal"),
         P("a_e_dn_rad_s2", 70.0, "rad/s^2", 1.0, 1e4, "engine speed reference rate, falling with the clutch open (|T_e_min|/J_e is 100)"),
         # go-to-slipping
         P("x_gts_margin_mm", 0.2, "mm", 0.0, 2.0, "go-to-slipping stops this far before the kiss estimate"),
@@ -152,6 +154,8 @@ TCU = ParamTable(
         ("T_e_step_nm", np.float64, ()),
         ("w_e_up_step", np.float64, ()),            # per-tick engine reference steps, rad/s
         ("w_e_dn_step", np.float64, ()),
+        ("w_e_jerk_step", np.float64, ()),          # rad/s per tick per tick
+        ("k_track", np.float64, ()),
         ("n_sync", np.int64, ()),
         ("inv_n_sync", np.float64, ()),
         ("inv_t_sync", np.float64, ()),

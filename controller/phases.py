@@ -56,6 +56,7 @@ def enter_phase(p, dw, u, phase):
         rate = clamp(p["T_rate_nm_s"][dw["gear"]] * p["inv_k_lin"], span * p["inv_t_fade_max"], span * p["inv_t_fade_min"])
         dw["x_fade_lead_mm"] = rate * p["tau_x_s"]
     elif phase == SYNCHRONIZATION:
+        dw["w_e_slope"] = dw["dw_e_ref_rad_s2"] * p["dt_s"]  # the tracker continues the reference
         w_c = u["w_c_meas_rad_s"]
         dw["w_c0_sync_rad_s"] = w_c
         dw["sync_dir"] = -1.0 if p["i_tot"][dw["target_gear"]] * u["w_w_meas_rad_s"] < w_c else 1.0
@@ -69,6 +70,7 @@ def enter_phase(p, dw, u, phase):
         dw["gear"] = dw["target_gear"]
         dw["launch"] = 0
     elif phase == NEUTRAL:
+        dw["w_e_slope"] = dw["dw_e_ref_rad_s2"] * p["dt_s"]
         dw["gear"] = 0
         dw["target_gear"] = 0
         dw["launch"] = 0

@@ -3,8 +3,8 @@
 - Slipping-opening: the engine speed reference is held at its value when the phase starts.
 - Synchronization: the clutch speed reference ramps linearly from its start value to the new
   gear's speed ig id w_w (followed live) in t_sync.
-- Engine speed goal with the clutch open: a rate-limited tracker toward the new gear's speed
-  plus a small positive slip (or the launch speed), at rates the engine can follow.
+- Engine speed goal with the clutch open: a tracker toward the new gear's speed plus a small
+  positive slip (or the launch or idle speed), with rate and jerk limits the engine can follow.
 - Slipping-closing (the no-lurch references):
   * clutch side: the clutch speed reference accelerates from the measured a0 to the
     acceleration the car will have after lock-up with the driver's torque T_lock (the pedal
@@ -41,12 +41,11 @@ def smoothstep(sig):
 
 @njit
 def slip_rate(s_ref, r0, r_max, sig, inv_tau_land, r_end):
-    """Rate (rad/s^2, >= 0) at which the slip reference falls; sig = t / t_rise."""
+    """Rate (rad/s^2) at which the slip reference falls; sig = t / t_rise. Negative at the
+    start if the engine was still speeding up (r0 < 0): the reference's slope is continuous."""
     r = r0 + (r_max - r0) * smoothstep(sig)
     land = s_ref * inv_tau_land + r_end
-    if land < r:
-        r = land
-    return r if r > 0.0 else 0.0
+    return land if land < r else r
 
 
 @njit
@@ -67,14 +66,19 @@ def sync_ramp(w0, w_tgt, k, inv_n, inv_t):
 
 
 @njit
-def track(prev, goal, up_step, dn_step):
-    """One tick of the rate-limited engine speed tracker: (next, change this tick)."""
-    d = goal - prev
-    if d > up_step:
-        d = up_step
-    elif d < -dn_step:
-        d = -dn_step
-    return prev + d, d
+def track(prev, slope, goal, k_v, up_step, dn_step, jerk_step):
+    """One tick of the engine speed tracker: (next, slope in rad/s per tick).
+
+    The slope heads for k_v (goal - prev) (an exponential approach, k_v = dt / tau_track)
+    within [-dn_step, up_step] and changes by at most jerk_step per tick, so the C1
+    feedforward Je * slope / dt never steps."""
+    v = clamp((goal - prev) * k_v, -dn_step, up_step)
+    d = v - slope
+    if d > jerk_step:
+        v = slope + jerk_step
+    elif d < -jerk_step:
+        v = slope - jerk_step
+    return prev + v, v
 
 
 @njit
@@ -109,7 +113,7 @@ def plan_slipping_closing(p, dw, g, w_e, w_c, a_w, T_lock, dw_e_ref):
     if authority < 0.0:
         authority = 0.0
     r_max = p["k_r_max"] * authority
-    r0 = clamp(a0 - dw_e_ref, 0.0, r_max)
+    r0 = clamp(a0 - dw_e_ref, -r_max, r_max)
     # torque rise sized for the jerk bound: the smoothstep's peak slope is 1.5 Tc / t_rise
     n_rise = int(1.5 * jv * (a_tgt - a0) / p["T_rate_nm_s"][g] * p["inv_dt"] + 0.5)
     n_rise = n_rise if n_rise > p["n_rise_min"] else p["n_rise_min"]

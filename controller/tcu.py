@@ -88,7 +88,7 @@ TCU_DW = np.dtype([
     ("T_c_hat_nm", F), ("x_c_lp_mm", F), ("a_w_rad_s2", F), ("a_c_rad_s2", F),
     # last commands and references (bumpless transfer starts from these)
     ("T_e_ref_nm", F), ("x_c_ref_mm", F), ("T_s_ref_nm", F), ("T_c_ref_nm", F),
-    ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F),
+    ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F), ("w_e_slope", F),
     # phase references
     ("w_e_hold_rad_s", F), ("x_slow_mm", F), ("x_fade_lead_mm", F), ("w_c0_sync_rad_s", F), ("sync_dir", F),
     ("sc_s0", F), ("s_ref_rad_s", F), ("sc_r0", F), ("sc_r_max", F), ("sc_a0", F),
@@ -170,6 +170,7 @@ def tcu_reset(p, dw, y, gear):
     dw["w_e_ref_rad_s"] = 0.0
     dw["w_c_ref_rad_s"] = 0.0
     dw["dw_e_ref_rad_s2"] = 0.0
+    dw["w_e_slope"] = 0.0
     dw["bad_count"] = 0
     dw["good_count"] = 0
     dw["safe_mode"] = 0
@@ -299,4 +300,5 @@ def _leave_safe(p, dw, u):
     else:
         dw["target_gear"] = 0
         dw["w_e_ref_rad_s"] = u["w_e_meas_rad_s"]
+        dw["dw_e_ref_rad_s2"] = 0.0
         enter_phase(p, dw, u, NEUTRAL)

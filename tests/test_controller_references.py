@@ -88,7 +88,15 @@ def test_ramps_and_tracker():
     assert sync_ramp(400.0, 280.0, 0, 1 / 80, 1 / 0.08) == (400.0, pytest.approx(-1500.0))
     assert sync_ramp(400.0, 280.0, 40, 1 / 80, 1 / 0.08)[0] == pytest.approx(340.0)
     assert sync_ramp(400.0, 280.0, 80, 1 / 80, 1 / 0.08) == (280.0, 0.0)
-    assert track(100.0, 200.0, 1.0, 0.07) == (101.0, 1.0)
-    assert track(100.0, 0.0, 1.0, 0.07) == (pytest.approx(99.93), pytest.approx(-0.07))
-    assert track(100.0, 100.5, 1.0, 0.07) == (100.5, 0.5)
+    # tracker: slope toward k (goal - w), rate-limited, changing by at most the jerk step
+    w, v = 100.0, 0.0
+    slopes = []
+    for _ in range(400):
+        w, v_new = track(w, v, 200.0, 1 / 30, 1.0, 0.07, 0.02)
+        assert abs(v_new - v) <= 0.02 + 1e-15 and -0.07 <= v_new <= 1.0
+        v = v_new
+        slopes.append(v)
+    assert max(slopes) == pytest.approx(1.0) and w == pytest.approx(200.0, abs=1e-3)
+    assert w <= 200.0  # no overshoot with these limits
+    assert track(100.0, 0.0, 0.0, 1 / 30, 1.0, 0.07, 0.02) == (pytest.approx(99.98), pytest.approx(-0.02))
     assert smoothstep(-1.0) == 0.0 and smoothstep(0.5) == 0.5 and smoothstep(3.0) == 1.0
