@@ -1,7 +1,7 @@
 """The one numba configuration of the project.
 
-Every jitted function in `controller/` and `plant/` is decorated with `njit` from here, so the
-compile options are set once:
+Every jitted function in `controller/`, `plant/` and `hil/` is decorated with `njit` from here,
+so the compile options are set once:
 
 - ``cache=True``: compiled code is written next to the source (or to ``NUMBA_CACHE_DIR``), so a
   second process (the TCU node, the VM) loads it instead of compiling again.
@@ -10,12 +10,69 @@ compile options are set once:
 - ``nogil=True``: the HIL nodes may step a block from a thread while another thread does I/O.
 - ``error_model="numpy"``: a division by zero gives inf/nan instead of raising; the blocks
   check their own inputs and return status codes, they never raise.
+
+Stale cache guard: numba keys a cached function on its own source file only, so a cached caller
+(the closed loop in hil/cosim.py) would keep running an old `plant_step` inlined into it after
+plant/ changed. On import, this module hashes the sources of every package holding jitted code;
+when the hash differs from the one stored with the cache, the project's cache files are removed
+first, so that nothing compiled from older sources is ever loaded.
 """
+import hashlib
+import os
+from pathlib import Path
+
 import numba
 
 JIT_OPTIONS = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
+
+_ROOT = Path(__file__).resolve().parents[1]
+_JIT_PACKAGES = ("blocks", "controller", "plant", "hil")
+_STAMP = "amt-hil-sources.sha256"
 
 
 def njit(fn):
     """Compile `fn` with the project's numba options (see module docstring)."""
     return numba.njit(**JIT_OPTIONS)(fn)
+
+
+def _sources_hash() -> str:
+    h = hashlib.sha256()
+    for pkg in _JIT_PACKAGES:
+        for f in sorted((_ROOT / pkg).glob("*.py")):
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _cache_dirs():
+    """Where numba keeps this project's cache files (and only this project's)."""
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        # numba's layout under NUMBA_CACHE_DIR: <folder name>_<sha1 of the source folder path>
+        src = [str(_ROOT / pkg) for pkg in _JIT_PACKAGES]
+        return [Path(env)] + [Path(env) / f"{Path(d).name}_{hashlib.sha1(d.encode()).hexdigest()}" for d in src]
+    return [_ROOT / "blocks" / "__pycache__"] + [_ROOT / pkg / "__pycache__" for pkg in _JIT_PACKAGES]
+
+
+def _drop_stale_cache() -> None:
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        return
+    try:
+        digest = _sources_hash()
+        dirs = _cache_dirs()
+        stamp = dirs[0] / _STAMP
+        if stamp.is_file() and stamp.read_text().strip() == digest:
+            return
+        for d in dirs[1:]:
+            if d.is_dir():
+                for f in list(d.glob("*.nbi")) + list(d.glob("*.nbc")):
+                    f.unlink(missing_ok=True)
+        dirs[0].mkdir(parents=True, exist_ok=True)
+        tmp = stamp.with_suffix(f".{os.getpid()}")
+        tmp.write_text(digest + "\n")
+        os.replace(tmp, stamp)
+    except OSError:
+        pass  # a read-only tree without a writable cache: numba compiles in memory anyway
+
+
+_drop_stale_cache()

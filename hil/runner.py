@@ -251,6 +251,8 @@ def _stop(proc, grace_s=3.0):
 
 
 def _run_two_processes(scenario, spec, mode, matrix, trace):
+    import blocks.jit  # noqa: F401  settles the stale-cache check once, before two nodes race on it
+
     n = scenario.n_ticks
     ctx = mp.get_context("spawn")
     rec_bus = open_bus(spec)
