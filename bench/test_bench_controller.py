@@ -1,0 +1,144 @@
+"""Cost of the TCU's 1 ms step: compiled, called from a jitted loop and from Python, side by
+side with the same code in pure Python (the controller package imported with numba's JIT
+disabled, what NUMBA_DISABLE_JIT=1 gives); and the closed-loop real-time factor of every
+built-in scenario (plant + driver + TCU in-process, hil.cosim).
+
+The step benchmarks replay the same recorded input sequence: the TCU's inputs during the first
+1400 ticks of `upshift-2-3` (engaged, slipping-opening, synchronization, go-to-slipping,
+slipping-closing, lock-up, engaged). Divide by 1400 for the cost of one tick. Timings only;
+nothing here passes or fails on speed.
+
+Run: .venv/bin/python -m pytest bench/test_bench_controller.py --benchmark-only \
+         --benchmark-columns=min,median,mean,max,rounds --benchmark-group-by=group
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+import numba
+import numpy as np
+import pytest
+
+from blocks.jit import JIT_OPTIONS
+from controller.tcu import TCU_U, make_tcu_params, new_tcu_records, tcu_reset, tcu_step
+from hil.cosim import DRIVER_PERIOD_TICKS, build_rig, run_rig, sensors_to_tcu, tcu_to_plant
+from hil.scenario import builtin_names, load_scenario
+from plant.driver import driver_step
+from plant.plant import plant_step
+
+N_TICKS = 1400
+GROUP = f"controller: {N_TICKS} TCU ticks (upshift-2-3 inputs replayed)"
+P = make_tcu_params()
+
+
+def _record_inputs(n):
+    rig = build_rig(load_scenario("upshift-2-3"))
+    ps, ts = rig.plant, rig.tcu
+    us = np.zeros(n, TCU_U)
+    for k in range(n):
+        if k > 0:
+            driver_step(ps.drv_p, ps.drv_dw, ps.drv_y)
+        if k % DRIVER_PERIOD_TICKS == 0:
+            ts.tcu_u["pedal"] = ps.drv_y["pedal"]
+            ts.tcu_u["gear_request"] = ps.drv_y["gear_request"]
+        sensors_to_tcu(ps.plant_y, ts.tcu_u)
+        ts.tcu_u["inputs_valid"] = 1
+        us[k] = ts.tcu_u
+        tcu_step(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y)
+        tcu_to_plant(ts.tcu_y, ps.plant_u)
+        plant_step(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y)
+    return us
+
+
+US = _record_inputs(N_TICKS)
+
+
+def _fresh(reset=tcu_reset, records=new_tcu_records):
+    dw, u, y = records()
+    reset(P, dw, y, 2)
+    return dw, y
+
+
+# not cached: numba's cache would keep an old tcu_step inside it after controller/*.py changes
+@numba.njit(**{**JIT_OPTIONS, "cache": False})
+def _jitted_loop(p, dw, us, y):
+    acc = 0
+    for k in range(us.shape[0]):
+        acc |= tcu_step(p, dw, us[k], y)
+    return acc
+
+
+def test_tcu_step_in_a_jitted_loop(benchmark):
+    benchmark.group = GROUP
+
+    def run():
+        dw, y = _fresh()
+        _jitted_loop(P, dw, US, y)
+        return y
+
+    run()  # compile outside the timing
+    y = benchmark(run)
+    benchmark.extra_info["shift_count"] = int(y["shift_count"])
+
+
+def test_tcu_step_called_from_python(benchmark):
+    benchmark.group = GROUP
+
+    def run():
+        dw, y = _fresh()
+        for k in range(N_TICKS):
+            tcu_step(P, dw, US[k], y)
+        return y
+
+    run()
+    y = benchmark(run)
+    benchmark.extra_info["shift_count"] = int(y["shift_count"])
+
+
+def _pure_python_tcu_module():
+    """controller.tcu imported afresh with numba's JIT disabled, without disturbing the compiled
+    modules everyone else uses."""
+    names = [n for n in sys.modules if n == "controller" or n.startswith("controller.")]
+    saved = {n: sys.modules.pop(n) for n in names}
+    was = numba.config.DISABLE_JIT
+    numba.config.DISABLE_JIT = True
+    try:
+        pure = importlib.import_module("controller.tcu")
+    finally:
+        numba.config.DISABLE_JIT = was
+        for n in [n for n in sys.modules if n == "controller" or n.startswith("controller.")]:
+            sys.modules.pop(n)
+        sys.modules.update(saved)
+    assert not isinstance(pure.tcu_step, numba.core.dispatcher.Dispatcher)
+    return pure
+
+
+def test_tcu_step_pure_python(benchmark):
+    benchmark.group = GROUP
+    pure = _pure_python_tcu_module()
+    p = pure.make_tcu_params()
+
+    def run():
+        dw, _, y = pure.new_tcu_records()
+        pure.tcu_reset(p, dw, y, 2)
+        for k in range(N_TICKS):
+            pure.tcu_step(p, dw, US[k], y)
+        return y
+
+    y = benchmark.pedantic(run, rounds=5, iterations=1, warmup_rounds=1)
+    benchmark.extra_info["shift_count"] = int(y["shift_count"])
+
+
+# ------------------------------------------------------------------ closed-loop real-time factor
+
+@pytest.mark.parametrize("name", builtin_names())
+def test_closed_loop_scenario(benchmark, name):
+    """One round = one whole in-process run (compiled loop); extra_info has the real-time factor
+    (simulated time over the stepping loop's wall time)."""
+    benchmark.group = "closed loop: whole scenario, in-process (hil.cosim)"
+    sc = load_scenario(name)
+    run_rig(build_rig(sc))  # compile / load from cache outside the timing
+    res = benchmark.pedantic(run_rig, setup=lambda: ((build_rig(sc),), {}), rounds=5, iterations=1)
+    benchmark.extra_info["sim_s"] = sc.n_ticks * 1e-3
+    benchmark.extra_info["realtime_factor"] = res.realtime_factor
