@@ -104,7 +104,6 @@ TCU = ParamTable(
         P("w_lock_min_rad_s", 110.0, "rad/s", 20.0, 500.0, "least engine speed at lock-up (launch)"),
         P("w_e_launch_rad_s", 140.0, "rad/s", 30.0, 600.0, "engine speed held for a launch"),
         P("pedal_launch_min", 0.02, "1", 0.0, 1.0, "a launch waits at the kiss point until the pedal exceeds this"),
-        P("w_standstill_rad_s", 0.5, "rad/s", 0.0, 10.0, "wheel speed below which the car counts as standing"),
         P("launch_gear_max", 2, "-", 1, 5, "highest gear the TCU launches in", dtype=I64),
         P("w_lock_tol_rad_s", 0.1, "rad/s", 0.02, 20.0, "lock-up detection: |w_e - w_c| below this ..."),
         P("n_lock_ticks", 5, "ticks", 1, 1000, "... for this many ticks in a row", dtype=I64),
