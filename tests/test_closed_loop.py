@@ -9,7 +9,7 @@ import pytest
 
 from controller.phases import ENGAGED, NEUTRAL, SAFE
 from controller.status import ST_GTS_TIMEOUT, ST_LOCKUP_TIMEOUT, ST_SAFE, ST_SYNC_TIMEOUT
-from controller.tcu import make_tcu_params
+from controller.tcu import make_tcu_params, tcu_step
 from hil.cosim import DRIVER_PERIOD_TICKS, build_rig, sensors_to_tcu, simulate, tcu_to_plant
 from hil.metrics import compute_metrics
 from hil.scenario import Event, builtin_names, load_scenario
@@ -137,8 +137,6 @@ def _run_with_fault(sc, t_bad, t_good):
             ts.tcu_u["gear_request"] = ps.drv_y["gear_request"]
         sensors_to_tcu(ps.plant_y, ts.tcu_u)
         ts.tcu_u["inputs_valid"] = 0 if t_bad <= k * 1e-3 < t_good else 1
-        from controller.tcu import tcu_step  # jitted
-
         tcu_step(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y)
         tcu_to_plant(ts.tcu_y, ps.plant_u)
         y = ps.plant_y
