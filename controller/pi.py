@@ -13,10 +13,9 @@ from controller.saturation import clamp
 
 
 @njit
-def pi_step(kp, ki_dt, e, ff, integ, lo, hi, i_lim):
-    """(u, next integrator): u within [lo, hi]; lo <= hi is the caller's promise."""
-    u_raw = ff + kp * e + integ
-    d = ki_dt * e
+def _saturate(u_raw, d, integ, lo, hi, i_lim):
+    """Clamp the output to [lo, hi] and keep the integrator increment `d` only where it does not
+    push further into the saturation (conditional integration: anti-windup)."""
     if u_raw > hi:
         u = hi
         if d > 0.0:
@@ -31,22 +30,16 @@ def pi_step(kp, ki_dt, e, ff, integ, lo, hi, i_lim):
 
 
 @njit
+def pi_step(kp, ki_dt, e, ff, integ, lo, hi, i_lim):
+    """(u, next integrator): u within [lo, hi]; lo <= hi is the caller's promise."""
+    return _saturate(ff + kp * e + integ, ki_dt * e, integ, lo, hi, i_lim)
+
+
+@njit
 def pi_step_rate(kp, ki_dt, e, ff, integ, lo, hi, i_lim, i_step):
     """`pi_step` whose integrator moves at most `i_step` per tick (a search speed: C4 must not
     wind up while the clutch travels its dead zone toward an unknown kiss point)."""
-    u_raw = ff + kp * e + integ
-    d = clamp(ki_dt * e, -i_step, i_step)
-    if u_raw > hi:
-        u = hi
-        if d > 0.0:
-            d = 0.0
-    elif u_raw >= lo:
-        u = u_raw
-    else:
-        u = lo
-        if d < 0.0:
-            d = 0.0
-    return u, clamp(integ + d, -i_lim, i_lim)
+    return _saturate(ff + kp * e + integ, clamp(ki_dt * e, -i_step, i_step), integ, lo, hi, i_lim)
 
 
 @njit
