@@ -209,6 +209,27 @@ def run_ticks(pp, pdw, pu, py, dp, ddw, dy, tp, tdw, tu, ty, sig, k0, n, driver_
         plant_step(pp, pdw, pu, py)
 
 
+# Entry points for the HIL nodes, which call the blocks from Python once per tick. Each takes
+# the one-element arrays behind the records (`record.base`): numba unboxes an array in about
+# 1 us, a record of this size in about 20-40 us (bench/RESULTS.md), which is most of a tick.
+
+@njit
+def node_driver_step(dp, ddw, dy):
+    return driver_step(dp[0], ddw[0], dy[0])
+
+
+@njit
+def node_plant_step(sig, k, pp, pdw, pu, py, dy):
+    """Record row k of the plant node (truth at t_k, the command of tick k), then integrate tick k."""
+    record_plant(sig[k], k, pp[0]["dt_s"], py[0], pu[0], dy[0])
+    return plant_step(pp[0], pdw[0], pu[0], py[0])
+
+
+@njit
+def node_tcu_step(tp, tdw, tu, ty):
+    return tcu_step(tp[0], tdw[0], tu[0], ty[0])
+
+
 def run_rig(rig: Rig) -> SimResult:
     sig = np.zeros(rig.n_ticks, SIGNALS_DTYPE)
     ps, ts = rig.plant, rig.tcu

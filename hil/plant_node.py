@@ -19,11 +19,10 @@ import time
 import numpy as np
 
 from blocks.params import copy_record, state_record
-from hil.cosim import record_plant
+from hil.cosim import node_driver_step, node_plant_step
 from hil.ports import PLANT_TX, port_counts, rx_ports, tx_ports
 from hil.signals import SIGNALS_DTYPE
-from plant.driver import driver_step
-from plant.plant import ST_DISENGAGE_REFUSED, ST_ENGAGE_BLOCKED, ST_STALLED, plant_step
+from plant.plant import ST_DISENGAGE_REFUSED, ST_ENGAGE_BLOCKED, ST_STALLED
 
 PLANT_RX = ("TCU_Command", "TCU_Status")
 FRAME_DTYPE = np.dtype([
@@ -66,14 +65,18 @@ class PlantNode:
         pu["x_c_ref_mm"] = py["x_c_mm"]
         pu["T_s_ref_nm"] = 0.0
         pu["gear_cmd"] = py["gear"]
+        # the arrays behind the records: what the jitted node entry points take
+        self._plant = tuple(r.base for r in (side.plant_p, side.plant_dw, pu, py, side.drv_y))
+        self._driver = tuple(r.base for r in (side.drv_p, side.drv_dw, side.drv_y))
         self._warm_up()
 
     def _warm_up(self) -> None:
         """Load the compiled steps before the first tick (a real-time run's first deadline
         must not wait for the numba cache), on scratch copies so the state is untouched."""
         s = self.side
-        plant_step(s.plant_p, copy_record(s.plant_dw), copy_record(s.plant_u), copy_record(s.plant_y))
-        driver_step(s.drv_p, copy_record(s.drv_dw), copy_record(s.drv_y))
+        scratch = np.zeros(1, self.sig.dtype)
+        node_plant_step(scratch, 0, self._plant[0], *(copy_record(r).base for r in (s.plant_dw, s.plant_u, s.plant_y, s.drv_y)))
+        node_driver_step(self._driver[0], copy_record(s.drv_dw).base, copy_record(s.drv_y).base)
 
     # -- one tick, in three parts (the runner interleaves them with the TCU on a virtual bus)
 
@@ -81,7 +84,7 @@ class PlantNode:
         """Driver step and the sensor frames of tick k."""
         s = self.side
         if k > 0:
-            driver_step(s.drv_p, s.drv_dw, s.drv_y)
+            node_driver_step(*self._driver)
         py, f = s.plant_y, self.frame
         for name in ("w_e_meas_rad_s", "w_c_meas_rad_s", "w_w_meas_rad_s", "x_c_meas_mm", "T_e_est_nm", "gear_meas"):
             f[name] = py[name]
@@ -152,11 +155,9 @@ class PlantNode:
             pu["T_s_ref_nm"] = 0.0
         for p in self.rx.values():
             p.receiver.poll(k)
-        row = self.sig[k]
-        record_plant(row, k, s.plant_p["dt_s"], s.plant_y, pu, s.drv_y)
-        row["phase"] = self.cmd["phase"]
+        self.sig[k]["phase"] = self.cmd["phase"]
         self.cmd_step[k] = self._cmd_index
-        plant_step(s.plant_p, s.plant_dw, pu, s.plant_y)
+        node_plant_step(self.sig, k, *self._plant)
         self.k = k + 1
 
     def counts(self) -> dict:

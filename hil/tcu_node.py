@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from blocks.params import copy_record, state_record
-from controller.tcu import tcu_step
+from hil.cosim import node_tcu_step
 from hil.e2e import FAULT_SAFE_MODE
 from hil.ports import TCU_TX, port_counts, rx_ports, tx_ports
 
@@ -47,7 +47,8 @@ class TcuNode:
         self.shift_count = 0
         self._last_target = -1
         # load the compiled step before the first tick, on scratch copies of the records
-        tcu_step(side.tcu_p, copy_record(side.tcu_dw), copy_record(side.tcu_u), copy_record(side.tcu_y))
+        self._tcu = tuple(r.base for r in (side.tcu_p, side.tcu_dw, side.tcu_u, side.tcu_y))
+        node_tcu_step(self._tcu[0], *(copy_record(r).base for r in (side.tcu_dw, side.tcu_u, side.tcu_y)))
 
     def handle(self, msg) -> bool:
         """Check and store a received frame; True if it is the tick trigger."""
@@ -74,7 +75,7 @@ class TcuNode:
         tu["inputs_valid"] = valid
         if not valid:
             self.n_invalid_steps += 1
-        status = tcu_step(s.tcu_p, s.tcu_dw, tu, ty)
+        status = node_tcu_step(*self._tcu)
         self.bus.send(self.tx["TCU_Command"].frame_from(ty))
         if ty["target_gear"] != self._last_target:
             if self._last_target >= 0:
