@@ -21,7 +21,8 @@ What `run_in_vm` does, in order:
 
 Folders the guest may write (everything else is read-only there): the work folder, the numba
 cache and whatever `rwdirs` adds. The guest gets `AMT_IN_VM=1` (so the vcan plumbing in
-tests/conftest.py never recurses), `PYTHONDONTWRITEBYTECODE=1`, and the numba variables of
+tests/conftest.py never recurses), `PYTHONDONTWRITEBYTECODE=1`, `PYTHONUNBUFFERED=1` (output
+reaches the host as it is printed, also when the run is killed at its timeout), and the numba variables of
 `numba_env()`: `NUMBA_CPU_NAME=generic` and one `NUMBA_CACHE_DIR` (default `.numba_cache/` in
 the checkout) on both sides, so the host's compiled code is valid in the guest (emulated CPU).
 
@@ -199,7 +200,7 @@ def guest_script(command, workdir: Path, cwd: Path, env: dict[str, str]) -> str:
     lines += [f"{step} || {{ echo {q('vm: ' + step + ' failed')} >&2; exit 99; }}" for step in VCAN_SETUP]
     lines.append(f"cut -d' ' -f1 /proc/uptime > {q(str(workdir / 'ready'))}")
     exports = {k: env[k] for k in GUEST_ENV_KEYS if k in env}
-    exports.update(AMT_IN_VM="1", PYTHONDONTWRITEBYTECODE="1")
+    exports.update(AMT_IN_VM="1", PYTHONDONTWRITEBYTECODE="1", PYTHONUNBUFFERED="1")
     lines += [f"export {k}={q(v)}" for k, v in exports.items()]
     lines += [f"cd {q(str(cwd))}", "set +e", cmd, "rc=$?",
               f"echo $rc > {q(str(workdir / 'exit_code'))}", "exit $rc"]
