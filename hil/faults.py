@@ -6,16 +6,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import can
+
 
 @dataclass
 class FaultPlan:
     """`drop[name] = (first_tick, last_tick)`: frames of message `name` not sent in that range
-    (inclusive); `corrupt[name] = {ticks}`: frames sent with a flipped CRC byte."""
+    (inclusive); `corrupt[name] = {ticks}`: frames sent with a flipped CRC byte;
+    `truncate[name] = {ticks}`: frames sent with their last byte cut off (wrong length)."""
 
     drop: dict = field(default_factory=dict)
     corrupt: dict = field(default_factory=dict)
+    truncate: dict = field(default_factory=dict)
     dropped: int = 0
     corrupted: int = 0
+    truncated: int = 0
 
     def install(self, plant, tcu) -> None:
         plant.bus = _FaultyBus(plant.bus, self, {p.frame_id: n for n, p in plant.tx.items()}, lambda: plant.k)
@@ -36,6 +41,9 @@ class _FaultyBus:
         if k in self._plan.corrupt.get(name, ()):
             msg.data[0] ^= 0xFF
             self._plan.corrupted += 1
+        if k in self._plan.truncate.get(name, ()):
+            msg = can.Message(arbitration_id=msg.arbitration_id, data=msg.data[:-1], is_extended_id=False)
+            self._plan.truncated += 1
         self._bus.send(msg, timeout)
 
     def __getattr__(self, name):

@@ -138,3 +138,15 @@ def test_corrupted_and_missing_frames_are_counted_and_never_used(upshift):
     assert 41 - timeout_ms - 1 <= h["tcu_steps_with_invalid_inputs"] <= 41 + 2
     # three stale speeds within the timeout are held, not flagged: the CRC errors stay counted
     assert f["PLANT_Speeds"]["timeouts"] == 0
+
+
+def test_frames_of_the_wrong_length_are_counted_and_not_decoded(upshift):
+    plan = FaultPlan(truncate={"PLANT_Speeds": {150, 151}, "TCU_Command": {160}})
+    r = run_hil(upshift, VIRTUAL, "lockstep", faults=plan)
+    f = r.hil["frames"]
+    assert plan.truncated == 3
+    assert f["PLANT_Speeds"]["bad_length"] == 2 and f["TCU_Command"]["bad_length"] == 1
+    assert f["PLANT_Speeds"]["ok"] == r.hil["ticks"] - 2
+    # the TCU held the last good speeds (within the timeout): nothing flagged invalid
+    assert r.hil["tcu_steps_with_invalid_inputs"] == 0 and r.hil["timeouts"] == 0
+    assert compute_metrics(r.signals)["all_shifts_completed"]
