@@ -1,15 +1,12 @@
 """The real HIL path: PLANT and TCU nodes in two processes over SocketCAN vcan0, recorded at
 the same time by can-utils' `candump -L vcan0`. Runs natively where vcan0 exists, otherwise
 inside the VM (tests/test_vcan_vm.py)."""
-import json
 import shutil
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import can
-import cantools
 import pytest
 
 from hil.dbc import DEFAULT_DBC, load_dbc
@@ -17,34 +14,37 @@ from hil.e2e import USABLE, E2EReceiver, E2EStatus
 
 pytestmark = pytest.mark.vcan
 
-AMT = [sys.executable, "-m", "hil.cli"]
-
 
 @pytest.fixture(scope="module")
 def vcan_run(tmp_path_factory):
+    """One lock-step run of upshift-2-3 over vcan0, its nodes in two processes, this test
+    process supervising and tracing (as `amt-hil run` does), candump recording alongside.
+    In the VM every Python start-up costs tens of seconds, so the run is made in-process
+    rather than through a third interpreter."""
+    from hil.bus import parse_bus
+    from hil.runner import run_hil
+    from hil.scenario import load_scenario
+
     assert shutil.which("candump"), "can-utils' candump is needed on the vcan path"
     d = tmp_path_factory.mktemp("vcan")
-    cap, out, trace = d / "candump.log", d / "out", d / "trace.asc"
+    cap, trace = d / "candump.log", d / "trace.asc"
     with open(cap, "w") as f:
         dump = subprocess.Popen(["candump", "-L", "vcan0"], stdout=f)
         time.sleep(1.0)  # candump's socket is bound before the first frame
         try:
-            r = subprocess.run(AMT + ["run", "upshift-2-3", "--bus", "socketcan:vcan0", "--mode", "lockstep",
-                                      "--out", str(out), "--trace", str(trace)],
-                               capture_output=True, text=True, timeout=900)
+            result = run_hil(load_scenario("upshift-2-3"), parse_bus("socketcan:vcan0"), "lockstep", trace=trace)
             time.sleep(1.0)
         finally:
             dump.terminate()
             dump.wait(10)
-    assert r.returncode == 0, r.stderr
-    return cap, out, trace
+    return cap, result, trace
 
 
 def test_candump_saw_every_frame_the_trace_says_was_sent(vcan_run):
-    cap, out, trace = vcan_run
+    cap, result, trace = vcan_run
     dumped = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(cap))]
     traced = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(trace))]
-    hil = json.loads((out / "metrics.json").read_text())["hil"]
+    hil = result.hil
     assert hil["processes"] == 2
     assert dumped == traced
     assert len(dumped) == sum(v["sent"] for v in hil["frames"].values())
@@ -72,12 +72,13 @@ def test_cantools_decode_reads_the_capture(vcan_run):
     assert not any("Unknown frame id" in line for line in lines)
 
 
-def test_metrics_over_vcan_match_the_in_process_run(vcan_run, tmp_path):
-    _, out, _ = vcan_run
-    r = subprocess.run(AMT + ["sim", "upshift-2-3", "--out", str(tmp_path / "sim")], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    hil = json.loads((out / "metrics.json").read_text())
-    sim = json.loads((tmp_path / "sim" / "metrics.json").read_text())
+def test_metrics_over_vcan_match_the_in_process_run(vcan_run):
+    from hil.cosim import simulate
+    from hil.metrics import compute_metrics
+
+    _, result, _ = vcan_run
+    hil = compute_metrics(result.signals)
+    sim = compute_metrics(simulate(result.scenario).signals)
     assert len(hil["shifts"]) == len(sim["shifts"]) >= 1
     for a, b in zip(hil["shifts"], sim["shifts"]):
         assert (a["from_gear"], a["to_gear"]) == (b["from_gear"], b["to_gear"])
