@@ -7,6 +7,7 @@ not assertions on timing.
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
 import subprocess
 import sys
@@ -16,6 +17,7 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+from cantools.subparsers import decode as cantools_decode
 
 pytestmark = pytest.mark.vcan
 
@@ -173,7 +175,7 @@ def _sample_values(message) -> dict[str, float]:
     return values
 
 
-def test_candump_capture_of_dbc_frames_decodes_with_the_cantools_cli(tmp_path, vcan_channel):
+def test_candump_capture_of_dbc_frames_decodes_with_the_cantools_cli(tmp_path, vcan_channel, monkeypatch, capsys):
     db = cantools.database.load_file(DBC)
     capture = tmp_path / "dbc.log"
     expected = []
@@ -192,10 +194,17 @@ def test_candump_capture_of_dbc_frames_decodes_with_the_cantools_cli(tmp_path, v
         for name, value in values.items():
             assert decoded[name] == pytest.approx(value, abs=message.get_signal_by_name(name).scale / 2), name
 
-    cli = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DBC)], stdin=open(capture, "rb"),
-                         capture_output=True, text=True, timeout=300)
-    assert cli.returncode == 0, cli.stderr
-    text = cli.stdout
+    # `cantools decode DBC < capture` in this process: the CLI's decode subcommand (its own
+    # argument parser and handler), registered alone; `cantools._main()` would also load the
+    # `plot` subcommand and matplotlib with it, and a second interpreter costs more still:
+    # minutes in the emulated VM. tests/test_vcan_hil.py runs the real `python -m cantools`.
+    parser = argparse.ArgumentParser(prog="cantools")
+    cantools_decode.add_subparser(parser.add_subparsers(dest="subcommand", required=True))
+    args = parser.parse_args(["decode", str(DBC)])
+    with open(capture) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        args.func(args)
+    text = capsys.readouterr().out
     pos = 0
     for message, values in expected:
         pos = text.find(f"{message.name}(", pos)

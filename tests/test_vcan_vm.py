@@ -25,6 +25,12 @@ ROOT = Path(__file__).resolve().parents[1]
 VCAN_NATIVE = Path("/sys/class/net/vcan0").exists() or os.environ.get("AMT_IN_VM") == "1"
 COUNT_WORDS = {"error": "errors", "warning": "warnings"}
 COLLECT_TIMEOUT_S = 300.0
+# pytest options inside the VM: the checkout is read-only there (no cache plugin), and the
+# hypothesis and benchmark plugins are not loaded: importing hypothesis alone costs ~1 s on the
+# host and a minute or more under emulation, and no vcan test needs their pytest integration
+# (@given still works without it; the `benchmark` fixture does not exist inside).
+INNER_PYTEST_ARGS = ("-p", "no:cacheprovider", "-p", "no:hypothesispytest", "-p", "no:benchmark",
+                     "--color=no", "-q", "-rfEs", "--durations=10")
 
 
 def parse_pytest_summary(text: str) -> dict[str, int] | None:
@@ -74,8 +80,8 @@ def test_every_vcan_test_passes_inside_the_vm(tmp_path):
     assert "tests/test_vcan_smoke.py" in found["files"], f"vcan tests found: {found['files']}"
     n_vcan = len(found["nodeids"])
     workdir = tmp_path / "vm"
-    command = [sys.executable, "-m", "pytest", "-m", "vcan", "-p", "no:cacheprovider", "--color=no", "-q",
-               "-rfEs", f"--basetemp={workdir / 'basetemp'}", *found["files"]]
+    command = [sys.executable, "-m", "pytest", "-m", "vcan", *INNER_PYTEST_ARGS,
+               f"--basetemp={workdir / 'basetemp'}", *found["files"]]
     res = vm.run_in_vm(command, workdir=workdir, warm=found["warm"])
     boot = f"{res.boot_s:.1f} s" if res.boot_s is not None else "never"
     report = (f"VM: exit {res.returncode}, boot {boot}, total {res.total_s:.1f} s, {n_vcan} vcan tests collected "

@@ -9,9 +9,10 @@ can run one command there and get its exit code and output back:
 
 What `run_in_vm` does, in order:
 
-1. warms the numba cache on the host (`warm=["module", "module:function"]`: each module is
+1. warms the caches on the host (`warm=["module", "module:function"]`: each module is
    imported, each function called without arguments, in one host subprocess), so that jitted
-   code is loaded from the cache inside the guest instead of being compiled ~18x slower there;
+   code is loaded from the numba cache inside the guest instead of being compiled there, and
+   matplotlib's font cache is built once (`MPLCONFIGDIR`, default in the work folder);
 2. writes a guest script into a work folder and boots the VM once with
    `vng --disable-kvm --force-9p` (KVM guests hang on these machines: software emulation only);
    inside, as root: `modprobe vcan`, `ip link add dev vcan0 type vcan`, `ip link set up vcan0`,
@@ -51,7 +52,7 @@ DEFAULT_MEMORY = "2G"
 POLL_S = 0.5                  # how often the runner looks at the guest while it waits
 NUMBA_DEFAULTS = {"NUMBA_CPU_NAME": "generic", "NUMBA_CACHE_DIR": str(ROOT / ".numba_cache")}
 GUEST_ENV_KEYS = ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES", "NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT",
-                  "NUMBA_DEBUG_CACHE", "PYTHONHASHSEED", "HYPOTHESIS_PROFILE")
+                  "NUMBA_DEBUG_CACHE", "PYTHONHASHSEED", "HYPOTHESIS_PROFILE", "MPLCONFIGDIR", "MPLBACKEND")
 VCAN_SETUP = ("modprobe vcan", "ip link add dev vcan0 type vcan", "ip link set up vcan0")
 # Modules that udev would load at boot for qemu's emulated q35 board (SATA, CD-ROM, watchdogs,
 # KVM, SIMD crypto, PC speaker, ...). The guest needs none of them for vcan; under software
@@ -153,15 +154,19 @@ def warm_numba_cache(targets, env: dict[str, str] | None = None, timeout_s: floa
     """Import each "module" / call each "module:function" in one host process; return its seconds.
 
     Run with the same numba variables as the guest (`numba_env`), so that the functions it
-    compiles are written to the shared cache that the guest loads.
+    compiles are written to the shared cache that the guest loads. The same process imports
+    matplotlib's font manager, which builds its font cache in `$MPLCONFIGDIR` (the guest would
+    otherwise rebuild it in every process that plots: ~20 s each under emulation).
     """
     targets = list(targets)
     for target in targets:
         if not re.fullmatch(r"[A-Za-z_][\w.]*(:[A-Za-z_]\w*)?", target):
             raise VmError(f"warm target {target!r}: expected 'package.module' or 'package.module:function'")
-    if not targets:
-        return 0.0
     code = ("import importlib, sys\n"
+            "try:\n"
+            "    import matplotlib.font_manager  # builds the font cache in $MPLCONFIGDIR\n"
+            "except ImportError:\n"
+            "    pass\n"
             "for t in sys.argv[1:]:\n"
             "    mod, _, fn = t.partition(':')\n"
             "    m = importlib.import_module(mod)\n"
@@ -258,9 +263,11 @@ def run_in_vm(command, *, workdir: Path | None = None, rwdirs=(), warm=(), cwd: 
     vng, kernel = find_vng(), find_kernel()
     env = numba_env(env)
     workdir = _check_dir(Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="amt-vm-")), "workdir")
+    env.setdefault("MPLCONFIGDIR", str(workdir / "mplconfig"))   # guest's $HOME is not the host's
     for stale in ("ready", "exit_code"):
         (workdir / stale).unlink(missing_ok=True)
-    shared = [workdir, _check_dir(Path(env["NUMBA_CACHE_DIR"]), "NUMBA_CACHE_DIR")]
+    shared = [workdir, _check_dir(Path(env["NUMBA_CACHE_DIR"]), "NUMBA_CACHE_DIR"),
+              _check_dir(Path(env["MPLCONFIGDIR"]), "MPLCONFIGDIR")]
     shared += [_check_dir(Path(d), "rwdir") for d in rwdirs]
     cwd = Path(cwd).resolve()
     script = workdir / "guest.sh"
@@ -316,8 +323,7 @@ def run_in_vm(command, *, workdir: Path | None = None, rwdirs=(), warm=(), cwd: 
             stderr += "\nvm: the guest did not get vcan0 up (see the messages above)\n"
         else:
             stderr += "\nvm: the guest command did not report its exit code\n"
-    if warm_s:
-        stderr += f"vm: warmed the numba cache in {warm_s:.1f} s\n"
+    stderr += f"vm: warmed the host caches in {warm_s:.1f} s\n"
     return VmResult(returncode, stdout, stderr, boot_s, total_s, timed_out, workdir)
 
 
