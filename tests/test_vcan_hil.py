@@ -60,16 +60,25 @@ def test_every_captured_frame_has_a_good_counter_and_crc(vcan_run):
     assert set(statuses) <= USABLE
 
 
-def test_cantools_decode_reads_the_capture(vcan_run):
+def test_cantools_decode_reads_the_capture(vcan_run, monkeypatch, capsys):
+    # `cantools decode --single-line hil/amt.dbc < capture`, its subcommand run in this process
+    # (a new interpreter importing cantools costs minutes in the emulated VM)
+    import argparse
+
+    from cantools.subparsers import decode as cantools_decode
+
     cap, _, _ = vcan_run
-    r = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(DEFAULT_DBC)],
-                       stdin=open(cap), capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    lines = r.stdout.splitlines()
-    n = sum(1 for _ in open(cap))
-    assert len(lines) == n
-    assert sum("TCU_Command(" in line for line in lines) > 0
-    assert not any("Unknown frame id" in line for line in lines)
+    parser = argparse.ArgumentParser(prog="cantools")
+    cantools_decode.add_subparser(parser.add_subparsers(dest="subcommand", required=True))
+    args = parser.parse_args(["decode", "--single-line", str(DEFAULT_DBC)])
+    with open(cap) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        args.func(args)
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == sum(1 for _ in open(cap))
+    for name in ("PLANT_Speeds(", "PLANT_Actuation(", "DRIVER(", "TCU_Command(", "TCU_Status("):
+        assert sum(name in line for line in lines) > 0, name
+    assert all(" :: " in line for line in lines)  # every frame decoded (an unknown id would not be)
 
 
 def test_metrics_over_vcan_match_the_in_process_run(vcan_run):
