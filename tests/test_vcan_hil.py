@@ -78,7 +78,7 @@ def test_cantools_decode_reads_the_capture(vcan_run, monkeypatch, capsys):
     assert len(lines) == sum(1 for _ in open(cap))
     for name in ("PLANT_Speeds(", "PLANT_Actuation(", "DRIVER(", "TCU_Command(", "TCU_Status("):
         assert sum(name in line for line in lines) > 0, name
-    assert all(" :: " in line for line in lines)  # every frame decoded (an unknown id would not be)
+    assert not any("Unknown frame id" in line for line in lines)
 
 
 def test_metrics_over_vcan_match_the_in_process_run(vcan_run):
