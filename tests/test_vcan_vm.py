@@ -206,9 +206,13 @@ def test_numba_env_keeps_callers_values_and_fills_the_defaults():
     assert vm.numba_env({})["NUMBA_CACHE_DIR"] == str(ROOT / ".numba_cache")
 
 
-def test_run_in_vm_rejects_bad_arguments_with_one_line_reasons(tmp_path):
+def test_run_in_vm_rejects_bad_arguments_with_one_line_reasons(tmp_path, monkeypatch):
     with pytest.raises(vm.VmError, match="timeout_s=0: must be > 0"):
         vm.run_in_vm(["true"], timeout_s=0)
+    with monkeypatch.context() as m:
+        m.setenv(vm.TIMEOUT_ENV, "ten")
+        with pytest.raises(vm.VmError, match="AMT_VM_TIMEOUT_S='ten': not a number of seconds"):
+            vm.run_in_vm(["true"])
     with pytest.raises(vm.VmError, match="cannot share a path with spaces"):
         vm._check_dir(tmp_path / "a b", "rwdir")
     with pytest.raises(vm.VmError, match="empty command"):

@@ -46,7 +46,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_TIMEOUT_S = 540.0     # the VM part of CI must stay within ~10 minutes
+DEFAULT_TIMEOUT_S = 900.0     # hard cap; the VM part of CI measured ~6.5 min (budget ~10)
 DEFAULT_CPUS = 2
 DEFAULT_MEMORY = "2G"
 POLL_S = 0.5                  # how often the runner looks at the guest while it waits
@@ -251,10 +251,14 @@ def run_in_vm(command, *, workdir: Path | None = None, rwdirs=(), warm=(), cwd: 
 
     `workdir` (default: a new temporary folder) holds the guest script and logs and is writable
     in the guest, as are the numba cache and `rwdirs`. `timeout_s` (default $AMT_VM_TIMEOUT_S or
-    540) bounds the whole boot + run; on expiry the VM's process group is killed.
+    900) bounds the whole boot + run; on expiry the VM's process group is killed.
     """
     if timeout_s is None:
-        timeout_s = float(os.environ.get(TIMEOUT_ENV, DEFAULT_TIMEOUT_S))
+        raw = os.environ.get(TIMEOUT_ENV, str(DEFAULT_TIMEOUT_S))
+        try:
+            timeout_s = float(raw)
+        except ValueError:
+            raise VmError(f"${TIMEOUT_ENV}={raw!r}: not a number of seconds") from None
     if not timeout_s > 0:
         raise VmError(f"timeout_s={timeout_s}: must be > 0")
     missing = [t for t in missing_tools() if t != "vng"]
