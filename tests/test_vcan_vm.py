@@ -69,7 +69,7 @@ def _tail(text: str, n: int = 60) -> str:
 
 @pytest.mark.slow
 @pytest.mark.skipif(VCAN_NATIVE, reason="vcan0 exists here: the vcan tests ran natively")
-def test_every_vcan_test_passes_inside_the_vm(tmp_path):
+def test_every_vcan_test_passes_inside_the_vm(tmp_path, capsys):
     missing = vm.missing_tools()
     if missing:
         reason = f"cannot boot the vcan VM, missing: {', '.join(missing)} ({vm.APT_HINT})"
@@ -87,10 +87,13 @@ def test_every_vcan_test_passes_inside_the_vm(tmp_path):
     report = (f"VM: exit {res.returncode}, boot {boot}, total {res.total_s:.1f} s, {n_vcan} vcan tests collected "
               f"on the host; logs in {res.workdir}\n--- guest stdout ---\n{_tail(res.stdout)}\n"
               f"--- guest stderr ---\n{_tail(res.stderr, 20)}")
+    counts = parse_pytest_summary(res.stdout)
+    with capsys.disabled():        # one line in the CI log, pass or fail
+        print(f"\n[vcan VM] boot {boot}, total {res.total_s:.0f} s, exit {res.returncode}, inside: {counts}, "
+              f"vcan tests collected on the host: {n_vcan}")
     print(report)
     assert not res.timed_out, report
     assert res.ran, report
-    counts = parse_pytest_summary(res.stdout)
     assert counts is not None, f"no pytest summary from the guest\n{report}"
     assert counts.get("failed", 0) == 0 and counts.get("errors", 0) == 0, report
     assert counts.get("passed", 0) >= n_vcan, f"only {counts.get('passed', 0)} of {n_vcan} vcan tests passed\n{report}"
