@@ -245,3 +245,20 @@ def run_rig(rig: Rig) -> SimResult:
 def simulate(scenario) -> SimResult:
     """Run `scenario` (a hil.scenario.Scenario) closed loop in-process."""
     return run_rig(build_rig(scenario))
+
+
+def compile_all(scenario_name: str = "upshift-2-3") -> None:
+    """Compile (or load from the cache) every jitted function the sim and the HIL nodes use,
+    by running a few ticks of each path; for a cache to be warm before a slow machine (the vcan
+    VM) or a real-time run needs it."""
+    from hil.scenario import load_scenario
+
+    rig = build_rig(load_scenario(scenario_name))
+    ps, ts = rig.plant, rig.tcu
+    sig = np.zeros(20, SIGNALS_DTYPE)
+    run_ticks(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
+              ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y, sig, 0, 10, DRIVER_PERIOD_TICKS)
+    plant = tuple(r.base for r in (ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_y))
+    node_plant_step(sig, 10, *plant)
+    node_driver_step(ps.drv_p.base, ps.drv_dw.base, ps.drv_y.base)
+    node_tcu_step(ts.tcu_p.base, ts.tcu_dw.base, ts.tcu_u.base, ts.tcu_y.base)

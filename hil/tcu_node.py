@@ -76,7 +76,6 @@ class TcuNode:
         if not valid:
             self.n_invalid_steps += 1
         status = node_tcu_step(*self._tcu)
-        self.bus.send(self.tx["TCU_Command"].frame_from(ty))
         if ty["target_gear"] != self._last_target:
             if self._last_target >= 0:
                 self.shift_count = (self.shift_count + 1) & 0xFF
@@ -95,6 +94,10 @@ class TcuNode:
             st["shift_count"] = self.shift_count
             st["status_flags"] = int(status) & 0xFF
             self.bus.send(port.frame_from(st))
+        # TCU_Command last: the plant starts its next tick on it, so every frame on the bus is
+        # caused by the one before it and every listener sees the same order (vcan gives no
+        # global order to frames sent at the same time from two CPUs)
+        self.bus.send(self.tx["TCU_Command"].frame_from(ty))
         if self.j < len(self.log):
             row = self.log[self.j]
             row["phase"] = ty["phase"]

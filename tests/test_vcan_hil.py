@@ -13,6 +13,7 @@ from hil.dbc import DEFAULT_DBC, load_dbc
 from hil.e2e import USABLE, E2EReceiver, E2EStatus
 
 pytestmark = pytest.mark.vcan
+VM_WARM = ["hil.cosim:compile_all"]  # compiled on the host before the VM boots (docs/vcan.md)
 
 
 @pytest.fixture(scope="module")
