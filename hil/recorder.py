@@ -30,6 +30,12 @@ def check_trace_path(path: str | Path) -> Path:
         raise TraceError(f"--trace {p}: unknown trace format '{p.suffix}' (use one of {', '.join(TRACE_SUFFIXES)})")
     if p.is_dir():
         raise TraceError(f"--trace {p}: is a folder")
+    if p.suffix.lower() == ".mf4":
+        try:
+            import asammdf  # noqa: F401  python-can's MF4 writer is built on it
+        except ImportError:
+            raise TraceError(f"--trace {p}: .mf4 needs the asammdf package (pip install 'python-can[mf4]'); "
+                             "or use .blf, .asc, .log, .trc") from None
     if not p.resolve().parent.is_dir():
         raise TraceError(f"--trace {p}: folder {p.resolve().parent} does not exist")
     return p
