@@ -13,7 +13,7 @@ so the compile options are set once:
 
 Stale cache guard: numba keys a cached function on its own source file only, so a cached caller
 (the closed loop in hil/cosim.py) would keep running an old `plant_step` inlined into it after
-plant/ changed. On import, this module hashes the sources of every package holding jitted code;
+plant/ changed. On import, this module hashes every source file that holds jitted code;
 when the hash differs from the one stored with the cache, the project's cache files are removed
 first, so that nothing compiled from older sources is ever loaded.
 """
@@ -36,11 +36,14 @@ def njit(fn):
 
 
 def _sources_hash() -> str:
+    """Hash of every source file that holds jitted code (an edit elsewhere keeps the cache)."""
     h = hashlib.sha256()
     for pkg in _JIT_PACKAGES:
         for f in sorted((_ROOT / pkg).glob("*.py")):
-            h.update(f.name.encode())
-            h.update(f.read_bytes())
+            text = f.read_bytes()
+            if b"@njit" in text:
+                h.update(f.name.encode())
+                h.update(text)
     return h.hexdigest()
 
 

@@ -35,7 +35,7 @@ from hil.recorder import Recorder
 
 MODES = ("lockstep", "realtime")
 LOCKSTEP_REPLY_TIMEOUT_S = 1.0  # a lost reply costs this much; the VM runs ~20x slower; a dead TCU is caught by the supervisor
-START_TIMEOUT_S = 240.0  # node start-up incl. numba cache load (about 30 s inside the VM)
+START_TIMEOUT_S = 600.0  # node start-up incl. numba import and cache load: minutes inside the emulated VM
 SUPERVISE_PERIOD_S = 0.02
 # Fault injection for the supervision tests: the TCU node process exits abruptly (status 3)
 # once it has made this many steps. Not an option of the command line on purpose.
