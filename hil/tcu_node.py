@@ -94,9 +94,8 @@ class TcuNode:
             st["shift_count"] = self.shift_count
             st["status_flags"] = int(status) & 0xFF
             self.bus.send(port.frame_from(st))
-        # TCU_Command last: the plant starts its next tick on it, so every frame on the bus is
-        # caused by the one before it and every listener sees the same order (vcan gives no
-        # global order to frames sent at the same time from two CPUs)
+        # TCU_Command last: the plant starts its next tick on it, so the two nodes never send
+        # at the same time
         self.bus.send(self.tx["TCU_Command"].frame_from(ty))
         if self.j < len(self.log):
             row = self.log[self.j]

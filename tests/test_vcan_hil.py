@@ -43,12 +43,23 @@ def vcan_run(tmp_path_factory):
 
 def test_candump_saw_every_frame_the_trace_says_was_sent(vcan_run):
     cap, result, trace = vcan_run
-    dumped = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(cap))]
-    traced = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(trace))]
     hil = result.hil
     assert hil["processes"] == 2
-    assert dumped == traced
-    assert len(dumped) == sum(v["sent"] for v in hil["frames"].values())
+
+    def by_id(path):
+        streams = {}
+        for m in can.LogReader(str(path)):
+            streams.setdefault(m.arbitration_id, []).append(bytes(m.data))
+        return streams
+
+    # Each sender's frames keep their order at every listener; across the two nodes vcan gives
+    # no global order (a frame reaches the listening sockets one after the other, and the plant
+    # may react to TCU_Command before candump has it), so the streams are compared per frame id.
+    dumped, traced = by_id(cap), by_id(trace)
+    assert dumped.keys() == traced.keys()
+    for frame_id in dumped:
+        assert dumped[frame_id] == traced[frame_id], hex(frame_id)
+    assert sum(map(len, dumped.values())) == sum(v["sent"] for v in hil["frames"].values())
 
 
 def test_every_captured_frame_has_a_good_counter_and_crc(vcan_run):
