@@ -222,10 +222,10 @@ def e2e_config(message, db_dbc=None, where: str = "") -> E2EConfig | None:
     )
 
 
-class E2ESender:
-    """Alive counter of one sent message; :meth:`protect` fills counter and CRC of a frame."""
+class _E2EFrame:
+    """What sender and receiver of one message derive from its E2EConfig, and its CRC."""
 
-    __slots__ = ("config", "counter", "n_sent", "_p02", "_byte", "_shift", "_ids", "_reg0", "_crc_byte")
+    __slots__ = ("config", "_p02", "_byte", "_shift", "_ids", "_reg0", "_crc_byte")
 
     def __init__(self, config: E2EConfig):
         self.config = config
@@ -235,6 +235,30 @@ class E2ESender:
         self._ids = config.data_id_list
         self._crc_byte = config.crc_byte
         self._reg0 = _J1850[_J1850[config.data_id & 0xFF] ^ (config.data_id >> 8)]
+
+    def _crc(self, data) -> int:
+        """CRC of `data` as it belongs in its CRC byte (P02: over bytes 1.. and the DataID of the
+        frame's counter; P01: DataID, then every byte but the CRC byte)."""
+        if self._p02:
+            reg = 0xFF
+            for i in range(1, len(data)):
+                reg = _H2F[reg ^ data[i]]
+            return _H2F[reg ^ self._ids[data[1] & 0x0F]] ^ 0xFF
+        reg = self._reg0
+        skip = self._crc_byte
+        for i in range(len(data)):
+            if i != skip:
+                reg = _J1850[reg ^ data[i]]
+        return reg
+
+
+class E2ESender(_E2EFrame):
+    """Alive counter of one sent message; :meth:`protect` fills counter and CRC of a frame."""
+
+    __slots__ = ("counter", "n_sent")
+
+    def __init__(self, config: E2EConfig):
+        super().__init__(config)
         self.reset()
 
     def reset(self):
@@ -248,29 +272,18 @@ class E2ESender:
         """
         self.n_sent += 1
         if self._p02:
-            c = (self.counter + 1) & 0x0F
+            c = (self.counter + 1) & 0x0F  # incremented before the send: the first frame has 1
             self.counter = c
-            data[1] = (data[1] & 0xF0) | c
-            table = _H2F
-            reg = 0xFF
-            for b in data[1:]:
-                reg = table[reg ^ b]
-            data[0] = table[reg ^ self._ids[c]] ^ 0xFF
-            return data
-        c = self.counter
-        self.counter = c + 1 if c < 14 else 0
+        else:
+            c = self.counter  # written, then incremented; 15 is not a P01 counter value
+            self.counter = c + 1 if c < 14 else 0
         k = self._byte
         data[k] = (data[k] & ~(0x0F << self._shift) & 0xFF) | (c << self._shift)
-        reg = self._reg0
-        skip = self._crc_byte
-        for i in range(len(data)):
-            if i != skip:
-                reg = _J1850[reg ^ data[i]]
-        data[skip] = reg
+        data[self._crc_byte] = self._crc(data)
         return data
 
 
-class E2EReceiver:
+class E2EReceiver(_E2EFrame):
     """Check state of one received message: counter history, timeout and error counts.
 
     ``check(data, tick_ms)`` classifies a frame (:class:`E2EStatus`); ``poll(tick_ms)`` says
@@ -279,20 +292,14 @@ class E2EReceiver:
     """
 
     __slots__ = (
-        "config", "status", "counter", "synced", "last_ok_tick", "timed_out",
+        "status", "counter", "synced", "last_ok_tick", "timed_out",
         "n_frames", "n_ok", "n_initial", "n_repeated", "n_lost", "n_some_lost",
         "n_wrong_sequence", "n_wrong_crc", "n_bad_length", "n_timeouts",
-        "_p02", "_byte", "_shift", "_ids", "_reg0", "_crc_byte", "_mod", "_max_delta", "_len",
+        "_mod", "_max_delta", "_len",
     )  # fmt: skip
 
     def __init__(self, config: E2EConfig, tick_ms: int = 0):
-        self.config = config
-        self._p02 = config.profile == "P02"
-        self._byte = config.counter_bit // 8
-        self._shift = config.counter_bit % 8
-        self._ids = config.data_id_list
-        self._crc_byte = config.crc_byte
-        self._reg0 = _J1850[_J1850[config.data_id & 0xFF] ^ (config.data_id >> 8)]
+        super().__init__(config)
         self._mod = config.counter_modulo
         self._max_delta = config.max_delta_counter
         self._len = config.length
@@ -317,18 +324,7 @@ class E2EReceiver:
         self.n_timeouts = 0  # transitions into the timed-out state
 
     def _crc_ok(self, data) -> bool:
-        if self._p02:
-            table = _H2F
-            reg = 0xFF
-            for b in data[1:]:
-                reg = table[reg ^ b]
-            return (table[reg ^ self._ids[data[1] & 0x0F]] ^ 0xFF) == data[0]
-        reg = self._reg0
-        skip = self._crc_byte
-        for i in range(len(data)):
-            if i != skip:
-                reg = _J1850[reg ^ data[i]]
-        return reg == data[skip]
+        return self._crc(data) == data[self._crc_byte]
 
     def check(self, data, tick_ms: int) -> E2EStatus:
         """Classify the frame `data` received at `tick_ms`; its data is usable if in USABLE."""
