@@ -16,6 +16,7 @@ the alive counter), and adds a `hil` section of timing and bus statistics to the
 """
 from __future__ import annotations
 
+import gc
 import json
 import multiprocessing as mp
 import os
@@ -106,12 +107,31 @@ def _plant_tick(plant, k, mode, timing, pacer, reply_timeout_s, between=None):
         timing.overruns += missed
 
 
+class _FrozenHeap:
+    """While a node's loop runs, the objects that exist at its start (numba's type registries
+    and compiled code, numpy, the records: hundreds of thousands) are frozen out of the cyclic
+    garbage collector (gc.freeze), which otherwise walks them all at every full collection,
+    tens of ms each, triggered every few thousand frames by the loop's own short-lived
+    objects: up to ~70 us a tick measured over udp_multicast, and lateness in real time. What
+    the loop allocates is still collected; the heap is unfrozen after."""
+
+    def __enter__(self):
+        gc.collect()
+        gc.freeze()
+        return self
+
+    def __exit__(self, *exc):
+        gc.unfreeze()
+        return False
+
+
 def _plant_loop(plant, n, mode, timing, reply_timeout_s, between=None):
     pacer = Pacer(TICK_S) if mode == "realtime" else None
     timing.pacer = pacer.kind if pacer else None
     try:
-        for k in range(n):
-            _plant_tick(plant, k, mode, timing, pacer, reply_timeout_s, between)
+        with _FrozenHeap():
+            for k in range(n):
+                _plant_tick(plant, k, mode, timing, pacer, reply_timeout_s, between)
     finally:
         if pacer is not None:
             pacer.close()
@@ -205,7 +225,9 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
         tcu.step_warm = None
         ready.set()
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
-        if 0 <= die_at <= tcu.j or tcu.serve(stop.is_set, 0.01, die_at) == "step":
+        with _FrozenHeap():
+            served = tcu.serve(stop.is_set, 0.01, die_at) if not 0 <= die_at <= tcu.j else "step"
+        if served == "step":
             os._exit(3)
         tcu.poll(0.0)
         np.save(Path(workdir) / "tcu_log.npy", tcu.log[: tcu.j])
