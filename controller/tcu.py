@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from blocks.detectors import DET_TCU_GEAR, DET_TCU_RANGE
 from blocks.jit import njit
 from blocks.params import state_record
 from controller.design import tcu_design
@@ -92,6 +93,7 @@ TCU_Y = np.dtype([
     ("T_c_ref_nm", F),       # clutch torque reference (C2 output; Tc_hat outside closing)
     ("shift_count", I),      # completed lock-ups since reset
     ("loop_info", F, (3, 4)),  # controller.laws.LOOPS x (P, I, FF, limit): what each loop did this tick
+    ("detectors", I),        # blocks.detectors DET_TCU_* bits active this tick
 ])
 
 TCU_DW = np.dtype([
@@ -119,7 +121,7 @@ TCU_DW = np.dtype([
     ("kiss_sample_mm", F), ("kiss_buf", F, (KISS_BUF,)), ("kiss_n", I), ("kiss_head", I),
     # input faults and SAFE
     ("bad_count", I), ("good_count", I), ("safe_mode", I), ("k_safe", I), ("pedal_last", F),
-    ("fault_latched", I),
+    ("fault_latched", I), ("detectors", I),
 ])
 
 
@@ -184,6 +186,7 @@ def tcu_reset(p, dw, y, gear):
     dw["k_safe"] = 0
     dw["pedal_last"] = 0.0
     dw["fault_latched"] = 0
+    dw["detectors"] = 0
     kiss_reset(p, dw, p["x_kiss_init_mm"])
     estimator_reset(p, dw, 0.0, 0.0, 0.0, dw["x_c_ref_mm"], 0.0)
     _outputs(p, dw, y, 0, 0)
@@ -244,6 +247,7 @@ def _outputs(p, dw, y, status, faults):
             dw["loop_info"][r, c] = 0.0  # a loop that does not run next tick reads zero
     y["status"] = status
     y["fault_flags"] = faults
+    y["detectors"] = dw["detectors"]
 
 
 @njit
@@ -254,8 +258,10 @@ def tcu_step(p, dw, u, y):
     good = u["inputs_valid"] != 0
     if not good:
         faults |= FLT_INPUT_INVALID
+    dw["detectors"] = 0
     if inputs_plausible(u) == 0:
         faults |= FLT_INPUT_IMPLAUSIBLE
+        dw["detectors"] |= DET_TCU_RANGE
         good = False
 
     if not good:
@@ -294,6 +300,7 @@ def tcu_step(p, dw, u, y):
     st |= _run_law(p, dw, u)
     if dw["phase"] == ENGAGED and u["gear_meas"] != dw["gear"]:
         faults |= FLT_GEAR_MISMATCH
+        dw["detectors"] |= DET_TCU_GEAR
     _outputs(p, dw, y, st, faults)
     return st
 

@@ -152,6 +152,10 @@ def _merge(plant, tcu_log):
     for name, r, c in LOOP_COLUMNS:
         sig[name][ok] = li[idx[ok], r, c]
         sig[name][~ok] = 0
+    # by TCU step, not by command: a step whose command was lost still shows what it detected
+    m = min(len(sig), len(tcu_log))
+    sig["detectors_tcu"][:m] = tcu_log["detectors"][:m]
+    sig["detectors_tcu"][m:] = 0
     return sig
 
 

@@ -26,15 +26,20 @@ from __future__ import annotations
 import numpy as np
 
 from blocks.codes import SAFE, TICK_MS
+from blocks.detectors import E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_LENGTH, E2E_LOST, E2E_TIMEOUT
 from blocks.jit import njit
 from controller.tcu import tcu_step
 from hil.can.e2e import FAULT_SAFE_MODE
 from hil.can.framecodec import (
     FRAME_TAB,
     RX_STATE,
+    ST_BADLENGTH,
     ST_INITIAL,
     ST_OK,
     ST_OKSOMELOST,
+    ST_REPEATED,
+    ST_WRONGCRC,
+    ST_WRONGSEQUENCE,
     TX_STATE,
     frame_table,
     rx_check,
@@ -84,15 +89,20 @@ PLANT_NODE_DTYPE = np.dtype([
     ("k", np.int64), ("n_ticks", np.int64), ("cmd_index", np.int64), ("last_counter", np.int64),
     ("n_bad_since_good", np.int64), ("n_late", np.int64), ("n_safe_ticks", np.int64),
     ("tx_period", np.int64, (len(PLANT_TX),)),
+    ("det_events", np.int64),  # E2E detector events (blocks.detectors) since the last logged tick
+
 ])
 # the TCU node's log, one row per step (merged into the run's signals by the runner)
 LOG_DTYPE = np.dtype([("phase", np.int64), ("target_gear", np.int64), ("w_e_ref", np.float64),
                       ("w_c_ref", np.float64), ("T_c_hat", np.float64), ("x_kiss_est", np.float64),
                       ("tcu_status", np.int64), ("inputs_valid", np.int64), ("fault_flags", np.int64),
-                      ("loop_info", np.float64, (3, 4))])  # TCU_Y's: what each loop did, for signals.csv
+                      ("loop_info", np.float64, (3, 4)),  # TCU_Y's: what each loop did, for signals.csv
+                      ("detectors", np.uint32)])  # blocks.detectors bits active on this step
 TCU_NODE_DTYPE = np.dtype([
     ("j", np.int64), ("n_invalid_steps", np.int64), ("shift_count", np.int64), ("last_target", np.int64),
     ("tx_period", np.int64, (len(TCU_TX),)),
+    ("det_events", np.int64),  # E2E detector events (blocks.detectors) since the last step
+
 ])
 
 
@@ -192,6 +202,31 @@ def _usable(status):
 
 
 @njit
+def _e2e_event(port, status):
+    """The detector bit (blocks.detectors) of a frame check's status at receive port `port`."""
+    base = port * E2E_BLOCK
+    if status == ST_WRONGCRC:
+        return 1 << (base + E2E_CRC)
+    if status == ST_REPEATED or status == ST_WRONGSEQUENCE:
+        return 1 << (base + E2E_COUNTER)
+    if status == ST_OKSOMELOST:
+        return 1 << (base + E2E_LOST)
+    if status == ST_BADLENGTH:
+        return 1 << (base + E2E_LENGTH)
+    return 0
+
+
+@njit
+def _e2e_states(s, n_ports):
+    """The state detector bits of every receive port: timed out (after rx_poll)."""
+    d = 0
+    for i in range(n_ports):
+        if s["rx"][i]["timed_out"] == 1:
+            d |= 1 << (i * E2E_BLOCK + E2E_TIMEOUT)
+    return d
+
+
+@njit
 def _plant_rx(s, n_rx, k):
     """Check the buffered frames received during tick k; count the TCU's replies."""
     buf = s["rxbuf"]
@@ -199,6 +234,7 @@ def _plant_rx(s, n_rx, k):
     for f in range(n_rx):
         slot = buf[f, 0]
         status = rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], k)
+        node["det_events"] |= _e2e_event(slot, status)
         if slot == P_COMMAND:
             if _usable(status):
                 # the alive counter says which TCU step this command came from, across lost frames
@@ -309,6 +345,8 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
     for i in range(len(PLANT_RX)):
         rx_poll(s["rx_tab"][i], s["rx"][i], k)
     row = sig[k]
+    row["detectors_plant"] = node["det_events"] | _e2e_states(s, len(PLANT_RX))
+    node["det_events"] = 0
     row["phase"] = cmd["phase"]
     cmd_step[k] = node["cmd_index"]
     record_plant(row, k, s["py"], pu, s["dy"])
@@ -325,9 +363,11 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
 @njit
 def _tcu_rx(s, n_rx, j):
     buf = s["rxbuf"]
+    node = s["node"]
     for f in range(n_rx):
         slot = buf[f, 0]
-        rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], j)
+        status = rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], j)
+        node["det_events"] |= _e2e_event(slot, status)
 
 
 @njit
@@ -410,6 +450,8 @@ def tcu_node_tick(st, n_rx, log):
         row["inputs_valid"] = valid
         row["fault_flags"] = fault_flags
         row["loop_info"][:, :] = ty["loop_info"]
+        row["detectors"] = node["det_events"] | _e2e_states(s, len(TCU_RX)) | ty["detectors"]
+    node["det_events"] = 0
     node["j"] = j + 1
     return due << TX_SHIFT
 

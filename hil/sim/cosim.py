@@ -102,6 +102,7 @@ def record_tcu(row, ty, status):
     row["target_gear"] = ty["target_gear"]
     row["x_kiss_est"] = ty["x_kiss_est_mm"]
     row["tcu_status"] = status
+    row["detectors_tcu"] = ty["detectors"]
     li = ty["loop_info"]
     row["c3_p"] = li[0, 0]
     row["c3_i"] = li[0, 1]

@@ -67,6 +67,9 @@ SIGNAL_FIELDS: tuple[tuple[str, type, str, str], ...] = (
     ("sync_i", F, "N m", "synchronizer loop: integral part"),
     ("sync_ff", F, "N m", "synchronizer loop: feedforward"),
     ("sync_lim", I, "", "1 while the synchronizer loop's output sat on a limit"),
+    # detector words (blocks.detectors): which detectors were active on the tick
+    ("detectors_tcu", I, "", "TCU detector bits of TCU step k (blocks.detectors)"),
+    ("detectors_plant", I, "", "plant node detector bits of tick k (blocks.detectors; 0 in a sim)"),
 )
 
 CONTRACT_COLUMNS: tuple[str, ...] = tuple(f[0] for f in SIGNAL_FIELDS[:14])

@@ -1,0 +1,75 @@
+"""The detector table (blocks.detectors) and the per-tick detector words of the nodes' logs."""
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from blocks.detectors import BY_NAME, DETECTORS, PLANT_RX_MESSAGES, TCU_OWN, TCU_RX_MESSAGES, fired
+from hil.can.bus import BusSpec
+from hil.can.dbc import DEFAULT_DBC, load_dbc
+from hil.can.faults import FaultPlan
+from hil.nodes.runner import run_hil
+from hil.nodes.steps import PLANT_RX, TCU_RX
+from hil.sim.scenario import load_scenario
+
+VIRTUAL = BusSpec("virtual", "amt-hil-test-det")
+DOC = Path(__file__).resolve().parents[2] / "docs" / "hil.md"
+
+
+def test_every_detector_has_one_bit_of_its_nodes_uint32_word_and_a_unique_name():
+    assert len(BY_NAME) == len(DETECTORS)
+    for node in ("tcu", "plant"):
+        bits = [b for _, nd, b, _ in DETECTORS if nd == node]
+        assert len(set(bits)) == len(bits)
+        assert all(b > 0 and b & (b - 1) == 0 and b < 2**32 for b in bits)
+    # the port order the table assumes is the nodes'
+    assert TCU_RX_MESSAGES == TCU_RX and PLANT_RX_MESSAGES == PLANT_RX
+
+
+def test_docs_list_every_detector_with_its_bit():
+    text = DOC.read_text()
+    for name, bit, _ in TCU_OWN:
+        assert re.search(rf"\| `{re.escape(name)}` \| {bit.bit_length() - 1} \|", text), name
+    for kind in ("crc", "counter", "lost", "length", "timeout", "invalid"):
+        assert f"| `{kind}` |" in text
+
+
+@pytest.fixture(scope="module")
+def faulted():
+    plan = FaultPlan(corrupt={"PLANT_Speeds": {100}, "TCU_Command": {200}},
+                     drop={"PLANT_Actuation": (300, 340)}, truncate={"PLANT_Speeds": {150}})
+    return run_hil(load_scenario("upshift-2-3"), VIRTUAL, "lockstep", faults=plan)
+
+
+def _first(word_col, node, name):
+    bit = BY_NAME[name][1]
+    assert BY_NAME[name][0] == node
+    hits = np.flatnonzero(word_col & bit)
+    return int(hits[0]) if hits.size else None
+
+
+def test_detector_words_name_each_fault_on_the_tick_it_is_seen(faulted):
+    tcu = faulted.signals["detectors_tcu"]
+    plant = faulted.signals["detectors_plant"]
+    assert _first(tcu, "tcu", "PLANT_Speeds.crc") == 100
+    assert _first(tcu, "tcu", "PLANT_Speeds.length") == 150
+    assert _first(plant, "plant", "TCU_Command.crc") == 200
+    # the last good PLANT_Actuation is tick 299; it times out once 5 ms older (E2ETimeoutTime)
+    timeout_ms = load_dbc(DEFAULT_DBC).messages["PLANT_Actuation"].e2e.timeout_ms
+    assert _first(tcu, "tcu", "PLANT_Actuation.timeout") == 299 + timeout_ms + 1
+    assert _first(tcu, "tcu", "PLANT_Actuation.counter") == 341  # the counter jumped over the gap
+    # the good frame after the bad one sees one frame missing
+    assert _first(tcu, "tcu", "PLANT_Speeds.lost") == 101
+    # nothing else fired: no false alarm outside the faults
+    names = set()
+    for w in np.unique(tcu):
+        names |= set(fired(int(w), "tcu"))
+    assert names <= {"PLANT_Speeds.crc", "PLANT_Speeds.length", "PLANT_Speeds.lost", "PLANT_Actuation.timeout",
+                     "PLANT_Actuation.counter", "PLANT_Actuation.invalid"}
+    assert set(fired(int(np.bitwise_or.reduce(plant)), "plant")) <= {"TCU_Command.crc", "TCU_Command.lost", "TCU_Command.invalid"}
+
+
+def test_a_clean_hil_run_fires_no_detector():
+    r = run_hil(load_scenario("upshift-2-3"), VIRTUAL, "lockstep")
+    assert not r.signals["detectors_tcu"].any() and not r.signals["detectors_plant"].any()
