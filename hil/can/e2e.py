@@ -25,6 +25,9 @@ DBC attributes (message level), read by :func:`e2e_config`:
 - ``E2EDataIDList`` STRING, 16 hex bytes separated by spaces, one per counter value (P02)
 - ``E2EMaxDeltaCounter`` INT 1..14: largest counter step still accepted (step - 1 frames lost)
 - ``E2ETimeoutTime`` INT ms: age of the last good frame after which the input is timed out
+- ``E2EWindowSize``, ``E2EMinOkStateInit``, ``E2EMaxErrorStateInit``, ``E2EMinOkStateValid``,
+  ``E2EMaxErrorStateValid``, ``E2EMinOkStateInvalid``, ``E2EMaxErrorStateInvalid`` INT: the
+  thresholds of the message's E2E state machine (hil.can.e2esm, which checks them)
 
 The receiver (:class:`E2EReceiver`) classifies every frame as in AUTOSAR (status values are
 those of E2E_P02CheckStatusType where they exist) and counts every kind of error; it never
@@ -38,6 +41,7 @@ from dataclasses import dataclass
 import crccheck.crc
 
 from blocks.errors import InputError
+from hil.can.e2esm import SM_ATTRIBUTES, check_sm_config
 
 E2E_SIGNAL_CRC = "Crc"
 E2E_SIGNAL_COUNTER = "AliveCounter"
@@ -130,6 +134,11 @@ class E2EConfig:
     data_id_list: tuple[int, ...]  # P02: DataID per counter value
     max_delta_counter: int
     timeout_ms: int
+    # the state machine's thresholds, in the order of hil.can.e2esm.SM_ATTRIBUTES (WindowSize,
+    # MinOkStateInit, MaxErrorStateInit, MinOkStateValid, MaxErrorStateValid, MinOkStateInvalid,
+    # MaxErrorStateInvalid), and the cycle time in ms that paces NONEWDATA
+    sm: tuple[int, ...] = (3, 1, 0, 1, 1, 2, 0)
+    cycle_ms: int = 1
 
     @property
     def counter_modulo(self) -> int:
@@ -211,6 +220,13 @@ def e2e_config(message, db_dbc=None, where: str = "") -> E2EConfig | None:
         raise E2EConfigError(
             f"{pre}: attribute E2ETimeoutTime = {timeout_ms!r} ms: allowed {cycle or 1}..65535 (at least the cycle time)"
         )
+    sm_values = {name: _attr_default(message, db_dbc, name) for name in SM_ATTRIBUTES}
+    missing = [n for n, v in sm_values.items() if v is None]
+    if missing:
+        raise E2EConfigError(f"{pre}: missing attribute {missing[0]} (the E2E state machine's thresholds)")
+    reason = check_sm_config(sm_values)
+    if reason:
+        raise E2EConfigError(f"{pre}: {reason}")
     return E2EConfig(
         message=message.name,
         profile=profile,
@@ -221,6 +237,8 @@ def e2e_config(message, db_dbc=None, where: str = "") -> E2EConfig | None:
         data_id_list=data_id_list,
         max_delta_counter=max_delta,
         timeout_ms=timeout_ms,
+        sm=tuple(sm_values[n] for n in SM_ATTRIBUTES),
+        cycle_ms=cycle if cycle else 1,
     )
 
 

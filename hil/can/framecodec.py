@@ -36,6 +36,19 @@ import numpy as np
 from blocks.jit import njit
 from hil.can.codec import CodecError, signal_layout
 from hil.can.e2e import _H2F, _J1850, E2E_SIGNALS, FAULT_COUNTER, FAULT_CRC, FAULT_LENGTH, FAULT_TIMEOUT, E2EStatus
+from hil.can.e2esm import (
+    MAX_WINDOW,
+    P_ERROR,
+    P_OK,
+    P_REPEATED,
+    P_WRONGSEQUENCE,
+    SM_INIT,
+    SM_INVALID,
+    SM_VALID,
+    sm_check,
+    sm_no_new_data,
+    sm_reset,
+)
 
 MAX_SIGNALS = 8
 MAX_BYTES = 8
@@ -49,6 +62,10 @@ FRAME_TAB = np.dtype([
     ("profile", np.int64), ("crc_byte", np.int64), ("ctr_byte", np.int64), ("ctr_shift", np.int64),
     ("modulo", np.int64), ("max_delta", np.int64), ("timeout_ms", np.int64),
     ("reg0", np.int64), ("data_ids", np.int64, (16,)),
+    # E2E state machine (hil.can.e2esm): cycle time (paces NONEWDATA), window and thresholds
+    ("cycle_ms", np.int64), ("sm_window", np.int64), ("sm_min_ok_init", np.int64), ("sm_max_err_init", np.int64),
+    ("sm_min_ok_valid", np.int64), ("sm_max_err_valid", np.int64), ("sm_min_ok_invalid", np.int64),
+    ("sm_max_err_invalid", np.int64),
     ("crc_table", np.int64, (256,)),  # CRC-8H2F (P02) or SAE J1850 (P01) register transitions
     # per signal
     ("scale", np.float64, (MAX_SIGNALS,)), ("offset", np.float64, (MAX_SIGNALS,)),
@@ -73,6 +90,11 @@ RX_STATE = np.dtype([
     ("n_frames", np.int64), ("n_ok", np.int64), ("n_initial", np.int64), ("n_repeated", np.int64),
     ("n_lost", np.int64), ("n_some_lost", np.int64), ("n_wrong_sequence", np.int64),
     ("n_wrong_crc", np.int64), ("n_bad_length", np.int64), ("n_timeouts", np.int64),
+    # E2E state machine: state, status window, its top and counts; last frame / NONEWDATA ticks;
+    # entries into INVALID
+    ("sm_state", np.int64), ("sm_window", np.int64, (MAX_WINDOW,)), ("sm_top", np.int64),
+    ("sm_ok", np.int64), ("sm_err", np.int64), ("last_rx_tick", np.int64), ("last_nd_tick", np.int64),
+    ("n_invalid", np.int64),
 ])
 
 ST_OK = int(E2EStatus.OK)
@@ -138,6 +160,9 @@ def message_table(msg, e2e=None, order=(), skip=E2E_SIGNALS, where: str = "") ->
         t["reg0"] = _J1850[_J1850[e2e.data_id & 0xFF] ^ (e2e.data_id >> 8)]
         if e2e.data_id_list:
             t["data_ids"][:] = e2e.data_id_list
+        t["cycle_ms"] = e2e.cycle_ms
+        (t["sm_window"], t["sm_min_ok_init"], t["sm_max_err_init"], t["sm_min_ok_valid"], t["sm_max_err_valid"],
+         t["sm_min_ok_invalid"], t["sm_max_err_invalid"]) = e2e.sm
     for i, sig in enumerate(signals):
         lay = signal_layout(sig, msg.length, pre)
         if lay.length > 62:
@@ -176,6 +201,7 @@ def tx_state(tab) -> np.void:
 def rx_state() -> np.void:
     s = np.zeros(1, RX_STATE)[0]
     s["status"] = ST_INITIAL
+    sm_reset(s)
     return s
 
 
@@ -196,6 +222,7 @@ def rx_counts(rx) -> dict:
         "received": int(rx["n_frames"]), "ok": int(rx["n_ok"] + rx["n_initial"] + rx["n_some_lost"]),
         "lost": int(rx["n_lost"]), "repeated": int(rx["n_repeated"]), "wrong_sequence": int(rx["n_wrong_sequence"]),
         "crc_errors": int(rx["n_wrong_crc"]), "bad_length": int(rx["n_bad_length"]), "timeouts": int(rx["n_timeouts"]),
+        "invalid": int(rx["n_invalid"]),
     }
 
 
@@ -302,9 +329,45 @@ def decode_values(tab, data, out):
 
 
 @njit
+def _p_status(status):
+    """The profile status of a check status (E2E_P02MapStatusToSM, legacy behaviour; our
+    BADLENGTH is an ERROR)."""
+    if status == ST_OK or status == ST_OKSOMELOST or status == ST_INITIAL:
+        return P_OK
+    if status == ST_REPEATED:
+        return P_REPEATED
+    if status == ST_WRONGSEQUENCE:
+        return P_WRONGSEQUENCE
+    return P_ERROR
+
+
+@njit
 def rx_check(tab, rx, data, n, tick_ms):
-    """Classify the frame `data[:n]` received at `tick_ms` (E2EReceiver.check); decode it into
-    `rx["values"]` if usable (then n_fresh += 1). Returns the E2EStatus value."""
+    """Classify the frame `data[:n]` received at `tick_ms` (E2EReceiver.check), feed its status
+    to the message's E2E state machine and decode it into `rx["values"]` if usable (then
+    n_fresh += 1). Returns the E2EStatus value."""
+    status = _classify(tab, rx, data, n, tick_ms)
+    before = rx["sm_state"]
+    rx["last_rx_tick"] = tick_ms
+    if sm_check(tab, rx, _p_status(status)) == SM_INVALID and before != SM_INVALID:
+        rx["n_invalid"] += 1
+    return status
+
+
+@njit
+def rx_tick(tab, rx, tick_ms):
+    """Once a tick, after the tick's frames were checked: NONEWDATA into the state machine if a
+    cycle passed without a frame, and the timeout. Returns the state machine's state."""
+    before = rx["sm_state"]
+    st = sm_no_new_data(tab, rx, tick_ms)
+    if st == SM_INVALID and before != SM_INVALID:
+        rx["n_invalid"] += 1
+    rx_poll(tab, rx, tick_ms)
+    return st
+
+
+@njit
+def _classify(tab, rx, data, n, tick_ms):
     rx["n_frames"] += 1
     if n != tab["length"]:
         rx["n_bad_length"] += 1
@@ -362,10 +425,22 @@ def rx_poll(tab, rx, tick_ms):
 
 
 @njit
+def sm_usable(rx):
+    """The message's data may be used: its E2E state machine is VALID, or (the start-up
+    exception) still in its first INIT with no error in the window. INIT is only reached from
+    NODATA, so this admits the first good frames after start only: without it every node would
+    wait a window of frames (two DRIVER frames, 10 ms) before its first step, and the rig's
+    tick 0 would differ from the simulation's. Once VALID has been left, only VALID counts."""
+    st = rx["sm_state"]
+    return st == SM_VALID or (st == SM_INIT and rx["sm_err"] == 0)
+
+
+@njit
 def rx_valid(tab, rx, tick_ms):
-    """Usable data and not timed out at `tick_ms` (hil.nodes.ports.RxPort.valid)."""
+    """Usable data, not timed out at `tick_ms` and the E2E state machine VALID (sm_usable): the
+    only data a node may use."""
     rx_poll(tab, rx, tick_ms)
-    return rx["has_values"] == 1 and rx["timed_out"] == 0
+    return rx["has_values"] == 1 and rx["timed_out"] == 0 and sm_usable(rx)
 
 
 @njit

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from blocks.codes import SAFE, TICK_MS
-from blocks.detectors import E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_LENGTH, E2E_LOST, E2E_TIMEOUT
+from blocks.detectors import E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_INVALID, E2E_LENGTH, E2E_LOST, E2E_TIMEOUT
 from blocks.jit import njit
 from controller.tcu import tcu_step
 from hil.can.e2e import FAULT_SAFE_MODE
@@ -44,12 +44,14 @@ from hil.can.framecodec import (
     frame_table,
     rx_check,
     rx_fault_flags,
-    rx_poll,
     rx_state,
+    rx_tick,
     rx_valid,
+    sm_usable,
     tx_frame,
     tx_state,
 )
+from hil.can.e2esm import SM_INVALID
 from hil.can.interface import INTERFACE
 from hil.sim.cosim import DRIVER_PERIOD_TICKS, record_plant, run_ticks
 from hil.sim.rig import build_rig
@@ -218,11 +220,14 @@ def _e2e_event(port, status):
 
 @njit
 def _e2e_states(s, n_ports):
-    """The state detector bits of every receive port: timed out (after rx_poll)."""
+    """The state detector bits of every receive port: timed out, state machine INVALID (after
+    rx_tick)."""
     d = 0
     for i in range(n_ports):
         if s["rx"][i]["timed_out"] == 1:
             d |= 1 << (i * E2E_BLOCK + E2E_TIMEOUT)
+        if s["rx"][i]["sm_state"] == SM_INVALID:
+            d |= 1 << (i * E2E_BLOCK + E2E_INVALID)
     return d
 
 
@@ -320,11 +325,13 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
         if no_reply == 0:
             return 0
         node["n_late"] += 1
+    for i in range(len(PLANT_RX)):
+        rx_tick(s["rx_tab"][i], s["rx"][i], k)
     pu = s["pu"]
     cmd = s["cmd"]
     crx = s["rx"][P_COMMAND]
     ctab = s["rx_tab"][P_COMMAND]
-    if crx["n_fresh"] > 0:
+    if crx["n_fresh"] > 0 and sm_usable(crx):
         crx["n_fresh"] = 0
         v = crx["values"]
         cmd["T_e_ref_nm"] = v[0]
@@ -342,8 +349,6 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
         node["n_safe_ticks"] += 1
         pu["T_e_ref_nm"] = 0.0
         pu["T_s_ref_nm"] = 0.0
-    for i in range(len(PLANT_RX)):
-        rx_poll(s["rx_tab"][i], s["rx"][i], k)
     row = sig[k]
     row["detectors_plant"] = node["det_events"] | _e2e_states(s, len(PLANT_RX))
     node["det_events"] = 0
@@ -389,6 +394,7 @@ def tcu_node_tick(st, n_rx, log):
     valid = 1
     faults = 0
     for i in range(len(TCU_RX)):
+        rx_tick(tabs[i], rx[i], j)
         if rx_valid(tabs[i], rx[i], j):
             v = rx[i]["values"]
             if i == T_SPEEDS:

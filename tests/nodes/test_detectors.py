@@ -59,6 +59,8 @@ def test_detector_words_name_each_fault_on_the_tick_it_is_seen(faulted):
     timeout_ms = load_dbc(DEFAULT_DBC).messages["PLANT_Actuation"].e2e.timeout_ms
     assert _first(tcu, "tcu", "PLANT_Actuation.timeout") == 299 + timeout_ms + 1
     assert _first(tcu, "tcu", "PLANT_Actuation.counter") == 341  # the counter jumped over the gap
+    # its E2E state machine (window 3) goes INVALID on the third tick without a frame
+    assert _first(tcu, "tcu", "PLANT_Actuation.invalid") == 302
     # the good frame after the bad one sees one frame missing
     assert _first(tcu, "tcu", "PLANT_Speeds.lost") == 101
     # nothing else fired: no false alarm outside the faults

@@ -136,12 +136,15 @@ def test_corrupted_and_missing_frames_are_counted_and_never_used(upshift):
     assert h["late_replies"] == 41
     # 41 frames gone: the counter jumps by 42 = 10 (mod 16) > E2EMaxDeltaCounter, a sequence error
     assert f["PLANT_Actuation"]["wrong_sequence"] == 1
-    # PLANT_Actuation timed out (E2ETimeoutTime 5 ms) during the gap: the TCU ran on invalid
-    # inputs (its SAFE fallback) for the rest of the gap, and only then
-    timeout_ms = load_dbc(DEFAULT_DBC).messages["PLANT_Actuation"].e2e.timeout_ms
+    # PLANT_Actuation timed out (E2ETimeoutTime 5 ms) during the gap
     assert f["PLANT_Actuation"]["timeouts"] == 1
-    assert 41 - timeout_ms - 1 <= h["tcu_steps_with_invalid_inputs"] <= 41 + 2
-    # three stale speeds within the timeout are held, not flagged: the CRC errors stay counted
+    # the E2E state machines (window 3, MaxErrorStateValid 1, MinOkStateInvalid 2) made the
+    # inputs invalid: PLANT_Speeds from its second CRC error (101) until two good frames fill
+    # the window without an error (105): 4 steps; PLANT_Actuation from its third tick without a
+    # frame (302) until the second good frame after the sequence error at 341 (343): 41 steps
+    assert f["PLANT_Speeds"]["invalid"] == 1 and f["PLANT_Actuation"]["invalid"] == 1
+    assert h["tcu_steps_with_invalid_inputs"] == 4 + 41
+    # three stale speeds are within the timeout: the state machine, not the timeout, caught them
     assert f["PLANT_Speeds"]["timeouts"] == 0
 
 
@@ -152,6 +155,7 @@ def test_frames_of_the_wrong_length_are_counted_and_not_decoded(upshift):
     assert plan.truncated == 3
     assert f["PLANT_Speeds"]["bad_length"] == 2 and f["TCU_Command"]["bad_length"] == 1
     assert f["PLANT_Speeds"]["ok"] == r.hil["ticks"] - 2
-    # the TCU held the last good speeds (within the timeout): nothing flagged invalid
-    assert r.hil["tcu_steps_with_invalid_inputs"] == 0 and r.hil["timeouts"] == 0
+    # two bad frames in the E2E state machine's window of 3 (MaxErrorStateValid 1): PLANT_Speeds
+    # INVALID from 151 until the window is clear of errors again (154): 3 steps, no timeout
+    assert r.hil["tcu_steps_with_invalid_inputs"] == 3 and r.hil["timeouts"] == 0
     assert compute_metrics(r.signals)["all_shifts_completed"]
