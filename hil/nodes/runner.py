@@ -202,7 +202,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace, faults):
             faults.install(plant, tcu)
         timing = _Timing(n)
         t0 = time.perf_counter()
-        _plant_loop(plant, n, mode, timing, 0.0, between=lambda: (tcu.poll(0.0), recorder.drain()))
+        _plant_loop(plant, n, mode, timing, 0.0, between=lambda: (tcu.poll(0.0), tcu.own_tick(), recorder.drain()))
         wall = time.perf_counter() - t0
         recorder.drain()
         plant_state = {"n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks, "rtt_s": plant.rtt_s}
@@ -235,7 +235,8 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
         ready.set()
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
         with _FrozenHeap():
-            served = tcu.serve(stop.is_set, 0.01, die_at) if not 0 <= die_at <= tcu.j else "step"
+            own = TICK_S if mode == "realtime" else 0.0  # lock-step: the plant's frames are the clock
+            served = tcu.serve(stop.is_set, 0.01, die_at, own) if not 0 <= die_at <= tcu.j else "step"
         if served == "step":
             os._exit(3)
         tcu.poll(0.0)

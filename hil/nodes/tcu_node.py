@@ -14,6 +14,8 @@ the log and the encoding of the replies are one compiled call per step
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from hil.nodes.ports import TCU_TX, Ports
@@ -32,6 +34,8 @@ from hil.nodes.steps import (
 __all__ = ["LOG_DTYPE", "TCU_RX", "TRIGGER", "TcuNode"]
 
 TRIGGER = "PLANT_Actuation"
+# the TCU's own clock steps once this many ticks passed without a step (hil.nodes.tcu_node.serve)
+OWN_CLOCK_SLACK = 1.5
 STATUS_DTYPE = np.dtype([("gear", np.int64), ("phase", np.int64), ("target_gear", np.int64),
                          ("x_kiss_est_mm", np.float64), ("fault_flags", np.int64), ("shift_count", np.int64),
                          ("status_flags", np.int64)])
@@ -54,6 +58,9 @@ class TcuNode:
         self.speeds_id = matrix.messages[TCU_RX[T_SPEEDS]].frame_id
         assert TCU_RX[T_ACTUATION] == TRIGGER
         self._tick_open = False  # a tick's first sensor frame came, its trigger not yet
+        self._frames = 0  # frames handled since the last own_tick
+        self.n_own_steps = 0  # steps made by the TCU's own clock (no frame came)
+        self.last_frame_step = -1  # the last step made on a plant frame
         self.log = np.zeros(max_steps, LOG_DTYPE)
         self.j = 0
         self.n_unknown = 0
@@ -86,6 +93,7 @@ class TcuNode:
         if slot is None:
             self.n_unknown += 1
             return 0
+        self._frames += 1
         steps = 0
         if slot == T_SPEEDS:
             if self._tick_open:  # the last tick's trigger was lost: step for that tick first
@@ -96,7 +104,24 @@ class TcuNode:
         if slot == T_ACTUATION:
             self.step()
             steps += 1
+        if steps:
+            self.last_frame_step = self.j - 1
         return steps
+
+    def own_tick(self) -> int:
+        """The TCU's own clock, one tick of it (the one-process path calls it once per plant
+        tick): if no frame came since the last call, step anyway, so that a silent plant is
+        seen (its messages' NONEWDATA and timeouts) and the TCU goes safe. Returns the steps."""
+        quiet = self._frames == 0
+        self._frames = 0
+        if quiet and self.j > 0:
+            self._own_step()
+            return 1
+        return 0
+
+    def _own_step(self) -> None:
+        self.n_own_steps += 1
+        self.step()
 
     def poll(self, timeout_s: float = 0.0) -> int:
         """Handle every frame waiting (the first wait up to `timeout_s`); step on each trigger.
@@ -109,20 +134,44 @@ class TcuNode:
             msg = recv(timeout=0.0)
         return steps
 
-    def serve(self, stopped, idle_s: float, until_step: int = -1) -> str:
+    def serve(self, stopped, idle_s: float, until_step: int = -1, own_clock_s: float = 0.0) -> str:
         """The node's loop in a process of its own: block in recv and handle each frame as it
         comes, as a raw python-can program does, and look at `stopped()` only when the bus has
         been quiet for `idle_s`. Returns "stopped", or "step" once `until_step` (>= 0) steps
-        are made (the supervision tests' fault injection)."""
+        are made (the supervision tests' fault injection).
+
+        `own_clock_s` > 0 (real time: the tick): the TCU's own watchdog clock. Once it has made
+        its first step, a step is also made whenever `OWN_CLOCK_SLACK` ticks pass without one,
+        and then every tick while the bus stays quiet, so a silent or dead plant is seen (its
+        messages' NONEWDATA, E2E state machine and timeouts) and the TCU goes safe. The slack
+        keeps the clock out of the way while the plant's frames come: a step on a trigger
+        moves the next own step a slack later."""
         recv = self.bus.recv
         handle = self._handle
+        clock = time.perf_counter
+        slack = OWN_CLOCK_SLACK * own_clock_s
+        next_own = float("inf")
+        last_frame = clock()
         while True:
-            msg = recv(timeout=idle_s)
+            timeout = idle_s if next_own == float("inf") else max(0.0, min(idle_s, next_own - clock()))
+            msg = recv(timeout=timeout)
+            now = clock()
             if msg is None:
-                if stopped():
+                if now >= next_own:
+                    self._own_step()
+                    next_own += own_clock_s
+                    if next_own < now:  # a descheduled process catches up one tick at a time
+                        next_own = now + own_clock_s
+                    if 0 <= until_step <= self.j:
+                        return "step"
+                if now - last_frame >= idle_s and stopped():
                     return "stopped"
                 continue
-            if handle(msg) and 0 <= until_step <= self.j:
+            last_frame = now
+            steps = handle(msg)
+            if steps and own_clock_s > 0:
+                next_own = now + slack
+            if steps and 0 <= until_step <= self.j:
                 return "step"
 
     def counts(self) -> dict:
