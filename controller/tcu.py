@@ -94,6 +94,7 @@ TCU_Y = np.dtype([
     ("shift_count", I),      # completed lock-ups since reset
     ("loop_info", F, (3, 4)),  # controller.laws.LOOPS x (P, I, FF, limit): what each loop did this tick
     ("detectors", I),        # blocks.detectors DET_TCU_* bits active this tick
+    ("gear", I),             # gear the TCU believes engaged (0 neutral)
 ])
 
 TCU_DW = np.dtype([
@@ -248,6 +249,7 @@ def _outputs(p, dw, y, status, faults):
     y["status"] = status
     y["fault_flags"] = faults
     y["detectors"] = dw["detectors"]
+    y["gear"] = dw["gear"]
 
 
 @njit

@@ -70,13 +70,21 @@ class E2EStatus(enum.IntEnum):
 #: statuses whose data may be used
 USABLE = frozenset((E2EStatus.OK, E2EStatus.OKSOMELOST, E2EStatus.INITIAL))
 
-# Bits of TCU_Status.FaultFlags (see the signal's comment in hil/amt.dbc) that the E2E layer
-# can tell; bit3 (safe mode) belongs to the controller.
+# Bits of TCU_Status.FaultFlags (see the signal's comment in hil/amt.dbc), the one table: the
+# E2E layer tells timeout, CRC, counter and length; the TCU node adds safe mode, implausible
+# input and gear mismatch (hil.nodes.steps); bit 7 is reserved.
 FAULT_TIMEOUT = 0x01
 FAULT_CRC = 0x02
 FAULT_COUNTER = 0x04
 FAULT_SAFE_MODE = 0x08
 FAULT_LENGTH = 0x10
+FAULT_IMPLAUSIBLE = 0x20
+FAULT_GEAR_MISMATCH = 0x40
+FAULT_FLAG_BITS = (("timeout", FAULT_TIMEOUT), ("crc", FAULT_CRC), ("counter", FAULT_COUNTER),
+                   ("safe_mode", FAULT_SAFE_MODE), ("length", FAULT_LENGTH), ("implausible", FAULT_IMPLAUSIBLE),
+                   ("gear_mismatch", FAULT_GEAR_MISMATCH))
+# TCU_Status.StatusFlags: bit0 shift request refused; bits 1-7 reserved
+STATUS_REFUSED = 0x01
 
 
 def _crc8_table(crc_cls) -> tuple[int, ...]:

@@ -26,10 +26,18 @@ from __future__ import annotations
 import numpy as np
 
 from blocks.codes import SAFE, TICK_MS
-from blocks.detectors import E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_INVALID, E2E_LENGTH, E2E_LOST, E2E_TIMEOUT
+from blocks.detectors import DET_TCU_GEAR, E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_INVALID, E2E_LENGTH, E2E_LOST, E2E_TIMEOUT
 from blocks.jit import njit
 from controller.tcu import tcu_step
-from hil.can.e2e import FAULT_SAFE_MODE
+from controller.status import (
+    FLT_GEAR_MISMATCH,
+    FLT_INPUT_IMPLAUSIBLE,
+    FLT_SAFE_LATCHED,
+    ST_REFUSED_BUSY,
+    ST_REFUSED_GEAR,
+    ST_REFUSED_SPEED,
+)
+from hil.can.e2e import FAULT_GEAR_MISMATCH, FAULT_IMPLAUSIBLE, FAULT_SAFE_MODE, STATUS_REFUSED
 from hil.can.framecodec import (
     FRAME_TAB,
     RX_STATE,
@@ -103,6 +111,8 @@ LOG_DTYPE = np.dtype([("phase", np.int64), ("target_gear", np.int64), ("w_e_ref"
 TCU_NODE_DTYPE = np.dtype([
     ("j", np.int64), ("n_invalid_steps", np.int64), ("shift_count", np.int64), ("last_target", np.int64),
     ("tx_period", np.int64, (len(TCU_TX),)),
+    ("fault_latch", np.int64), ("status_latch", np.int64),  # TCU_Status bits since its last frame
+
     ("det_events", np.int64),  # E2E detector events (blocks.detectors) since the last step
 
 ])
@@ -366,6 +376,20 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
 
 
 @njit
+def _status_faults(e2e_flags, ty):
+    """TCU_Status.FaultFlags of one step (hil.can.e2e FAULT_*, the one table): the receivers'
+    E2E bits and the controller's faults, each on its own bit."""
+    f = e2e_flags
+    if ty["phase"] == SAFE or ty["fault_flags"] & FLT_SAFE_LATCHED:
+        f |= FAULT_SAFE_MODE
+    if ty["fault_flags"] & FLT_INPUT_IMPLAUSIBLE or ty["detectors"] & ~DET_TCU_GEAR != 0:
+        f |= FAULT_IMPLAUSIBLE
+    if ty["fault_flags"] & FLT_GEAR_MISMATCH:
+        f |= FAULT_GEAR_MISMATCH
+    return f
+
+
+@njit
 def _tcu_rx(s, n_rx, j):
     buf = s["rxbuf"]
     node = s["node"]
@@ -416,23 +440,24 @@ def tcu_node_tick(st, n_rx, log):
     if valid == 0:
         node["n_invalid_steps"] += 1
     status = tcu_step(s["tp"], s["tdw"], tu, ty)
-    if ty["target_gear"] != node["last_target"]:
-        if node["last_target"] >= 0:
-            node["shift_count"] = (node["shift_count"] + 1) & 0xFF
-        node["last_target"] = ty["target_gear"]
-    fault_flags = (faults | ty["fault_flags"]) & 0xFF
-    if ty["phase"] == SAFE:
-        fault_flags |= FAULT_SAFE_MODE
+    node["shift_count"] = ty["shift_count"] & 0xFF  # completed lock-ups
+    fault_flags = _status_faults(faults, ty)
+    node["fault_latch"] |= fault_flags
+    if status & (ST_REFUSED_SPEED | ST_REFUSED_BUSY | ST_REFUSED_GEAR):
+        node["status_latch"] |= STATUS_REFUSED
     due = 0
     if j % node["tx_period"][T_STATUS] == 0:
+        # what happened on any step since the last frame goes out, not only this step's
         v = s["tx"][T_STATUS]["values"]
-        v[0] = tu["gear_meas"]
+        v[0] = ty["gear"]
         v[1] = ty["phase"]
         v[2] = ty["target_gear"]
         v[3] = ty["x_kiss_est_mm"]
-        v[4] = fault_flags
+        v[4] = node["fault_latch"]
         v[5] = node["shift_count"]
-        v[6] = status & 0xFF
+        v[6] = node["status_latch"]
+        node["fault_latch"] = 0
+        node["status_latch"] = 0
         tx_frame(s["tx_tab"][T_STATUS], s["tx"][T_STATUS])
         due |= 1 << T_STATUS
     if j % node["tx_period"][T_COMMAND] == 0:

@@ -75,3 +75,39 @@ def test_detector_words_name_each_fault_on_the_tick_it_is_seen(faulted):
 def test_a_clean_hil_run_fires_no_detector():
     r = run_hil(load_scenario("upshift-2-3"), VIRTUAL, "lockstep")
     assert not r.signals["detectors_tcu"].any() and not r.signals["detectors_plant"].any()
+
+
+def test_tcu_status_decoded_by_cantools_from_a_faulted_run(tmp_path):
+    import can
+    import cantools
+
+    from hil.can.e2e import FAULT_COUNTER, FAULT_CRC, FAULT_FLAG_BITS, FAULT_SAFE_MODE, FAULT_TIMEOUT, STATUS_REFUSED
+    from hil.runs.metrics import compute_metrics
+
+    # a CRC error at 103 (between two 10 ms TCU_Status frames), PLANT_Actuation gone 2000..2100
+    # (timeout, SAFE) after the 2->3 shift of upshift-2-3 (locked up at 1.73 s)
+    trace = tmp_path / "t.asc"
+    plan = FaultPlan(corrupt={"PLANT_Speeds": {103}}, drop={"PLANT_Actuation": (2000, 2100)})
+    r = run_hil(load_scenario("upshift-2-3"), VIRTUAL, "lockstep", trace=trace, faults=plan)
+    db = cantools.database.load_file(str(DEFAULT_DBC))
+    status_id = db.get_message_by_name("TCU_Status").frame_id
+    rows = [db.decode_message(f.arbitration_id, f.data, decode_choices=False)
+            for f in can.LogReader(str(trace)) if f.arbitration_id == status_id]
+    assert len(rows) == r.hil["ticks"] // 10
+    defined = 0
+    for _, bit in FAULT_FLAG_BITS:
+        defined |= bit
+    for row in rows:
+        assert row["FaultFlags"] & ~defined == 0 and row["StatusFlags"] & ~STATUS_REFUSED == 0  # reserved bits 0
+    flags = np.array([row["FaultFlags"] for row in rows])
+    # the CRC error of step 103 is latched into the frame of step 110 ("seen": it stays set)
+    assert not flags[10] & FAULT_CRC and flags[11] & FAULT_CRC and (flags[11:] & FAULT_CRC).all()
+    assert not flags[:11].any()
+    # the gap: timeout and the counter jump, SAFE after the controller's debounce
+    assert (flags[200:212] & FAULT_TIMEOUT).any() and (flags[211:] & FAULT_COUNTER).all()
+    assert (flags[203:211] & FAULT_SAFE_MODE).all() and not (flags[:200] & FAULT_SAFE_MODE).any()
+    # the gear the TCU believes in, and completed shifts (one 2->3 lock-up)
+    m = compute_metrics(r.signals)
+    n_done = sum(1 for s in m["shifts"] if s.get("completed", True))
+    assert rows[-1]["ShiftCount"] == n_done >= 1
+    assert rows[5]["Gear"] == 2 and rows[190]["Gear"] == 3

@@ -159,3 +159,19 @@ def test_frames_of_the_wrong_length_are_counted_and_not_decoded(upshift):
     # INVALID from 151 until the window is clear of errors again (154): 3 steps, no timeout
     assert r.hil["tcu_steps_with_invalid_inputs"] == 3 and r.hil["timeouts"] == 0
     assert compute_metrics(r.signals)["all_shifts_completed"]
+
+
+def test_a_profile_p01_tcu_command_keeps_lock_step_across_its_counter_wrap_at_15(upshift, hil_run, tmp_path):
+    # Profile 1 counters run 0..14: the plant's command index must step by the counter modulo
+    # of the E2E configuration (15), not by 16, or it loses lock-step at the first wrap
+    text = DEFAULT_DBC.read_text().replace('BA_ "E2EProfile" BO_ 176 2;', 'BA_ "E2EProfile" BO_ 176 1;\nBA_ "E2EDataID" BO_ 176 4660;')
+    dbc = tmp_path / "p01.dbc"
+    dbc.write_text(text)
+    assert load_dbc(dbc).messages["TCU_Command"].e2e.counter_modulo == 15
+    r = run_hil(upshift, VIRTUAL, "lockstep", dbc_path=dbc)
+    h = r.hil
+    assert h["frames"]["TCU_Command"]["ok"] == h["ticks"] and h["late_replies"] == 0
+    assert h["counter_errors"] == h["crc_errors"] == h["tcu_steps_with_invalid_inputs"] == 0
+    # the same run as with Profile 2: the protection changes no data
+    for name in ("w_e", "x_c", "T_e_ref", "phase", "gear"):
+        np.testing.assert_array_equal(r.signals[name], hil_run.signals[name], err_msg=name)
