@@ -140,6 +140,17 @@ TCU = ParamTable(
         P("T_safe_max_nm", 60.0, "N m", 0.0, 1000.0, "limp-home torque request limit in SAFE while in gear"),
         P("T_safe_open_nm", 0.0, "N m", -50.0, 50.0, "torque request in SAFE with the clutch open (the ECU's idle governor takes over)"),
         P("t_safe_open_s", 0.1, "s", 0.0, 5.0, "in SAFE, the gear is pulled out this long after the clutch is told to open"),
+        # plausibility of valid frames (controller.plausibility): what E2E cannot prove
+        P("w_e_rate_max_rad_s2", 15000.0, "rad/s^2", 100.0, 1e6, "engine speed change between two samples above this rate is implausible (an engine reaches ~1500; sensor noise ~5 rad/s a tick)"),
+        P("w_c_rate_max_rad_s2", 15000.0, "rad/s^2", 100.0, 1e6, "clutch speed change between two samples above this rate is implausible"),
+        P("w_w_rate_max_rad_s2", 10000.0, "rad/s^2", 100.0, 1e6, "wheel speed change between two samples above this rate is implausible (a car reaches ~40)"),
+        P("x_c_rate_max_mm_s", 1000.0, "mm/s", 10.0, 1e5, "bearing position change between two samples above this rate is implausible (the actuator moves at most ~200)"),
+        P("w_ratio_tol_rad_s", 40.0, "rad/s", 1.0, 1000.0, "in gear: |w_c - i_g i_d w_w| allowed beyond w_ratio_tol_rel (driveline wind-up and sensor noise)"),
+        P("w_ratio_tol_rel", 0.05, "-", 0.0, 1.0, "in gear: allowed |w_c - i_g i_d w_w| as a fraction of i_g i_d |w_w|"),
+        P("n_ratio_debounce", 50, "ticks", 1, 10000, "ticks in a row beyond the ratio tolerance before the ratio detector fires", dtype=I64),
+        P("w_lock_check_rad_s", 30.0, "rad/s", 1.0, 1000.0, "engaged with the clutch closed: |w_e - w_c| above this is implausible"),
+        P("x_lock_margin_mm", 0.5, "mm", 0.0, 5.0, "the clutch counts as closed for the lock check with the bearing within this of x_full"),
+        P("n_lock_debounce", 20, "ticks", 1, 10000, "ticks in a row beyond w_lock_check before the lock detector fires", dtype=I64),
     ],
     derived=[
         TICK_FIELD,

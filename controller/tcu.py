@@ -39,6 +39,7 @@ from controller.laws import (
     law_synchronization,
 )
 from controller.params import KISS_BUF, N_GEARS, check_tcu_params
+from controller.plausibility import plausibility_reset, plausibility_step
 from controller.phases import (
     ENGAGED,
     GEAR_NONE,
@@ -123,6 +124,8 @@ TCU_DW = np.dtype([
     # input faults and SAFE
     ("bad_count", I), ("good_count", I), ("safe_mode", I), ("k_safe", I), ("pedal_last", F),
     ("fault_latched", I), ("detectors", I),
+    # plausibility (controller.plausibility): last valid speeds and bearing, ticks since, debounces
+    ("pl_prev", F, (4,)), ("pl_age", I), ("pl_ratio_n", I), ("pl_lock_n", I),
 ])
 
 
@@ -188,6 +191,7 @@ def tcu_reset(p, dw, y, gear):
     dw["pedal_last"] = 0.0
     dw["fault_latched"] = 0
     dw["detectors"] = 0
+    plausibility_reset(dw)
     kiss_reset(p, dw, p["x_kiss_init_mm"])
     estimator_reset(p, dw, 0.0, 0.0, 0.0, dw["x_c_ref_mm"], 0.0)
     _outputs(p, dw, y, 0, 0)
@@ -264,6 +268,11 @@ def tcu_step(p, dw, u, y):
     if inputs_plausible(u) == 0:
         faults |= FLT_INPUT_IMPLAUSIBLE
         dw["detectors"] |= DET_TCU_RANGE
+        good = False
+    implausible = plausibility_step(p, dw, u)
+    if implausible != 0:
+        dw["detectors"] |= implausible
+        faults |= FLT_INPUT_IMPLAUSIBLE
         good = False
 
     if not good:

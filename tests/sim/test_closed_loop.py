@@ -99,6 +99,14 @@ def test_every_builtin_scenario_completes_its_shifts_within_bounds(name):
 
 
 @pytest.mark.parametrize("name", builtin_names())
+def test_no_detector_fires_in_a_fault_free_builtin_scenario(name):
+    # the plausibility thresholds (controller.plausibility) against the nominal built-ins and
+    # the robust-* corners (sensor noise and lag, torque estimate bias, wear, hill): no false alarm
+    sig = _run(name)
+    assert not sig["detectors_tcu"].any(), f"{name}: detectors {sorted(set(sig['detectors_tcu'][sig['detectors_tcu'] != 0]))}"
+
+
+@pytest.mark.parametrize("name", builtin_names())
 def test_no_jump_in_the_commands_at_phase_changes(name):
     sig = _run(name)
     k = np.flatnonzero(np.diff(sig["phase"]) != 0) + 1
