@@ -111,3 +111,20 @@ def test_tcu_status_decoded_by_cantools_from_a_faulted_run(tmp_path):
     n_done = sum(1 for s in m["shifts"] if s.get("completed", True))
     assert rows[-1]["ShiftCount"] == n_done >= 1
     assert rows[5]["Gear"] == 2 and rows[190]["Gear"] == 3
+
+
+def test_detection_bounds_follow_the_dbc_and_the_tcu_parameters():
+    from controller.tcu import make_tcu_params
+    from hil.nodes.detect_bounds import detect_bound_ms, safe_bound_ms
+
+    m, p = load_dbc(DEFAULT_DBC), make_tcu_params()
+    for name, _, _, _ in DETECTORS:
+        assert detect_bound_ms(m, p, name) >= 1
+    assert detect_bound_ms(m, p, "PLANT_Speeds.timeout") == 5 + 1
+    assert detect_bound_ms(m, p, "PLANT_Speeds.invalid") == 3  # window 3, MinOkStateValid 1
+    assert detect_bound_ms(m, p, "PLANT_Speeds.invalid", "error") == 2  # MaxErrorStateValid 1
+    assert detect_bound_ms(m, p, "DRIVER.invalid") == 30
+    assert detect_bound_ms(m, p, "tcu.ratio") == 50 and detect_bound_ms(m, p, "tcu.lock") == 20
+    assert safe_bound_ms(p) == 3
+    with pytest.raises(KeyError):
+        detect_bound_ms(m, p, "PLANT_Speeds.nothing")
