@@ -60,6 +60,9 @@ class PlantNode:
         self.k = 0
         self._t_pub = 0.0
         self._rtt_k = -1
+        self._node = s["node"]
+        self.injector = None  # hil.nodes.inject.Injector, if the scenario has faults on this node
+        self.sensor_faults = None  # hil.nodes.inject.SensorFaults
         self._warm_up()
         self._r = plant_node_begin(self.st)  # the frames of tick 0
 
@@ -84,9 +87,14 @@ class PlantNode:
     def publish(self, k: int) -> None:
         """The sensor frames of tick k (encoded by the last compiled call)."""
         self._t_pub = time.perf_counter()
-        self.ports.send(self.bus, self._r)
+        if self.injector is None:
+            self.ports.send(self.bus, self._r)
+        else:
+            self.injector.send(self.bus, self._r, None, k)
 
     def _tick(self, k: int, no_reply: int) -> bool:
+        if self.sensor_faults is not None:
+            self.sensor_faults.update(self._node, k + 1)  # the readings this call takes for tick k + 1
         r = plant_node_tick(self.st, self.ports.n_rx, k, no_reply, self.sig, self.cmd_step)
         self.ports.n_rx = 0
         if r & TICK_DONE:
@@ -129,6 +137,20 @@ class PlantNode:
         if not got_reply:
             self._tick(k, 1)
         self.k = k + 1
+
+    def install_faults(self, faults, matrix) -> None:
+        """Inject `faults` (hil.sim.faults) that act on this node's frames and sensors."""
+        from hil.nodes.inject import Injector, SensorFaults
+
+        inj = Injector(faults, matrix, "plant", self.ports, self.n_ticks)
+        self.injector = inj if inj.active else None
+        sf = SensorFaults(faults, self.n_ticks)
+        self.sensor_faults = sf if sf.items else None
+
+    def fault_results(self) -> list[dict]:
+        """What each fault did here (hil.nodes.inject)."""
+        out = self.injector.results() if self.injector is not None else []
+        return out + (self.sensor_faults.results() if self.sensor_faults is not None else [])
 
     def counts(self) -> dict:
         return self.ports.counts()

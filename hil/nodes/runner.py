@@ -35,6 +35,7 @@ from hil.can.busload import matrix_load
 from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.can.recorder import Recorder
 from hil.nodes.clock import Pacer
+from hil.sim.faults import window_ticks
 from hil.sim.signals import LOOP_COLUMNS
 
 MODES = ("lockstep", "realtime")
@@ -57,6 +58,7 @@ class HilResult:
     sim_wall_s: float
     hil: dict
     trace: Path | None
+    injected: list | None = None  # per [[faults]] entry: what the nodes did (hil.nodes.inject), in file order
 
     @property
     def realtime_factor(self) -> float:
@@ -181,7 +183,56 @@ def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tc
 
 # -- one process: the virtual bus ------------------------------------------------------------
 
-def _run_in_process(scenario, spec, mode, matrix, trace, faults):
+class _NodeGate:
+    """Pause and kill of the TCU node in one process: it is not polled while paused (its
+    frames wait on its bus, as a stopped process's do) and never again once killed."""
+
+    def __init__(self, scenario, n):
+        from hil.nodes.inject import FaultSetupError, node_faults
+
+        for f in node_faults(scenario.faults, "plant"):
+            raise FaultSetupError(f"{scenario.source}: faults[{f.index}]: {f.kind} of the plant node needs a bus "
+                                  "between two processes (socketcan, udp_multicast); on the virtual bus the plant "
+                                  "is the loop itself")
+        self.items = []
+        for f in node_faults(scenario.faults, "tcu"):
+            a, b = window_ticks(f, n, TICK_S)
+            self.items.append((f, a, b if f.kind == "pause" else n, {"index": f.index, "seen": 0, "affected": 0,
+                                                                      "first_tick": -1, "last_tick": -1}))
+
+    def runs(self, k) -> bool:
+        ok = True
+        for f, a, b, r in self.items:
+            if a <= k < b:
+                ok = False
+                r["seen"] += 1
+                r["affected"] += 1
+                r["first_tick"] = a if r["first_tick"] < 0 else r["first_tick"]
+                r["last_tick"] = k
+        return ok
+
+    def results(self):
+        return [r for *_, r in self.items]
+
+
+def _combine(n_faults, *parts) -> list[dict]:
+    """One dict per [[faults]] entry: the sums of what each node (or the supervisor) did."""
+    out = [{"seen": 0, "affected": 0, "first_tick": -1, "last_tick": -1} for _ in range(n_faults)]
+    for part in parts:
+        for r in part:
+            o = out[r["index"]]
+            o["seen"] += r["seen"]
+            o["affected"] += r["affected"]
+            for key, pick in (("first_tick", min), ("last_tick", max)):
+                if r[key] >= 0:
+                    o[key] = r[key] if o[key] < 0 else pick(o[key], r[key])
+            for key in r:
+                if key not in o and key != "index":
+                    o[key] = r[key]
+    return out
+
+
+def _run_in_process(scenario, spec, mode, matrix, trace):
     from hil.nodes.plant_node import PlantNode
     from hil.nodes.tcu_node import TcuNode
     from hil.sim.rig import build_plant_side, build_tcu_side
@@ -194,18 +245,25 @@ def _run_in_process(scenario, spec, mode, matrix, trace, faults):
     try:
         plant = PlantNode(matrix, buses[0], build_plant_side(scenario), n)
         tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario), n)
-        if faults:
-            faults.install(plant, tcu)
+        plant.install_faults(scenario.faults, matrix)
+        tcu.install_faults(scenario.faults, matrix, n)
         timing = _Timing(n)
         t0 = time.perf_counter()
-        _plant_loop(plant, n, mode, timing, 0.0, between=lambda: (tcu.poll(0.0), recorder.drain()))
+        if scenario.faults:
+            gate = _NodeGate(scenario, n)
+            between = lambda: (gate.runs(plant.k) and tcu.poll(0.0), recorder.drain())  # noqa: E731
+        else:
+            gate, between = None, lambda: (tcu.poll(0.0), recorder.drain())  # noqa: E731
+        _plant_loop(plant, n, mode, timing, 0.0, between=between)
         wall = time.perf_counter() - t0
         recorder.drain()
         plant_state = {"n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks, "rtt_s": plant.rtt_s}
         sig = _merge(plant, tcu.log[: tcu.j])
         hil = _hil_section(spec, mode, matrix, plant.counts(), tcu.counts(), plant_state, timing.summary(),
                            tcu.n_invalid_steps, n, recorder)
-        return sig, wall, hil
+        injected = _combine(len(scenario.faults), plant.fault_results(), tcu.fault_results(),
+                            gate.results() if gate else [])
+        return sig, wall, hil, injected
     finally:
         recorder.close()
         for b in buses:
@@ -218,6 +276,14 @@ def _child_setup():
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor decides when a node stops
 
 
+def _mapped(path, like):
+    """A plain array over a file mapped in memory (shared pages: the file holds what was
+    written even if the process is killed), initialised to `like`."""
+    mm = np.lib.format.open_memmap(path, "w+", like.dtype, like.shape)
+    mm[...] = like
+    return mm.view(np.ndarray)
+
+
 def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
     _child_setup()
     from hil.nodes.tcu_node import TcuNode
@@ -228,6 +294,9 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
     try:
         tcu = TcuNode(matrix, bus, build_tcu_side(scenario), n + 16)
         tcu.step_warm = None
+        tcu.install_faults(scenario.faults, matrix, n)
+        # the log is a file mapped in memory: what a killed node logged is kept
+        tcu.log = _mapped(Path(workdir) / "tcu_log.npy", tcu.log)
         ready.set()
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
         with _FrozenHeap():
@@ -235,8 +304,8 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
         if served == "step":
             os._exit(3)
         tcu.poll(0.0)
-        np.save(Path(workdir) / "tcu_log.npy", tcu.log[: tcu.j])
-        (Path(workdir) / "tcu_counts.json").write_text(json.dumps({"counts": tcu.counts(), "invalid": tcu.n_invalid_steps}))
+        (Path(workdir) / "tcu_counts.json").write_text(json.dumps({
+            "counts": tcu.counts(), "invalid": tcu.n_invalid_steps, "steps": tcu.j, "faults": tcu.fault_results()}))
     finally:
         bus.shutdown()
 
@@ -250,6 +319,11 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode):
     bus = open_bus(spec)
     try:
         plant = PlantNode(matrix, bus, build_plant_side(scenario), n)
+        plant.install_faults(scenario.faults, matrix)
+        w = Path(workdir)
+        # signals and command steps in files mapped in memory: what a killed node made is kept
+        plant.sig = _mapped(w / "plant_sig.npy", plant.sig)
+        plant.cmd_step = _mapped(w / "plant_cmd_step.npy", plant.cmd_step)
         ready.set()
         if not tcu_ready.wait(START_TIMEOUT_S):
             raise HilError("TCU node did not start")
@@ -257,13 +331,10 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode):
         t0 = time.perf_counter()
         _plant_loop(plant, n, mode, timing, LOCKSTEP_REPLY_TIMEOUT_S)
         wall = time.perf_counter() - t0
-        w = Path(workdir)
-        np.save(w / "plant_sig.npy", plant.sig)
-        np.save(w / "plant_cmd_step.npy", plant.cmd_step)
         np.save(w / "plant_rtt.npy", plant.rtt_s)
         (w / "plant_state.json").write_text(json.dumps({
             "wall": wall, "n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks,
-            "counts": plant.counts(), "timing": timing.summary()}))
+            "counts": plant.counts(), "timing": timing.summary(), "faults": plant.fault_results()}))
     finally:
         bus.shutdown()
 
@@ -275,6 +346,60 @@ def _stop(proc, grace_s=3.0):
     if proc.is_alive():
         proc.kill()
         proc.join(1.0)
+
+
+class _Supervised:
+    """Pause (SIGSTOP, then SIGCONT after the window's length in wall time) and kill (SIGKILL)
+    of a node process, at the tick the trace has reached (its count of PLANT_Speeds frames)."""
+
+    def __init__(self, scenario, n, procs):
+        from hil.nodes.inject import node_faults
+
+        self.items = []
+        for node, proc in procs.items():
+            for f in node_faults(scenario.faults, node):
+                a, b = window_ticks(f, n, TICK_S)
+                self.items.append({"f": f, "proc": proc, "a": a, "b": b, "t_stop": None, "done": False,
+                                   "r": {"index": f.index, "seen": 0, "affected": 0, "first_tick": -1, "last_tick": -1}})
+        self.killed = set()
+
+    @property
+    def pending(self) -> bool:
+        return any(not it["done"] for it in self.items)
+
+    def act(self, k: int) -> None:
+        now = time.monotonic()
+        for it in self.items:
+            if it["done"] or it["proc"].pid is None or it["proc"].name in self.killed:
+                continue
+            f = it["f"]
+            if it["t_stop"] is None and k >= it["a"]:
+                os.kill(it["proc"].pid, signal.SIGKILL if f.kind == "kill" else signal.SIGSTOP)
+                it["t_stop"] = now
+                it["r"]["first_tick"] = k
+                if f.kind == "kill":
+                    self.killed.add(it["proc"].name)
+                    it["done"] = True
+                    it["r"]["seen"] = it["r"]["affected"] = max(0, it["b"] - k)
+                    it["r"]["last_tick"] = it["b"] - 1
+            elif it["t_stop"] is not None and now - it["t_stop"] >= (it["b"] - it["a"]) * TICK_S:
+                self.resume(it, k)
+
+    def resume(self, it, k) -> None:
+        os.kill(it["proc"].pid, signal.SIGCONT)
+        it["done"] = True
+        it["r"]["seen"] = it["r"]["affected"] = max(0, k - it["r"]["first_tick"])
+        it["r"]["last_tick"] = k - 1
+        it["r"]["wall_s"] = time.monotonic() - it["t_stop"]
+
+    def release(self, k) -> None:
+        """SIGCONT to every node still paused (before it is stopped for good)."""
+        for it in self.items:
+            if not it["done"] and it["t_stop"] is not None and it["proc"].is_alive():
+                self.resume(it, k)
+
+    def results(self):
+        return [it["r"] for it in self.items]
 
 
 def _run_two_processes(scenario, spec, mode, matrix, trace):
@@ -293,39 +418,67 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
                       args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode))
     plant = ctx.Process(target=_plant_main, name="plant-node",
                         args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode))
+    sup = _Supervised(scenario, n, {"tcu": tcu, "plant": plant})
+    ticks = lambda: recorder.by_id.get(recorder.tick_frame_id, 0)  # noqa: E731
     try:
         tcu.start()
         plant.start()
         t_start = time.monotonic()
         while True:
-            recorder.drain(SUPERVISE_PERIOD_S)
-            if not tcu.is_alive():
-                raise HilError(f"TCU node died (exit code {tcu.exitcode}) after {recorder.by_id.get(recorder.tick_frame_id, 0)} ticks")
+            started = tcu_ready.is_set() and plant_ready.is_set()
+            recorder.drain(0.001 if sup.pending and started else SUPERVISE_PERIOD_S)
+            if sup.pending and started:
+                sup.act(ticks())
+            if not tcu.is_alive() and tcu.name not in sup.killed:
+                raise HilError(f"TCU node died (exit code {tcu.exitcode}) after {ticks()} ticks")
             if not plant.is_alive():
-                if plant.exitcode != 0:
-                    raise HilError(f"PLANT node died (exit code {plant.exitcode}) after {recorder.by_id.get(recorder.tick_frame_id, 0)} ticks")
+                if plant.exitcode != 0 and plant.name not in sup.killed:
+                    raise HilError(f"PLANT node died (exit code {plant.exitcode}) after {ticks()} ticks")
                 break
-            if not (tcu_ready.is_set() and plant_ready.is_set()) and time.monotonic() - t_start > START_TIMEOUT_S:
+            if not started and time.monotonic() - t_start > START_TIMEOUT_S:
                 raise HilError(f"nodes did not start within {START_TIMEOUT_S:.0f} s")
+        sup.release(ticks())
         stop.set()
         tcu.join(10.0)
         recorder.drain(0.05)
-        if tcu.exitcode not in (0, None):
+        if tcu.exitcode not in (0, None) and tcu.name not in sup.killed:
             raise HilError(f"TCU node failed at exit (exit code {tcu.exitcode})")
         w = Path(workdir)
-        state = json.loads((w / "plant_state.json").read_text())
-        tcu_state = json.loads((w / "tcu_counts.json").read_text())
+        if plant.name in sup.killed:  # what the plant made before it was killed
+            sig_all = np.load(w / "plant_sig.npy")
+            done = int(np.count_nonzero(np.abs(sig_all["t"] - np.arange(n) * TICK_S) < 1e-12 * (1 + np.arange(n))))
+            done = max(1, done)
+            state = {"n_late": 0, "n_safe_ticks": 0, "counts": {}, "wall": time.monotonic() - t_start,
+                     "timing": _Timing(1).summary(), "faults": []}
+            psig, pcmd, prtt = sig_all[:done].copy(), np.load(w / "plant_cmd_step.npy")[:done], np.full(done, np.nan)
+        else:
+            state = json.loads((w / "plant_state.json").read_text())
+            psig, pcmd, prtt = np.load(w / "plant_sig.npy"), np.load(w / "plant_cmd_step.npy"), np.load(w / "plant_rtt.npy")
+        log_all = np.load(w / "tcu_log.npy")
+        if tcu.name in sup.killed:  # the steps a killed TCU made: those the plant heard of
+            tcu_state = {"counts": {}, "invalid": 0, "faults": []}
+            tcu_log = log_all[: int(pcmd.max()) + 1 if len(pcmd) and pcmd.max() >= 0 else 0]
+        else:
+            tcu_state = json.loads((w / "tcu_counts.json").read_text())
+            tcu_log = log_all[: tcu_state["steps"]]
 
         class _P:  # what _merge needs of the plant node
-            sig = np.load(w / "plant_sig.npy")
-            cmd_step = np.load(w / "plant_cmd_step.npy")
-        sig = _merge(_P, np.load(w / "tcu_log.npy"))
-        plant_state = {"n_late": state["n_late"], "n_safe_ticks": state["n_safe_ticks"], "rtt_s": np.load(w / "plant_rtt.npy")}
+            sig = psig
+            cmd_step = pcmd
+        sig = _merge(_P, tcu_log)
+        plant_state = {"n_late": state["n_late"], "n_safe_ticks": state["n_safe_ticks"], "rtt_s": prtt}
         hil = _hil_section(spec, mode, matrix, state["counts"], tcu_state["counts"], plant_state, state["timing"],
-                           tcu_state["invalid"], n, recorder)
-        return sig, state["wall"], hil
+                           tcu_state["invalid"], len(sig), recorder)
+        injected = _combine(len(scenario.faults), state["faults"], tcu_state["faults"], sup.results())
+        return sig, state["wall"], hil, injected
     finally:
         stop.set()
+        for it in sup.items:  # a stopped process cannot be terminated
+            if it["proc"].pid is not None and it["proc"].is_alive():
+                try:
+                    os.kill(it["proc"].pid, signal.SIGCONT)
+                except ProcessLookupError:
+                    pass
         for p in (plant, tcu):
             _stop(p)
         recorder.close()
@@ -335,15 +488,14 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
         os.rmdir(workdir)
 
 
-def run_hil(scenario, spec: BusSpec, mode: str, trace=None, dbc_path=DEFAULT_DBC, faults=None) -> HilResult:
-    """Run `scenario` over `spec` in `mode`; the trace (if a path) is written whatever happens."""
+def run_hil(scenario, spec: BusSpec, mode: str, trace=None, dbc_path=DEFAULT_DBC) -> HilResult:
+    """Run `scenario` over `spec` in `mode`, with its [[faults]] injected; the trace (if a
+    path) is written whatever happens."""
     if mode not in MODES:
         raise ValueError(f"--mode {mode!r}: use {' or '.join(MODES)}")
     matrix = load_dbc(dbc_path)
     if spec.cross_process:
-        if faults:
-            raise ValueError("fault injection runs on the virtual bus only")
-        sig, wall, hil = _run_two_processes(scenario, spec, mode, matrix, trace)
+        sig, wall, hil, injected = _run_two_processes(scenario, spec, mode, matrix, trace)
     else:
-        sig, wall, hil = _run_in_process(scenario, spec, mode, matrix, trace, faults)
-    return HilResult(scenario, sig, wall, hil, Path(trace) if trace else None)
+        sig, wall, hil, injected = _run_in_process(scenario, spec, mode, matrix, trace)
+    return HilResult(scenario, sig, wall, hil, Path(trace) if trace else None, injected)

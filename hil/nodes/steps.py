@@ -84,7 +84,13 @@ PLANT_NODE_DTYPE = np.dtype([
     ("k", np.int64), ("n_ticks", np.int64), ("cmd_index", np.int64), ("last_counter", np.int64),
     ("n_bad_since_good", np.int64), ("n_late", np.int64), ("n_safe_ticks", np.int64),
     ("tx_period", np.int64, (len(PLANT_TX),)),
+    # sensor faults (hil.nodes.inject.SensorFaults writes them per tick while one acts), per
+    # sensor in hil.sim.faults.SENSORS order: mode SF_NONE, SF_VALUE (reading := sf_value; NaN:
+    # latch the first reading) or SF_AFFINE (reading := sf_gain * reading + sf_offset)
+    ("sf_mode", np.int64, (4,)), ("sf_value", np.float64, (4,)), ("sf_gain", np.float64, (4,)),
+    ("sf_offset", np.float64, (4,)),
 ])
+SF_NONE, SF_VALUE, SF_AFFINE = 0, 1, 2
 # the TCU node's log, one row per step (merged into the run's signals by the runner)
 LOG_DTYPE = np.dtype([("phase", np.int64), ("target_gear", np.int64), ("w_e_ref", np.float64),
                       ("w_c_ref", np.float64), ("T_c_hat", np.float64), ("x_kiss_est", np.float64),
@@ -213,6 +219,19 @@ def _plant_rx(s, n_rx, k):
 
 
 @njit
+def _sensed(node, i, reading):
+    """Sensor i's reading after its fault, if one acts (see PLANT_NODE_DTYPE)."""
+    mode = node["sf_mode"][i]
+    if mode == SF_NONE:
+        return reading
+    if mode == SF_VALUE:
+        if np.isnan(node["sf_value"][i]):
+            node["sf_value"][i] = reading
+        return node["sf_value"][i]
+    return node["sf_gain"][i] * reading + node["sf_offset"][i]
+
+
+@njit
 def _plant_prep(s, k):
     """Driver step and the sensor frames of tick k; returns the mask of frames to send."""
     if k > 0:
@@ -223,9 +242,10 @@ def _plant_prep(s, k):
     due = 0
     if k % per[P_SPEEDS] == 0:
         v = s["tx"][P_SPEEDS]["values"]
-        v[0] = py["w_e_meas_rad_s"]
-        v[1] = py["w_c_meas_rad_s"]
-        v[2] = py["w_w_meas_rad_s"]
+        node = s["node"]
+        v[0] = _sensed(node, 0, py["w_e_meas_rad_s"])
+        v[1] = _sensed(node, 1, py["w_c_meas_rad_s"])
+        v[2] = _sensed(node, 2, py["w_w_meas_rad_s"])
         tx_frame(s["tx_tab"][P_SPEEDS], s["tx"][P_SPEEDS])
         due |= 1 << P_SPEEDS
     if k % per[P_DRIVER] == 0:
@@ -244,7 +264,7 @@ def _plant_prep(s, k):
         if st & ST_DISENGAGE_REFUSED:
             flags |= 4
         v = s["tx"][P_ACTUATION]["values"]
-        v[0] = py["x_c_meas_mm"]
+        v[0] = _sensed(s["node"], 3, py["x_c_meas_mm"])
         v[1] = py["T_e_est_nm"]
         v[2] = py["gear_meas"]
         v[3] = flags

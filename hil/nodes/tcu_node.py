@@ -55,6 +55,8 @@ class TcuNode:
         assert TCU_RX[T_ACTUATION] == TRIGGER
         self._tick_open = False  # a tick's first sensor frame came, its trigger not yet
         self.log = np.zeros(max_steps, LOG_DTYPE)
+        self.max_steps = max_steps
+        self.injector = None  # hil.nodes.inject.Injector, if the scenario has faults on this node
         self.j = 0
         self.n_unknown = 0
         # load the compiled call before the first tick, on a scratch copy of the state
@@ -76,7 +78,10 @@ class TcuNode:
         mask = tcu_node_tick(self.st, ports.n_rx, self.log)
         ports.n_rx = 0
         self._tick_open = False
-        ports.send(self.bus, mask, self._send_order)
+        if self.injector is None:
+            ports.send(self.bus, mask, self._send_order)
+        else:
+            self.injector.send(self.bus, mask, self._send_order, self.j)
         self.j += 1
 
     def _handle(self, msg) -> int:
@@ -124,6 +129,16 @@ class TcuNode:
                 continue
             if handle(msg) and 0 <= until_step <= self.j:
                 return "step"
+
+    def install_faults(self, faults, matrix, n_ticks: int) -> None:
+        """Inject `faults` (hil.sim.faults) that act on this node's frames."""
+        from hil.nodes.inject import Injector
+
+        inj = Injector(faults, matrix, "tcu", self.ports, n_ticks)
+        self.injector = inj if inj.active else None
+
+    def fault_results(self) -> list[dict]:
+        return self.injector.results() if self.injector is not None else []
 
     def counts(self) -> dict:
         return self.ports.counts()

@@ -61,6 +61,8 @@ def scenario_doc(scenario, plant_p, tcu_p) -> dict:
         events.append(ev)
     if events:
         doc["events"] = events
+    if scenario.faults:
+        doc["faults"] = [f.doc() for f in scenario.faults]
     return doc
 
 

@@ -17,6 +17,7 @@ from blocks.errors import InputError
 from blocks.params import ParamError
 from controller.calibrations import CALIBRATIONS, DEFAULT_CALIBRATION
 from controller.params import TCU, check_tcu_params
+from hil.sim.faults import Fault, read_faults
 from plant.driver_params import MAX_EVENTS
 from plant.params import ACTUATOR_MODELS, WEAR_CURVES, check_plant_params
 
@@ -62,6 +63,7 @@ class Scenario:
     notes: tuple[str, ...] = ()  # one line each, e.g. a retired parameter the file still sets
     actuator_model: str = "first-order"  # the clutch actuator: a key of ACTUATORS
     calibration: str = "standard"  # the TCU's parameter set: a key of controller.calibrations.CALIBRATIONS
+    faults: tuple[Fault, ...] = ()  # [[faults]] (hil.sim.faults), in file order
 
     @property
     def true_kiss_point_mm(self) -> float:
@@ -192,7 +194,7 @@ class _Reader:
             self.fail(f"{name} = {value:g} s is not a multiple of the {TICK_S * 1e3:g} ms tick")
 
     def scenario(self, doc: dict, source: str) -> Scenario:
-        top = ("name", "description", "duration_s", "calibration", "initial", "clutch", "road", "actuator", "events", "plant", "tcu")
+        top = ("name", "description", "duration_s", "calibration", "initial", "clutch", "road", "actuator", "events", "plant", "tcu", "faults")
         self.no_unknown(doc, "", top)
 
         name = self.string(doc, "name", "", required=True).strip()
@@ -231,6 +233,7 @@ class _Reader:
             self.fail(f"actuator.model = {model!r}: expected one of " + ", ".join(f"'{k}' ({v})" for k, v in ACTUATORS.items()))
 
         events = self.events(doc.get("events", []), duration)
+        faults = read_faults(self, doc.get("faults", []), duration)
 
         plant_overrides = self.overrides(doc, "plant")
         tcu_overrides = self.overrides(doc, "tcu")
@@ -265,6 +268,7 @@ class _Reader:
             notes=tuple(f"{self.label}: {n}" for n in TCU.retired_in(tcu_overrides)),
             actuator_model=model,
             calibration=calibration,
+            faults=faults,
         )
 
     def events(self, raw, duration: float) -> tuple[Event, ...]:
