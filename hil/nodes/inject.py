@@ -125,8 +125,8 @@ class _FrameFault:
             if p["cycle_ms"] % own or p["cycle_ms"] < own:
                 raise FaultSetupError(f"{_where_text(f)}.cycle_ms = {p['cycle_ms']} ms: must be a multiple of "
                                       f"{msg_name}'s {own} ms cycle (DBC)")
-            self.period = p["cycle_ms"] // own
-            self.n_sent = 0
+            self.period = p["cycle_ms"] // TICK_MS  # ticks
+            self.anchor = None  # the window's first frame: the new cycle counts from it
         if f.kind == "dlc" and p["dlc"] == self.spec.length:
             raise FaultSetupError(f"{_where_text(f)}.dlc = {p['dlc']} is {msg_name}'s own length (DBC): choose another")
         if f.kind == "masquerade":
@@ -151,7 +151,9 @@ class _FrameFault:
         book = self.book
         book.seen += 1
         if self.kind == "cycle":  # a slower sender: every period-th frame, its counter one up per frame sent
-            if (k - self.a) % self.period:
+            if self.anchor is None:
+                self.anchor = k
+            if (k - self.anchor) % self.period:
                 book.hit(k)
                 return
             if self.state is None:

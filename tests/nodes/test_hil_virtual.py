@@ -10,7 +10,6 @@ import pytest
 from controller.tcu import tcu_step
 from hil.can.bus import BusSpec
 from hil.can.dbc import DEFAULT_DBC, load_dbc
-from hil.can.faults import FaultPlan
 from hil.can.interface import INTERFACE
 from hil.nodes.runner import run_hil
 from hil.runs.metrics import compute_metrics
@@ -20,6 +19,7 @@ from hil.sim.scenario import load_scenario
 from hil.sim.signals import LOOP_COLUMNS, SIGNALS_DTYPE
 from plant.driver import driver_step
 from plant.plant import plant_step
+from tests.nodes.faultcase import faulted
 
 VIRTUAL = BusSpec("virtual", "amt-hil-test")
 
@@ -121,13 +121,29 @@ def test_clean_run_counts_no_e2e_errors(hil_run):
     assert 0 < h["bus_load_worst_case_pct"] <= 50.0
 
 
-def test_corrupted_and_missing_frames_are_counted_and_never_used(upshift):
-    plan = FaultPlan(corrupt={"PLANT_Speeds": {100, 101, 102}, "TCU_Command": {200}},
-                     drop={"PLANT_Actuation": (300, 340)})
-    r = run_hil(upshift, VIRTUAL, "lockstep", faults=plan)
+def test_corrupted_and_missing_frames_are_counted_and_never_used(tmp_path):
+    sc = faulted(tmp_path, """
+[[faults]]
+target = "PLANT_Speeds"
+kind = "crc"
+t_start = 0.1
+t_end = 0.103
+[[faults]]
+target = "TCU_Command"
+kind = "crc"
+t_start = 0.2
+t_end = 0.201
+[[faults]]
+target = "PLANT_Actuation"
+kind = "drop"
+t_start = 0.3
+t_end = 0.341
+""")
+    r = run_hil(sc, VIRTUAL, "lockstep")
     h, f = r.hil, r.hil["frames"]
     n = h["ticks"]
-    assert (plan.corrupted, plan.dropped) == (4, 41)
+    assert [x["affected"] for x in r.injected] == [3, 1, 41]
+    assert [(x["first_tick"], x["last_tick"]) for x in r.injected] == [(100, 102), (200, 200), (300, 340)]
     assert f["PLANT_Speeds"]["crc_errors"] == 3
     assert f["TCU_Command"]["crc_errors"] == 1 and h["crc_errors"] == 4
     assert f["PLANT_Actuation"]["received"] == n - 41
@@ -145,11 +161,24 @@ def test_corrupted_and_missing_frames_are_counted_and_never_used(upshift):
     assert f["PLANT_Speeds"]["timeouts"] == 0
 
 
-def test_frames_of_the_wrong_length_are_counted_and_not_decoded(upshift):
-    plan = FaultPlan(truncate={"PLANT_Speeds": {150, 151}, "TCU_Command": {160}})
-    r = run_hil(upshift, VIRTUAL, "lockstep", faults=plan)
+def test_frames_of_the_wrong_length_are_counted_and_not_decoded(tmp_path):
+    sc = faulted(tmp_path, """
+[[faults]]
+target = "PLANT_Speeds"
+kind = "dlc"
+dlc = 7
+t_start = 0.15
+t_end = 0.152
+[[faults]]
+target = "TCU_Command"
+kind = "dlc"
+dlc = 7
+t_start = 0.16
+t_end = 0.161
+""")
+    r = run_hil(sc, VIRTUAL, "lockstep")
     f = r.hil["frames"]
-    assert plan.truncated == 3
+    assert [x["affected"] for x in r.injected] == [2, 1]
     assert f["PLANT_Speeds"]["bad_length"] == 2 and f["TCU_Command"]["bad_length"] == 1
     assert f["PLANT_Speeds"]["ok"] == r.hil["ticks"] - 2
     # the TCU held the last good speeds (within the timeout): nothing flagged invalid
