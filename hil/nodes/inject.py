@@ -43,25 +43,48 @@ def _where(scenario, f) -> str:
     return f"{scenario.source}: faults[{f.index}]"
 
 
-class _Book:
-    """What one fault did on one node: frames (or ticks) seen in its window, affected, when."""
+BOOK_COLUMNS = ("seen", "affected", "first_tick", "last_tick")
 
-    def __init__(self, f):
+
+def fault_table(n_faults: int) -> np.ndarray:
+    """What a node's faults did, one row per [[faults]] entry (BOOK_COLUMNS; ticks -1: none);
+    a two-process node keeps it in a file mapped in memory, which outlives a killed node."""
+    t = np.zeros((n_faults, len(BOOK_COLUMNS)), np.int64)
+    t[:, 2:] = -1
+    return t
+
+
+def table_results(table) -> list[dict]:
+    """The rows of a fault table that saw something, as dicts with their entry's index."""
+    return [{"index": i, **{c: int(v) for c, v in zip(BOOK_COLUMNS, row)}} for i, row in enumerate(table) if row[0] or row[1]]
+
+
+class _Book:
+    """What one fault did on one node: frames (or ticks) seen in its window, affected, when
+    (its row of the node's fault table)."""
+
+    def __init__(self, f, table):
         self.fault = f
-        self.seen = 0
-        self.affected = 0
-        self.first = -1
-        self.last = -1
+        self.row = table[f.index]
+
+    @property
+    def seen(self) -> int:
+        return int(self.row[0])
+
+    @seen.setter
+    def seen(self, v):
+        self.row[0] = v
+
+    @property
+    def affected(self) -> int:
+        return int(self.row[1])
 
     def hit(self, k):
-        self.affected += 1
-        if self.first < 0:
-            self.first = k
-        self.last = k
-
-    def result(self) -> dict:
-        return {"index": self.fault.index, "seen": self.seen, "affected": self.affected,
-                "first_tick": self.first, "last_tick": self.last}
+        r = self.row
+        r[1] += 1
+        if r[2] < 0:
+            r[2] = k
+        r[3] = k
 
 
 class _Draws:
@@ -253,8 +276,9 @@ def _where_text(f) -> str:
 class Injector:
     """The fault-aware send of one node (`node`: "plant" or "tcu") over its `ports`."""
 
-    def __init__(self, faults, matrix, node: str, ports, n_ticks: int):
+    def __init__(self, faults, matrix, node: str, ports, n_ticks: int, table=None):
         self.ports = ports
+        self.table = fault_table(len(faults)) if table is None else table
         self.books = []
         self.by_msg: dict[str, list] = {}
         self.floods = []
@@ -266,7 +290,7 @@ class Injector:
                 names_here = [n for n in names if n in mine]
                 if not names_here:
                     continue
-                book = _Book(f)
+                book = _Book(f, self.table)
                 self.books.append(book)
                 a, b = window_ticks(f, n_ticks, TICK_S)
                 draws = _Draws(f, a, b, len(names))
@@ -276,7 +300,7 @@ class Injector:
                         self.by_msg.setdefault(n, []).append(ff)
                         lo, hi = min(lo, ff.lo), max(hi, b)
             elif f.target_class == NODE and f.kind == "flood" and f.target[0] == node:
-                book = _Book(f)
+                book = _Book(f, self.table)
                 self.books.append(book)
                 a, b = window_ticks(f, n_ticks, TICK_S)
                 msg = can.Message(arbitration_id=f.params["flood_id"], data=bytearray(8), is_extended_id=False)
@@ -340,22 +364,19 @@ class Injector:
         msg.dlc = len(data)
         bus.send(msg)
 
-    def results(self) -> list[dict]:
-        return [b.result() for b in self.books]
-
-
 class SensorFaults:
     """The plant's sensor faults: writes each sensor's fault state into the plant node's state
     (hil.nodes.steps `sf_*`) for the tick about to be measured."""
 
-    def __init__(self, faults, n_ticks: int):
+    def __init__(self, faults, n_ticks: int, table=None):
+        self.table = fault_table(len(faults)) if table is None else table
         self.items = []
         lo, hi = n_ticks, -1
         for f in faults:
             if f.target_class != SENSOR:
                 continue
             a, b = window_ticks(f, n_ticks, TICK_S)
-            self.items.append((f, SENSORS.index(f.target[0]), a, b, _Draws(f, a, b, 1), _Book(f)))
+            self.items.append((f, SENSORS.index(f.target[0]), a, b, _Draws(f, a, b, 1), _Book(f, self.table)))
             lo, hi = min(lo, a), max(hi, b + 1)
         self.lo, self.hi = lo, hi
 
@@ -395,9 +416,6 @@ class SensorFaults:
                     node["sf_offset"][i] = f.params["sigma"] * float(draws.rng(k, 0).standard_normal())
                 else:
                     node["sf_offset"][i] = 0.0
-
-    def results(self) -> list[dict]:
-        return [it[5].result() for it in self.items]
 
 
 def node_faults(faults, node: str):

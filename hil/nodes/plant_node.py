@@ -138,19 +138,22 @@ class PlantNode:
             self._tick(k, 1)
         self.k = k + 1
 
-    def install_faults(self, faults, matrix) -> None:
-        """Inject `faults` (hil.sim.faults) that act on this node's frames and sensors."""
-        from hil.nodes.inject import Injector, SensorFaults
+    def install_faults(self, faults, matrix, table=None) -> None:
+        """Inject `faults` (hil.sim.faults) that act on this node's frames and sensors; what
+        they did goes into `table` (hil.nodes.inject.fault_table)."""
+        from hil.nodes.inject import Injector, SensorFaults, fault_table
 
-        inj = Injector(faults, matrix, "plant", self.ports, self.n_ticks)
+        self.fault_table = fault_table(len(faults)) if table is None else table
+        inj = Injector(faults, matrix, "plant", self.ports, self.n_ticks, self.fault_table)
         self.injector = inj if inj.active else None
-        sf = SensorFaults(faults, self.n_ticks)
+        sf = SensorFaults(faults, self.n_ticks, self.fault_table)
         self.sensor_faults = sf if sf.items else None
 
     def fault_results(self) -> list[dict]:
         """What each fault did here (hil.nodes.inject)."""
-        out = self.injector.results() if self.injector is not None else []
-        return out + (self.sensor_faults.results() if self.sensor_faults is not None else [])
+        from hil.nodes.inject import table_results
+
+        return table_results(self.fault_table)
 
     def counts(self) -> dict:
         return self.ports.counts()

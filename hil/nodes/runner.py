@@ -128,12 +128,17 @@ class _FrozenHeap:
         return False
 
 
-def _plant_loop(plant, n, mode, timing, reply_timeout_s, between=None):
+def _plant_loop(plant, n, mode, timing, reply_timeout_s, between=None, gone=None):
+    """`gone` (an Event, only where a fault kills the TCU): once set, a lock-step plant stops
+    waiting for replies that cannot come (the supervisor killed the TCU)."""
     pacer = Pacer(TICK_S) if mode == "realtime" else None
     timing.pacer = pacer.kind if pacer else None
     try:
         with _FrozenHeap():
             for k in range(n):
+                if gone is not None and gone.is_set():
+                    reply_timeout_s = 0.0
+                    gone = None
                 _plant_tick(plant, k, mode, timing, pacer, reply_timeout_s, between)
     finally:
         if pacer is not None:
@@ -286,6 +291,7 @@ def _mapped(path, like):
 
 def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
     _child_setup()
+    from hil.nodes.inject import fault_table
     from hil.nodes.tcu_node import TcuNode
     from hil.sim.rig import build_tcu_side
 
@@ -294,8 +300,8 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
     try:
         tcu = TcuNode(matrix, bus, build_tcu_side(scenario), n + 16)
         tcu.step_warm = None
-        tcu.install_faults(scenario.faults, matrix, n)
-        # the log is a file mapped in memory: what a killed node logged is kept
+        # the log and the fault table are files mapped in memory: what a killed node did is kept
+        tcu.install_faults(scenario.faults, matrix, n, _mapped(Path(workdir) / "tcu_faults.npy", fault_table(len(scenario.faults))))
         tcu.log = _mapped(Path(workdir) / "tcu_log.npy", tcu.log)
         ready.set()
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
@@ -305,13 +311,14 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
             os._exit(3)
         tcu.poll(0.0)
         (Path(workdir) / "tcu_counts.json").write_text(json.dumps({
-            "counts": tcu.counts(), "invalid": tcu.n_invalid_steps, "steps": tcu.j, "faults": tcu.fault_results()}))
+            "counts": tcu.counts(), "invalid": tcu.n_invalid_steps, "steps": tcu.j}))
     finally:
         bus.shutdown()
 
 
-def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode):
+def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode, tcu_gone=None):
     _child_setup()
+    from hil.nodes.inject import fault_table
     from hil.nodes.plant_node import PlantNode
     from hil.sim.rig import build_plant_side
 
@@ -319,9 +326,9 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode):
     bus = open_bus(spec)
     try:
         plant = PlantNode(matrix, bus, build_plant_side(scenario), n)
-        plant.install_faults(scenario.faults, matrix)
         w = Path(workdir)
-        # signals and command steps in files mapped in memory: what a killed node made is kept
+        # signals, command steps and the fault table in files mapped in memory: what a killed node made is kept
+        plant.install_faults(scenario.faults, matrix, _mapped(w / "plant_faults.npy", fault_table(len(scenario.faults))))
         plant.sig = _mapped(w / "plant_sig.npy", plant.sig)
         plant.cmd_step = _mapped(w / "plant_cmd_step.npy", plant.cmd_step)
         ready.set()
@@ -329,12 +336,12 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode):
             raise HilError("TCU node did not start")
         timing = _Timing(n)
         t0 = time.perf_counter()
-        _plant_loop(plant, n, mode, timing, LOCKSTEP_REPLY_TIMEOUT_S)
+        _plant_loop(plant, n, mode, timing, LOCKSTEP_REPLY_TIMEOUT_S, gone=tcu_gone)
         wall = time.perf_counter() - t0
         np.save(w / "plant_rtt.npy", plant.rtt_s)
         (w / "plant_state.json").write_text(json.dumps({
             "wall": wall, "n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks,
-            "counts": plant.counts(), "timing": timing.summary(), "faults": plant.fault_results()}))
+            "counts": plant.counts(), "timing": timing.summary()}))
     finally:
         bus.shutdown()
 
@@ -352,9 +359,10 @@ class _Supervised:
     """Pause (SIGSTOP, then SIGCONT after the window's length in wall time) and kill (SIGKILL)
     of a node process, at the tick the trace has reached (its count of PLANT_Speeds frames)."""
 
-    def __init__(self, scenario, n, procs):
+    def __init__(self, scenario, n, procs, tcu_gone=None):
         from hil.nodes.inject import node_faults
 
+        self.tcu_gone = tcu_gone
         self.items = []
         for node, proc in procs.items():
             for f in node_faults(scenario.faults, node):
@@ -379,6 +387,8 @@ class _Supervised:
                 it["r"]["first_tick"] = k
                 if f.kind == "kill":
                     self.killed.add(it["proc"].name)
+                    if f.target[0] == "tcu" and self.tcu_gone is not None:
+                        self.tcu_gone.set()
                     it["done"] = True
                     it["r"]["seen"] = it["r"]["affected"] = max(0, it["b"] - k)
                     it["r"]["last_tick"] = it["b"] - 1
@@ -414,11 +424,13 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
     recorder = Recorder(rec_bus, trace, matrix.messages["PLANT_Speeds"].frame_id, mode == "lockstep")
     workdir = tempfile.mkdtemp(prefix="amt-hil-")
     tcu_ready, plant_ready, stop = ctx.Event(), ctx.Event(), ctx.Event()
+    kills_tcu = any(f.kind == "kill" and f.target == ("tcu",) for f in scenario.faults)
+    tcu_gone = ctx.Event() if kills_tcu and mode == "lockstep" else None
     tcu = ctx.Process(target=_tcu_main, name="tcu-node",
                       args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode))
     plant = ctx.Process(target=_plant_main, name="plant-node",
-                        args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode))
-    sup = _Supervised(scenario, n, {"tcu": tcu, "plant": plant})
+                        args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode, tcu_gone))
+    sup = _Supervised(scenario, n, {"tcu": tcu, "plant": plant}, tcu_gone)
     ticks = lambda: recorder.by_id.get(recorder.tick_frame_id, 0)  # noqa: E731
     try:
         tcu.start()
@@ -449,14 +461,14 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
             done = int(np.count_nonzero(np.abs(sig_all["t"] - np.arange(n) * TICK_S) < 1e-12 * (1 + np.arange(n))))
             done = max(1, done)
             state = {"n_late": 0, "n_safe_ticks": 0, "counts": {}, "wall": time.monotonic() - t_start,
-                     "timing": _Timing(1).summary(), "faults": []}
+                     "timing": _Timing(1).summary()}
             psig, pcmd, prtt = sig_all[:done].copy(), np.load(w / "plant_cmd_step.npy")[:done], np.full(done, np.nan)
         else:
             state = json.loads((w / "plant_state.json").read_text())
             psig, pcmd, prtt = np.load(w / "plant_sig.npy"), np.load(w / "plant_cmd_step.npy"), np.load(w / "plant_rtt.npy")
         log_all = np.load(w / "tcu_log.npy")
         if tcu.name in sup.killed:  # the steps a killed TCU made: those the plant heard of
-            tcu_state = {"counts": {}, "invalid": 0, "faults": []}
+            tcu_state = {"counts": {}, "invalid": 0}
             tcu_log = log_all[: int(pcmd.max()) + 1 if len(pcmd) and pcmd.max() >= 0 else 0]
         else:
             tcu_state = json.loads((w / "tcu_counts.json").read_text())
@@ -469,7 +481,10 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
         plant_state = {"n_late": state["n_late"], "n_safe_ticks": state["n_safe_ticks"], "rtt_s": prtt}
         hil = _hil_section(spec, mode, matrix, state["counts"], tcu_state["counts"], plant_state, state["timing"],
                            tcu_state["invalid"], len(sig), recorder)
-        injected = _combine(len(scenario.faults), state["faults"], tcu_state["faults"], sup.results())
+        from hil.nodes.inject import table_results
+
+        injected = _combine(len(scenario.faults), table_results(np.load(w / "plant_faults.npy")),
+                            table_results(np.load(w / "tcu_faults.npy")), sup.results())
         return sig, state["wall"], hil, injected
     finally:
         stop.set()

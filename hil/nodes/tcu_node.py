@@ -130,15 +130,19 @@ class TcuNode:
             if handle(msg) and 0 <= until_step <= self.j:
                 return "step"
 
-    def install_faults(self, faults, matrix, n_ticks: int) -> None:
-        """Inject `faults` (hil.sim.faults) that act on this node's frames."""
-        from hil.nodes.inject import Injector
+    def install_faults(self, faults, matrix, n_ticks: int, table=None) -> None:
+        """Inject `faults` (hil.sim.faults) that act on this node's frames; what they did goes
+        into `table` (hil.nodes.inject.fault_table)."""
+        from hil.nodes.inject import Injector, fault_table
 
-        inj = Injector(faults, matrix, "tcu", self.ports, n_ticks)
+        self.fault_table = fault_table(len(faults)) if table is None else table
+        inj = Injector(faults, matrix, "tcu", self.ports, n_ticks, self.fault_table)
         self.injector = inj if inj.active else None
 
     def fault_results(self) -> list[dict]:
-        return self.injector.results() if self.injector is not None else []
+        from hil.nodes.inject import table_results
+
+        return table_results(self.fault_table)
 
     def counts(self) -> dict:
         return self.ports.counts()
