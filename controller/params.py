@@ -15,7 +15,7 @@ import numpy as np
 from blocks.codes import N_GEARS  # noqa: F401
 from blocks.params import TICK_FIELD, TICK_FIXED, Param, ParamError, ParamTable
 
-N_INV_TAB = 128   # intervals of the TCU's inverse clutch map (uniform in torque)
+N_INV_TAB = 192   # intervals of the TCU's inverse clutch map (uniform in torque)
 KISS_BUF = 16     # ring buffer of kiss-point samples (n_kiss_avg <= KISS_BUF)
 
 # Parameters of the paper's C2 and C4 loops and of the old reference shapes: the robust TCU
@@ -52,7 +52,7 @@ TCU = ParamTable(
         P("x_rate_max_mm_s", 200.0, "mm/s", 5.0, 5000.0, "fastest bearing reference rate the TCU asks for (actuator limit)"),
         P("T_s_max_nm", 20.0, "N m", 0.0, 200.0, "synchronizer torque request limit"),
         P("k_sync_land_nm_s", 0.5, "N m s/rad", 0.01, 10.0, "synchronizer torque at most this times the speed difference still to go (with J_c = 4e-3 kg m^2: an exponential landing of 8 ms)"),
-        P("T_c_ref_max_nm", 300.0, "N m", 10.0, 2000.0, "clutch torque reference limit (C2 output)"),
+        P("T_c_ref_max_nm", 450.0, "N m", 10.0, 2000.0, "clutch torque reference limit (C2 output); above the map's capacity so that the bearing travel, not the torque, is what saturates when the map is optimistic"),
         # the TCU's nominal clutch characteristic: quadratic toe then linear, shifted by the kiss estimate
         P("x_kiss_init_mm", 3.6, "mm", 0.5, 8.0, "initial kiss-point estimate (medium wear belief)"),
         P("x_toe_mm", 0.6, "mm", 0.05, 3.0, "toe length of the TCU's nominal characteristic"),
