@@ -87,6 +87,9 @@ def cmd_run(args) -> int:
     print(f"hil: {h['bus']} {h['mode']}, {h['ticks']} ticks, late replies {h['late_replies']}, "
           f"round trip p50 {h['round_trip_ms']['p50']:.3f} ms, CRC errors {h['crc_errors']}, "
           f"counter errors {h['counter_errors']}, timeouts {h['timeouts']}, worst-case bus load {h['bus_load_worst_case_pct']} %")
+    if h.get("trace_frames_missing"):
+        print(f"amt-hil: warning: the trace misses {h['trace_frames_missing']} of the frames the nodes sent "
+              "(the recorder's socket overflowed); metrics.json hil.trace_frames_missing", file=sys.stderr)
     files = list(RUN_FILES)
     if trace is not None:
         files.append(str(trace.relative_to(args.out)) if _inside(trace, args.out) else f"trace {trace}")

@@ -174,6 +174,9 @@ def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tc
         "crc_errors": int(sum(v["crc_errors"] for v in rx)),
         "timeouts": int(sum(v["timeouts"] for v in rx)),
         "trace_frames": recorder.n_frames,
+        # frames the senders counted that the recorder's socket never got (it lost them while
+        # not scheduled): a trace that is not the whole bus must say so
+        "trace_frames_missing": max(0, int(sum(v.get("sent", 0) for v in counts.values())) - recorder.n_frames),
         "bus_load_worst_case_pct": round(100.0 * load.load, 2),
         "bus_bitrate_bit_s": matrix.bitrate_bit_s,
     }
@@ -205,6 +208,8 @@ def _run_in_process(scenario, spec, mode, matrix, trace, faults):
         sig = _merge(plant, tcu.log[: tcu.j])
         hil = _hil_section(spec, mode, matrix, plant.counts(), tcu.counts(), plant_state, timing.summary(),
                            tcu.n_invalid_steps, n, recorder)
+        if faults:  # frames a fault kept off the bus were counted by their sender, never sent
+            hil["trace_frames_missing"] = max(0, hil["trace_frames_missing"] - faults.dropped)
         return sig, wall, hil
     finally:
         recorder.close()

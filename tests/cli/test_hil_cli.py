@@ -72,6 +72,7 @@ def test_virtual_lockstep_run_writes_outputs_and_a_candump_log(tmp_path):
     first = trace.read_text().splitlines()[0]
     assert first.startswith("(0.000000) ") and "0A0#" in first  # candump -L format, lock-step time
     assert len(list(can.LogReader(str(trace)))) == m["hil"]["trace_frames"]
+    assert m["hil"]["trace_frames_missing"] == 0 and "warning" not in r.stderr
 
 
 def _shift_numbers(metrics):

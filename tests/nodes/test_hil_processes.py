@@ -71,6 +71,7 @@ def test_two_process_trace_has_every_frame_both_directions(udp_run):
     ids = [f.arbitration_id for f in frames]
     sent = sum(v["sent"] for v in h["frames"].values())
     assert len(frames) == sent == h["trace_frames"]
+    assert h["trace_frames_missing"] == 0
     assert ids.count(0x0A0) == ids.count(0x0B0) == h["ticks"]  # PLANT_Speeds and TCU_Command
     # UDP may drop: but on loopback in lock-step nothing was lost or late
     assert h["lost_frames"] == h["crc_errors"] == h["late_replies"] == 0
