@@ -47,16 +47,24 @@ BOOK_COLUMNS = ("seen", "affected", "first_tick", "last_tick")
 
 
 def fault_table(n_faults: int) -> np.ndarray:
-    """What a node's faults did, one row per [[faults]] entry (BOOK_COLUMNS; ticks -1: none);
-    a two-process node keeps it in a file mapped in memory, which outlives a killed node."""
-    t = np.zeros((n_faults, len(BOOK_COLUMNS)), np.int64)
-    t[:, 2:] = -1
+    """What a node's faults did, one row per [[faults]] entry (BOOK_COLUMNS; ticks -1: none),
+    and a last row whose first column counts the frames the node's sender encoded (and
+    counted as sent) minus those the faults put on the bus; a two-process node keeps it in a
+    file mapped in memory, which outlives a killed node."""
+    t = np.zeros((n_faults + 1, len(BOOK_COLUMNS)), np.int64)
+    t[:n_faults, 2:] = -1
     return t
 
 
 def table_results(table) -> list[dict]:
     """The rows of a fault table that saw something, as dicts with their entry's index."""
-    return [{"index": i, **{c: int(v) for c, v in zip(BOOK_COLUMNS, row)}} for i, row in enumerate(table) if row[0] or row[1]]
+    return [{"index": i, **{c: int(v) for c, v in zip(BOOK_COLUMNS, row)}}
+            for i, row in enumerate(table[:-1]) if row[0] or row[1]]
+
+
+def withheld(table) -> int:
+    """Frames encoded (and counted sent) minus frames put on the bus, by the faults of a node."""
+    return int(table[-1, 0])
 
 
 class _Book:
@@ -334,6 +342,7 @@ class Injector:
                 bus.send(msg)
                 continue
             frames = [bytearray(mem[a:b])]
+            self.table[-1, 0] += 1
             later = []
             for ff in faults:
                 out = []
@@ -355,10 +364,12 @@ class Injector:
                 book.seen += 1
                 book.hit(k)
                 msg.data[:2] = (k & 0xFFFF).to_bytes(2, "little")
+                self.table[-1, 0] -= n
                 for _ in range(n):
                     bus.send(msg)
 
     def _send_bytes(self, bus, name, data):
+        self.table[-1, 0] -= 1
         msg = self._msg[name]
         msg.data = bytearray(data)
         msg.dlc = len(data)

@@ -62,6 +62,7 @@ class PlantNode:
         self._rtt_k = -1
         self._node = s["node"]
         self.injector = None  # hil.nodes.inject.Injector, if the scenario has faults on this node
+        self.fault_table = None
         self.sensor_faults = None  # hil.nodes.inject.SensorFaults
         self._warm_up()
         self._r = plant_node_begin(self.st)  # the frames of tick 0
@@ -154,6 +155,12 @@ class PlantNode:
         from hil.nodes.inject import table_results
 
         return table_results(self.fault_table)
+
+    def withheld(self) -> int:
+        """Frames counted as sent that the faults kept off the bus (minus those they added)."""
+        from hil.nodes.inject import withheld
+
+        return withheld(self.fault_table) if self.fault_table is not None else 0
 
     def counts(self) -> dict:
         return self.ports.counts()

@@ -181,6 +181,9 @@ def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tc
         "crc_errors": int(sum(v["crc_errors"] for v in rx)),
         "timeouts": int(sum(v["timeouts"] for v in rx)),
         "trace_frames": recorder.n_frames,
+        # frames the senders counted that the recorder's socket never got (it lost them while
+        # not scheduled): a trace that is not the whole bus must say so
+        "trace_frames_missing": max(0, int(sum(v.get("sent", 0) for v in counts.values())) - recorder.n_frames),
         "bus_load_worst_case_pct": round(100.0 * load.load, 2),
         "bus_bitrate_bit_s": matrix.bitrate_bit_s,
     }
@@ -266,6 +269,8 @@ def _run_in_process(scenario, spec, mode, matrix, trace):
         sig = _merge(plant, tcu.log[: tcu.j])
         hil = _hil_section(spec, mode, matrix, plant.counts(), tcu.counts(), plant_state, timing.summary(),
                            tcu.n_invalid_steps, n, recorder)
+        # frames a fault kept off the bus (or added) were counted by their sender as they were encoded
+        hil["trace_frames_missing"] = max(0, hil["trace_frames_missing"] - plant.withheld() - tcu.withheld())
         injected = _combine(len(scenario.faults), plant.fault_results(), tcu.fault_results(),
                             gate.results() if gate else [])
         return sig, wall, hil, injected
@@ -481,10 +486,11 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
         plant_state = {"n_late": state["n_late"], "n_safe_ticks": state["n_safe_ticks"], "rtt_s": prtt}
         hil = _hil_section(spec, mode, matrix, state["counts"], tcu_state["counts"], plant_state, state["timing"],
                            tcu_state["invalid"], len(sig), recorder)
-        from hil.nodes.inject import table_results
+        from hil.nodes.inject import table_results, withheld
 
-        injected = _combine(len(scenario.faults), table_results(np.load(w / "plant_faults.npy")),
-                            table_results(np.load(w / "tcu_faults.npy")), sup.results())
+        ptab, ttab = np.load(w / "plant_faults.npy"), np.load(w / "tcu_faults.npy")
+        hil["trace_frames_missing"] = max(0, hil["trace_frames_missing"] - withheld(ptab) - withheld(ttab))
+        injected = _combine(len(scenario.faults), table_results(ptab), table_results(ttab), sup.results())
         return sig, state["wall"], hil, injected
     finally:
         stop.set()

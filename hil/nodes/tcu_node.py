@@ -57,6 +57,7 @@ class TcuNode:
         self.log = np.zeros(max_steps, LOG_DTYPE)
         self.max_steps = max_steps
         self.injector = None  # hil.nodes.inject.Injector, if the scenario has faults on this node
+        self.fault_table = None
         self.j = 0
         self.n_unknown = 0
         # load the compiled call before the first tick, on a scratch copy of the state
@@ -143,6 +144,12 @@ class TcuNode:
         from hil.nodes.inject import table_results
 
         return table_results(self.fault_table)
+
+    def withheld(self) -> int:
+        """Frames counted as sent that the faults kept off the bus (minus those they added)."""
+        from hil.nodes.inject import withheld
+
+        return withheld(self.fault_table) if self.fault_table is not None else 0
 
     def counts(self) -> dict:
         return self.ports.counts()
