@@ -162,7 +162,8 @@ def _merge(plant, tcu_log):
     return sig
 
 
-def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tcu_invalid, n, recorder):
+def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tcu_invalid, n, recorder, withheld=0):
+    """`withheld`: frames the senders counted that faults kept off the bus, minus those they added."""
     counts = {}  # per message: the sender's count and the receiver's checks side by side
     for side in (plant_counts, tcu_counts):
         for name, c in side.items():
@@ -183,7 +184,7 @@ def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tc
         "trace_frames": recorder.n_frames,
         # frames the senders counted that the recorder's socket never got (it lost them while
         # not scheduled): a trace that is not the whole bus must say so
-        "trace_frames_missing": max(0, int(sum(v.get("sent", 0) for v in counts.values())) - recorder.n_frames),
+        "trace_frames_missing": max(0, int(sum(v.get("sent", 0) for v in counts.values())) - withheld - recorder.n_frames),
         "bus_load_worst_case_pct": round(100.0 * load.load, 2),
         "bus_bitrate_bit_s": matrix.bitrate_bit_s,
     }
@@ -268,9 +269,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace):
         plant_state = {"n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks, "rtt_s": plant.rtt_s}
         sig = _merge(plant, tcu.log[: tcu.j])
         hil = _hil_section(spec, mode, matrix, plant.counts(), tcu.counts(), plant_state, timing.summary(),
-                           tcu.n_invalid_steps, n, recorder)
-        # frames a fault kept off the bus (or added) were counted by their sender as they were encoded
-        hil["trace_frames_missing"] = max(0, hil["trace_frames_missing"] - plant.withheld() - tcu.withheld())
+                           tcu.n_invalid_steps, n, recorder, plant.withheld() + tcu.withheld())
         injected = _combine(len(scenario.faults), plant.fault_results(), tcu.fault_results(),
                             gate.results() if gate else [])
         return sig, wall, hil, injected
@@ -484,12 +483,11 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
             cmd_step = pcmd
         sig = _merge(_P, tcu_log)
         plant_state = {"n_late": state["n_late"], "n_safe_ticks": state["n_safe_ticks"], "rtt_s": prtt}
-        hil = _hil_section(spec, mode, matrix, state["counts"], tcu_state["counts"], plant_state, state["timing"],
-                           tcu_state["invalid"], len(sig), recorder)
         from hil.nodes.inject import table_results, withheld
 
         ptab, ttab = np.load(w / "plant_faults.npy"), np.load(w / "tcu_faults.npy")
-        hil["trace_frames_missing"] = max(0, hil["trace_frames_missing"] - withheld(ptab) - withheld(ttab))
+        hil = _hil_section(spec, mode, matrix, state["counts"], tcu_state["counts"], plant_state, state["timing"],
+                           tcu_state["invalid"], len(sig), recorder, withheld(ptab) + withheld(ttab))
         injected = _combine(len(scenario.faults), table_results(ptab), table_results(ttab), sup.results())
         return sig, state["wall"], hil, injected
     finally:

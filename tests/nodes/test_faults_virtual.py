@@ -24,6 +24,8 @@ def _run(tmp_path, faults, name="f"):
     trace = tmp_path / f"{name}.asc"
     r = run_hil(sc, VIRTUAL, "lockstep", trace=trace)
     frames = [m for m in can.LogReader(str(trace))]
+    # the virtual bus loses nothing: what the faults withheld or added is accounted for
+    assert r.hil["trace_frames"] == len(frames) and r.hil["trace_frames_missing"] == 0
     return r, frames
 
 
