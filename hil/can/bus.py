@@ -127,6 +127,12 @@ def _mark_half_built_shut(exc: BaseException) -> None:
 RECORDER_RCVBUF_BYTES = 8 << 20  # a recorder descheduled for ~0.5 s of 8000 frames/s loses none
 
 
+# Python's socket module does not export it (3.11); Linux's value (asm-generic/socket.h). Without
+# it the request fell back to SO_RCVBUF, capped at net.core.rmem_max: 212992 bytes on a stock
+# kernel, which the vcan VM's recorder overflowed (a trace 35 frames short of candump's)
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
+
+
 def enlarge_receive_buffer(bus: can.BusABC, nbytes: int = RECORDER_RCVBUF_BYTES) -> int:
     """Ask the kernel for an `nbytes` receive buffer on the bus's socket (socketcan,
     udp_multicast; nothing for the virtual bus) and return what it granted (0: no socket).
@@ -139,9 +145,7 @@ def enlarge_receive_buffer(bus: can.BusABC, nbytes: int = RECORDER_RCVBUF_BYTES)
         return 0
     s = socket.socket(fileno=os.dup(fd))  # the same socket, through a descriptor we may close
     try:
-        for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
-            if opt is None:
-                continue
+        for opt in (SO_RCVBUFFORCE, socket.SO_RCVBUF):
             try:
                 s.setsockopt(socket.SOL_SOCKET, opt, nbytes)
                 break

@@ -140,11 +140,10 @@ def cmd_node(args) -> int:
     import json
     import os
     import signal
-    import socket
     import threading
     import time
 
-    from hil.can.bus import open_bus, parse_bus
+    from hil.can.bus import enlarge_receive_buffer, open_bus, parse_bus
     from hil.can.dbc import DEFAULT_DBC, load_dbc
     from hil.sim.scenario import load_scenario
 
@@ -183,8 +182,7 @@ def cmd_node(args) -> int:
     bus = open_bus(spec)
     handlers = {}
     try:
-        if spec.interface == "socketcan":
-            bus.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        enlarge_receive_buffer(bus, RCVBUF_BYTES)
         act_id = matrix.messages["PLANT_Actuation"].frame_id
         watch = _Watch(bus, act_id, args.max_steps, None if scenario is not None else first_gear)
         node = TcuNode(matrix, watch, side, 0)  # loads the compiled step before it listens

@@ -49,3 +49,27 @@ def test_udp_multicast_in_a_namespace_without_its_route_says_what_is_missing(set
 def test_udp_multicast_opens_once_the_route_is_there():
     r = _open_in_netns("ip link set lo up && ip route add 224.0.0.0/4 dev lo")
     assert r.returncode == 0, r.stderr
+
+
+class _SocketBus:
+    """What enlarge_receive_buffer needs of a python-can bus: its socket's descriptor."""
+
+    def __init__(self, sock):
+        self.sock = sock
+
+    def fileno(self):
+        return self.sock.fileno()
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SO_RCVBUFFORCE needs CAP_NET_ADMIN")
+def test_the_recorders_receive_buffer_goes_past_rmem_max_as_root():
+    import socket
+
+    from hil.can.bus import enlarge_receive_buffer
+
+    rmem_max = int(open("/proc/sys/net/core/rmem_max").read())
+    want = 2 * rmem_max + (1 << 20)  # more than SO_RCVBUF could ever grant
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        granted = enlarge_receive_buffer(_SocketBus(s), want)
+        assert granted == 2 * want  # the kernel doubles what it is given for its bookkeeping
+    assert enlarge_receive_buffer(object()) == 0  # the virtual bus: no socket
