@@ -8,10 +8,10 @@ import pytest
 from blocks.detectors import BY_NAME, DETECTORS, PLANT_RX_MESSAGES, TCU_OWN, TCU_RX_MESSAGES, fired
 from hil.can.bus import BusSpec
 from hil.can.dbc import DEFAULT_DBC, load_dbc
-from hil.can.faults import FaultPlan
 from hil.nodes.runner import run_hil
 from hil.nodes.steps import PLANT_RX, TCU_RX
 from hil.sim.scenario import load_scenario
+from tests.nodes.faultcase import faulted as _faulted_scenario
 
 VIRTUAL = BusSpec("virtual", "amt-hil-test-det")
 DOC = Path(__file__).resolve().parents[2] / "docs" / "hil.md"
@@ -35,11 +35,35 @@ def test_docs_list_every_detector_with_its_bit():
         assert f"| `{kind}` |" in text
 
 
+FAULTS = """
+[[faults]]
+target = "PLANT_Speeds"
+kind = "crc"
+t_start = 0.1
+t_end = 0.101
+[[faults]]
+target = "TCU_Command"
+kind = "crc"
+t_start = 0.2
+t_end = 0.201
+[[faults]]
+target = "PLANT_Actuation"
+kind = "drop"
+t_start = 0.3
+t_end = 0.341
+[[faults]]
+target = "PLANT_Speeds"
+kind = "dlc"
+dlc = 7
+t_start = 0.15
+t_end = 0.151
+"""
+
+
 @pytest.fixture(scope="module")
-def faulted():
-    plan = FaultPlan(corrupt={"PLANT_Speeds": {100}, "TCU_Command": {200}},
-                     drop={"PLANT_Actuation": (300, 340)}, truncate={"PLANT_Speeds": {150}})
-    return run_hil(load_scenario("upshift-2-3"), VIRTUAL, "lockstep", faults=plan)
+def faulted(tmp_path_factory):
+    sc = _faulted_scenario(tmp_path_factory.mktemp("det"), FAULTS)
+    return run_hil(sc, VIRTUAL, "lockstep")
 
 
 def _first(word_col, node, name):
@@ -87,8 +111,19 @@ def test_tcu_status_decoded_by_cantools_from_a_faulted_run(tmp_path):
     # a CRC error at 103 (between two 10 ms TCU_Status frames), PLANT_Actuation gone 2000..2100
     # (timeout, SAFE) after the 2->3 shift of upshift-2-3 (locked up at 1.73 s)
     trace = tmp_path / "t.asc"
-    plan = FaultPlan(corrupt={"PLANT_Speeds": {103}}, drop={"PLANT_Actuation": (2000, 2100)})
-    r = run_hil(load_scenario("upshift-2-3"), VIRTUAL, "lockstep", trace=trace, faults=plan)
+    sc = _faulted_scenario(tmp_path, """
+[[faults]]
+target = "PLANT_Speeds"
+kind = "crc"
+t_start = 0.103
+t_end = 0.104
+[[faults]]
+target = "PLANT_Actuation"
+kind = "drop"
+t_start = 2.0
+t_end = 2.101
+""")
+    r = run_hil(sc, VIRTUAL, "lockstep", trace=trace)
     db = cantools.database.load_file(str(DEFAULT_DBC))
     status_id = db.get_message_by_name("TCU_Status").frame_id
     rows = [db.decode_message(f.arbitration_id, f.data, decode_choices=False)
