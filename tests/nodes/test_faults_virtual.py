@@ -180,8 +180,11 @@ def test_tcu_pause_kill_and_flood_on_the_virtual_bus(tmp_path, clean):
     r, frames = _run(tmp_path, _fault("tcu", "kill", 0.3, None), "kill")
     assert r.injected[0]["affected"] == 300 and r.hil["late_replies"] == 300
     assert len(_of(frames, "TCU_Command")) == 300 and len(_of(frames, "PLANT_Speeds")) == 600  # the trace goes on
-    # the plant's fallback (TCU_Command timed out: torque requests dropped) from 5 ms after the kill on
-    assert r.hil["safe_ticks_plant"] == 300 - MATRIX.messages["TCU_Command"].e2e.timeout_ms  # the last command came at tick 299
+    # the plant's fallback (TCU_Command not valid: torque requests dropped) from the tick its E2E
+    # state machine goes INVALID on: the 3rd without a frame (window 3, MinOkStateValid 1), before
+    # its 5 ms timeout; the last command came at tick 299
+    window, _, _, min_ok_valid, _, _, _ = MATRIX.messages["TCU_Command"].e2e.sm
+    assert r.hil["safe_ticks_plant"] == 300 - (window - min_ok_valid)
 
 
 def test_plant_node_faults_need_two_processes(tmp_path):
