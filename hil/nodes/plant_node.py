@@ -8,8 +8,8 @@ engine ECU and the driver; it never reads the TCU's internals.
 
 Safe behaviour when the command is missing or bad (documented in docs/hil.md): a bad frame
 (CRC, counter, length) is counted and dropped; the last good command is held; once TCU_Command
-is not valid (its E2E state machine INVALID, or timed out: hil.can.e2esm, E2ETimeoutTime) the emulated engine ECU drops the TCU's torque request
-to 0 N m and the synchronizer torque to 0, while the clutch actuator and the gearbox hold their
+is not valid (its E2E state machine INVALID, or timed out: hil.can.e2esm, E2ETimeoutTime) the
+emulated engine ECU drops the TCU's torque request to 0 N m and the synchronizer torque to 0, while the clutch actuator and the gearbox hold their
 positions (a real actuator holds on loss of its command).
 
 Per tick, Python receives and sends the frames; the rest, (4) and (1)-(2) of the next tick, is

@@ -373,8 +373,8 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
         pu["T_s_ref_nm"] = cmd["T_s_ref_nm"]
         pu["gear_cmd"] = cmd["gear_cmd"]
     elif not rx_valid(ctab, crx, k) and k > ctab["timeout_ms"]:
-        # TCU_Command not valid (E2E state machine INVALID or timed out): the engine ECU drops the torque request, the synchronizer
-        # lets go; actuator and gearbox hold (docs/hil.md)
+        # TCU_Command not valid (E2E state machine INVALID or timed out): the engine ECU drops
+        # the torque request, the synchronizer lets go; actuator and gearbox hold (docs/hil.md)
         node["n_safe_ticks"] += 1
         pu["T_e_ref_nm"] = 0.0
         pu["T_s_ref_nm"] = 0.0
