@@ -40,7 +40,7 @@ def _jitted_sources() -> list[Path]:
     files = []
     for pkg in _JIT_PACKAGES:
         for f in sorted((_ROOT / pkg).rglob("*.py")):
-            if b"@njit" in f.read_bytes():
+            if b"@njit" in f.read_bytes() or b"@overload" in f.read_bytes():
                 files.append(f)
     return files
 

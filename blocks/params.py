@@ -121,3 +121,22 @@ def copy_record(record):
     a = np.empty(1, record.dtype)
     a[0] = record
     return a[0]
+
+
+def retyped(dtype: np.dtype, float_type) -> np.dtype:
+    """`dtype` with every float64 field (subarrays too) stored as `float_type`, the rest kept:
+    the records of a block's float32 variant, field for field the float64 block's."""
+    fields = []
+    for name in dtype.names:
+        sub = dtype.fields[name][0]
+        base, shape = (sub.subdtype if sub.subdtype else (sub, ()))
+        fields.append((name, float_type if base == np.float64 else base, shape))
+    return np.dtype(fields)
+
+
+def cast_record(record, dtype: np.dtype):
+    """A new record of `dtype` with `record`'s values, field by field (same names)."""
+    out = np.zeros(1, dtype)[0]
+    for name in dtype.names:
+        out[name] = record[name]
+    return out

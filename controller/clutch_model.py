@@ -12,16 +12,18 @@ import math
 
 from blocks.jit import njit
 from controller.params import N_INV_TAB
+from controller.precision import lit
 
 
 @njit
 def nominal_torque_nm(p, d_mm):
     """Torque of the nominal curve at `d_mm` past the kiss point (init and tests)."""
-    if d_mm <= 0.0:
-        return 0.0
+    zero = lit(d_mm, 0.0)
+    if d_mm <= zero:
+        return zero
     if d_mm < p["x_toe_mm"]:
         return p["c_toe_nm_mm2"] * d_mm * d_mm
-    return p["k_lin_nm_mm"] * (d_mm - 0.5 * p["x_toe_mm"])
+    return p["k_lin_nm_mm"] * (d_mm - lit(d_mm, 0.5) * p["x_toe_mm"])
 
 
 @njit
@@ -51,10 +53,10 @@ def clutch_model_init(p):
 def offset_mm(p, T_nm):
     """Bearing travel past the kiss point that the nominal curve needs for `T_nm` (table)."""
     q = T_nm * p["inv_dT_tab"]
-    if q >= N_INV_TAB:
+    if q >= lit(q, N_INV_TAB):
         return p["inv_tab_mm"][N_INV_TAB]
-    if not q > 0.0:  # also NaN
-        return 0.0
+    if not q > lit(q, 0.0):  # also NaN
+        return lit(q, 0.0)
     i = int(q)
-    f = q - i
+    f = q - lit(q, i)
     return p["inv_tab_mm"][i] + f * (p["inv_tab_mm"][i + 1] - p["inv_tab_mm"][i])

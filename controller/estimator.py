@@ -37,6 +37,7 @@ import math
 
 from blocks.jit import njit
 from controller.filters import lowpass_step
+from controller.precision import lit
 
 
 @njit
@@ -69,7 +70,7 @@ def _learn_bias(p, dw, T, d):
     recursive least-squares step instead."""
     acc = dw["bias_acc"]
     f = p["bias_forget"]
-    acc[0] = f * acc[0] + 1.0
+    acc[0] = f * acc[0] + lit(f, 1.0)
     acc[1] = f * acc[1] + T
     acc[2] = f * acc[2] + T * T
     acc[3] = f * acc[3] + d
@@ -124,12 +125,12 @@ def estimator_step(p, dw, w_e, w_c, T_e_est, x_c, w_w):
     dw["T_c_hat_nm"] = d_hat - dw["bias_nm"]
     dw["a_e_rad_s2"] = T_e_est * inv_je + ve
 
-    wc, ac = _observe(dw["obs_wc"], dw["obs_ac"], w_c, 0.0, p["obs_c_g1"], p["obs_c_g2"], dt)
+    wc, ac = _observe(dw["obs_wc"], dw["obs_ac"], w_c, lit(dt, 0.0), p["obs_c_g1"], p["obs_c_g2"], dt)
     dw["obs_wc"] = wc
     dw["obs_ac"] = ac
     dw["a_c_rad_s2"] = ac
 
-    ww, aw = _observe(dw["obs_ww"], dw["obs_aw"], w_w, 0.0, p["obs_w_g1"], p["obs_w_g2"], dt)
+    ww, aw = _observe(dw["obs_ww"], dw["obs_aw"], w_w, lit(dt, 0.0), p["obs_w_g1"], p["obs_w_g2"], dt)
     dw["obs_ww"] = ww
     dw["obs_aw"] = aw
     dw["a_w_rad_s2"] = aw

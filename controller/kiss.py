@@ -9,6 +9,7 @@ most `x_kiss_step_max_mm` per shift and stays within [x_kiss_min_mm, x_kiss_max_
 """
 from blocks.jit import njit
 from controller.params import KISS_BUF
+from controller.precision import lit
 from controller.saturation import clamp
 
 
@@ -58,14 +59,14 @@ def kiss_learn(p, dw):
     # how far off the belief was says how far to search next time: the band shrinks toward
     # x_kiss_unc_min while the samples agree with the estimate and grows when they do not
     miss = abs(dw["kiss_sample_mm"] - dw["x_kiss_est_mm"])
-    unc = 0.5 * dw["kiss_unc_mm"] + 2.0 * miss
+    unc = lit(miss, 0.5) * dw["kiss_unc_mm"] + lit(miss, 2.0) * miss
     dw["kiss_unc_mm"] = clamp(unc, p["x_kiss_unc_min_mm"], p["x_kiss_unc_mm"])
     dw["kiss_buf"][dw["kiss_head"]] = dw["kiss_sample_mm"]
     dw["kiss_head"] = (dw["kiss_head"] + 1) % KISS_BUF
     if dw["kiss_n"] < KISS_BUF:
         dw["kiss_n"] += 1
     m = dw["kiss_n"] if dw["kiss_n"] < p["n_kiss_avg"] else p["n_kiss_avg"]
-    acc = 0.0
+    acc = lit(miss, 0.0)
     for j in range(m):
         acc += dw["kiss_buf"][(dw["kiss_head"] - 1 - j + KISS_BUF) % KISS_BUF]
     mean = acc * p["inv_count"][m]

@@ -15,6 +15,7 @@ from blocks.jit import njit
 from controller.clutch_model import nominal_torque_nm, offset_mm
 from controller.kiss import kiss_watch
 from controller.pi import pi_bumpless, pi_step
+from controller.precision import lit
 from controller.references import (
     slip_decel,
     sync_ramp,
@@ -35,13 +36,13 @@ def loop_info(dw, loop, p_term, i_term, ff, u):
     info[loop, 0] = p_term
     info[loop, 1] = i_term
     info[loop, 2] = ff
-    info[loop, 3] = 1.0 if abs(ff + p_term + i_term - u) > 1e-9 else 0.0
+    info[loop, 3] = lit(u, 1.0) if abs(ff + p_term + i_term - u) > lit(u, 1e-9) else lit(u, 0.0)
 
 
 @njit
 def pedal_torque_nm(p, pedal):
     """Driver's torque demand: linear pedal map from T_e_pedal0 (pedal 0) to T_e_max (pedal 1)."""
-    return p["T_e_pedal0_nm"] + clamp(pedal, 0.0, 1.0) * (p["T_e_max_nm"] - p["T_e_pedal0_nm"])
+    return p["T_e_pedal0_nm"] + clamp(pedal, lit(pedal, 0.0), lit(pedal, 1.0)) * (p["T_e_max_nm"] - p["T_e_pedal0_nm"])
 
 
 @njit
@@ -122,7 +123,8 @@ def law_engaged(p, dw, u, entry):
 @njit
 def park_mm(p, dw):
     x = dw["x_kiss_est_mm"] - p["x_open_depth_mm"]
-    return x if x > 0.0 else 0.0
+    zero = lit(x, 0.0)
+    return x if x > zero else zero
 
 
 @njit
@@ -136,7 +138,7 @@ def law_synchronization(p, dw, u, entry):
     # the synchronizer's torque is a magnitude: it always pulls the shaft toward the gear's
     # speed. Which way that is can change within the phase (a car rolling on a grade at the
     # start of a launch moves the target across the shaft's speed), so it is taken every tick
-    d = 1.0 if w_tgt >= u["w_c_meas_rad_s"] else -1.0
+    d = lit(w_tgt, 1.0) if w_tgt >= u["w_c_meas_rad_s"] else lit(w_tgt, -1.0)
     dw["sync_dir"] = d
     e = d * (w_ref - w_c)
     ff = p["J_c"] * d * dw_ref
@@ -149,10 +151,11 @@ def law_synchronization(p, dw, u, entry):
     # on the measured speed: the observer lags a shaft decelerating at thousands of rad/s^2,
     # and sensor noise through this gain is a fraction of a newton metre
     to_go = d * (w_tgt - u["w_c_meas_rad_s"])
-    ts_hi = p["k_sync_land_nm_s"] * (to_go if to_go > 0.0 else 0.0)
+    zero = lit(to_go, 0.0)
+    ts_hi = p["k_sync_land_nm_s"] * (to_go if to_go > zero else zero)
     if ts_hi > p["T_s_max_nm"]:
         ts_hi = p["T_s_max_nm"]
-    ts, i = pi_step(p["kp5"], p["ki5_dt"], e, ff, dw["i5"], 0.0, ts_hi, p["i5_lim"])
+    ts, i = pi_step(p["kp5"], p["ki5_dt"], e, ff, dw["i5"], zero, ts_hi, p["i5_lim"])
     loop_info(dw, 2, p["kp5"] * e, dw["i5"], ff, ts)
     dw["i5"] = i
     dw["T_s_ref_nm"] = ts
@@ -183,7 +186,7 @@ def torque_ramp(p, dw, T_goal, g):
     """One tick of the engine torque request toward T_goal: slope at most the jerk-sized clutch
     torque rate of gear g, changing smoothly (within t_T_smooth), so the driveline sees an
     S-shaped torque change and never a step."""
-    T, v = track(dw["T_e_ref_nm"], dw["T_slope"], T_goal, 10.0 * p["dt_s"] / p["t_T_smooth_s"],
+    T, v = track(dw["T_e_ref_nm"], dw["T_slope"], T_goal, lit(T_goal, 10.0) * p["dt_s"] / p["t_T_smooth_s"],
                  p["T_rate_nm_s"][g] * p["dt_s"], p["T_rate_nm_s"][g] * p["dt_s"], p["T_slope_step"][g])
     dw["T_slope"] = v
     dw["T_e_ref_nm"] = clamp(T, p["T_e_min_nm"], p["T_e_max_nm"])
@@ -226,7 +229,7 @@ def law_opening(p, dw, u, entry):
     else:
         goal = park_mm(p, dw)
         step = p["x_step_mm"]
-    dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], clamp(goal, 0.0, p["x_full_mm"]), step)
+    dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], clamp(goal, lit(goal, 0.0), p["x_full_mm"]), step)
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = 0.0
     dw["w_e_ref_rad_s"] = dw["obs_we"]
@@ -246,8 +249,11 @@ def launch_hopeless(p, dw):
         return False
     if k >= 2 * p["n_launch_max"] - p["n_pull_max"]:
         return True
-    a = dw["a_c_rad_s2"] if dw["a_c_rad_s2"] > 0.0 else 0.0
-    return dw["obs_wc"] + a * p["n_launch_max"] * p["dt_s"] < p["w_lock_min_rad_s"]
+    a = dw["a_c_rad_s2"]
+    zero = lit(a, 0.0)
+    if a < zero:
+        a = zero
+    return dw["obs_wc"] + a * lit(a, p["n_launch_max"]) * p["dt_s"] < p["w_lock_min_rad_s"]
 
 
 @njit
@@ -281,7 +287,7 @@ def law_approach(p, dw, u, entry):
         x = rate_limit(x_prev, x_fast, p["x_step_mm"])
     else:
         x = rate_limit(x_prev, x_end, p["x_creep_step_mm"])
-    dw["x_c_ref_mm"] = clamp(x, 0.0, p["x_full_mm"])
+    dw["x_c_ref_mm"] = clamp(x, lit(x, 0.0), p["x_full_mm"])
     if u["x_c_meas_mm"] <= x_fast:
         dw["kiss_base_nm"] = dw["T_c_hat_nm"]  # below the band the clutch is surely open
     kiss_watch(p, dw)
@@ -320,8 +326,9 @@ def law_closing(p, dw, u, entry):
     st = 0
     g = dw["target_gear"]
     s = dw["obs_we"] - dw["obs_wc"]
+    zero, one = lit(s, 0.0), lit(s, 1.0)
     if entry:
-        dw["s_ref_rad_s"] = s if s > 0.0 else 0.0
+        dw["s_ref_rad_s"] = s if s > zero else zero
         dw["T_slope"] = 0.0
         dw["sc_r0"] = 0.0
         dw["sc_stage"] = 0
@@ -345,14 +352,14 @@ def law_closing(p, dw, u, entry):
         # no more than the clutch takes until the slip is back, instead of flaring
         # less the plan's Je r, so that the slip comes back down
         T_take = dw["T_c_hat_nm"] - p["J_e"] * dw["sc_r0"]
-        if T_take < 0.0:
-            T_take = 0.0
+        if T_take < zero:
+            T_take = zero
         if T_goal > T_take:
             T_goal = T_take
-    if launching and dw["obs_wc"] < 0.0:
+    if launching and dw["obs_wc"] < zero:
         # rolling back on a grade: the pedal's torque cannot hold the car; raise the launch
         # torque (hill start) until it does, never more than the engine has
-        dw["T_hill_nm"] = clamp(dw["T_hill_nm"] + p["T_rate_nm_s"][g] * p["dt_s"], 0.0, p["T_e_max_nm"])
+        dw["T_hill_nm"] = clamp(dw["T_hill_nm"] + p["T_rate_nm_s"][g] * p["dt_s"], zero, p["T_e_max_nm"])
     if launching and T_goal < dw["T_hill_nm"]:
         T_goal = dw["T_hill_nm"]
     torque_ramp(p, dw, T_goal, g)
@@ -362,15 +369,15 @@ def law_closing(p, dw, u, entry):
     if launching:
         # the clutch holds the engine at its launch speed while the car gathers speed
         hold = p["w_e_launch_rad_s"] - dw["obs_wc"]
-        s_ref = hold if hold > 0.0 else 0.0
+        s_ref = hold if hold > zero else zero
         r = dw["a_c_rad_s2"]
-        dw["sc_r0"] = r if r > 0.0 else 0.0  # the landing goes on from the rate the car catches up at
+        dw["sc_r0"] = r if r > zero else zero  # the landing goes on from the rate the car catches up at
         dw["s_ref_rad_s"] = s_ref
     else:
-        target = 0.0 if landing else p["s_hold_rad_s"]
+        target = zero if landing else p["s_hold_rad_s"]
         # planned on the observed slip: the reference never runs away from it
-        r = slip_decel(dw["sc_r0"], s, target, rho, p["r_land_max_rad_s2"], p["r_end_rad_s2"] if landing else 0.0,
-                       p["inv_t_tail"] if landing else 1e9, p["dt_s"])
+        r = slip_decel(dw["sc_r0"], s, target, rho, p["r_land_max_rad_s2"], p["r_end_rad_s2"] if landing else zero,
+                       p["inv_t_tail"] if landing else lit(s, 1e9), p["dt_s"])
         dw["sc_r0"] = r
         if not entry:
             s_ref -= r * p["dt_s"]
@@ -383,7 +390,7 @@ def law_closing(p, dw, u, entry):
                 s_ref = target
             if s_ref < p["s_ref_min_rad_s"]:
                 s_ref = p["s_ref_min_rad_s"]
-                r = 0.0
+                r = zero
             dw["s_ref_rad_s"] = s_ref
     dw["w_e_ref_rad_s"] = dw["obs_wc"] + s_ref
     dw["w_c_ref_rad_s"] = dw["obs_wc"]
@@ -391,19 +398,19 @@ def law_closing(p, dw, u, entry):
     T_hat = u["T_e_est_nm"] - dw["bias_nm"]
     ff = T_hat - p["J_e"] * (dw["a_c_rad_s2"] - r)
     guard = (dw["obs_we"] - p["w_e_min_rad_s"]) * p["inv_guard"]
-    if guard < 1.0:
+    if guard < one:
         st |= ST_NOKILL
-    Tc_hi = p["T_c_ref_max_nm"] * clamp(guard, 0.0, 1.0)
+    Tc_hi = p["T_c_ref_max_nm"] * clamp(guard, zero, one)
     e = s - s_ref
     kp = p["kps"][g]
     if entry:
         # bumpless in position: the torque the map gives at the present bearing reference
         Tc0 = nominal_torque_nm(p, dw["x_c_ref_mm"] - dw["x_shift_kiss_mm"])
-        dw["T_c_ref_nm"] = clamp(Tc0, 0.0, Tc_hi)
+        dw["T_c_ref_nm"] = clamp(Tc0, zero, Tc_hi)
         dw["is_"] = pi_bumpless(dw["T_c_ref_nm"], ff, kp, e, p["i2_lim"])
     # the car feels the clutch torque: it moves at most at the jerk-sized rate
     step = p["T_rate_nm_s"][g] * p["dt_s"]
-    lo = clamp(dw["T_c_ref_nm"] - step, 0.0, Tc_hi)
+    lo = clamp(dw["T_c_ref_nm"] - step, zero, Tc_hi)
     hi = clamp(dw["T_c_ref_nm"] + step, lo, Tc_hi)
     # the slip's observed rate against the plan says the torque error at once: Je (ds/dt + r)
     ff += p["kd_s"] * p["J_e"] * (dw["a_e_rad_s2"] - dw["a_c_rad_s2"] + r)
@@ -420,7 +427,7 @@ def law_closing(p, dw, u, entry):
         dw["x_c_ref_mm"] = rate_limit(x_prev, park_mm(p, dw), p["T_rate_nm_s"][g] * p["inv_k_lin"] * p["dt_s"])
     elif dw["k_phase"] > (p["n_launch_max"] if dw["launch"] != 0 else p["n_sc_max"]) and not launching:
         st |= ST_LOCKUP_TIMEOUT
-        if guard >= 1.0:
+        if guard >= one:
             dw["x_c_ref_mm"] = rate_limit(x_prev, p["x_full_mm"], p["x_lock_step_mm"])
     else:
         # the bearing position for Tc_ref, led by the actuator's time constant so that the
@@ -430,8 +437,8 @@ def law_closing(p, dw, u, entry):
         lead = p["x_lead_gain"] * p["tau_x_s"] * (x - dw["x_slow_mm"]) * p["inv_dt"]
         dw["x_slow_mm"] = x
         if entry:
-            lead = 0.0
-        dw["x_c_ref_mm"] = rate_limit(x_prev, clamp(x + lead, 0.0, p["x_full_mm"]), p["x_step_mm"])
+            lead = zero
+        dw["x_c_ref_mm"] = rate_limit(x_prev, clamp(x + lead, zero, p["x_full_mm"]), p["x_step_mm"])
     dw["T_s_ref_nm"] = 0.0
     dw["gear_cmd"] = g
     kiss_watch(p, dw)

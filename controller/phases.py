@@ -29,6 +29,7 @@ from blocks.codes import (  # noqa: F401  (re-exported: the phase codes belong t
 )
 from blocks.jit import njit
 from controller.kiss import kiss_arm, kiss_learn
+from controller.precision import lit
 from controller.laws import creep_end_mm, engine_goal_rad_s
 from controller.status import (
     ST_GTS_TIMEOUT,
@@ -57,7 +58,7 @@ def enter_phase(p, dw, u, phase):
         dw["w_e_slope"] = dw["dw_e_ref_rad_s2"] * p["dt_s"]  # the tracker continues the reference
         w_c = dw["obs_wc"]
         dw["w_c0_sync_rad_s"] = w_c
-        dw["sync_dir"] = -1.0 if p["i_tot"][dw["target_gear"]] * dw["obs_ww"] < w_c else 1.0
+        dw["sync_dir"] = lit(w_c, -1.0) if p["i_tot"][dw["target_gear"]] * dw["obs_ww"] < w_c else lit(w_c, 1.0)
     elif phase == GO_TO_SLIPPING:
         kiss_arm(dw)
         dw["x_shift_kiss_mm"] = dw["x_kiss_est_mm"]
@@ -166,7 +167,7 @@ def phase_update(p, dw, u):
                 enter_phase(p, dw, u, NEUTRAL)
     elif ph == GO_TO_SLIPPING:
         pedal_ok = dw["launch"] == 0 or u["pedal"] >= p["pedal_launch_min"]
-        creep_end = dw["x_c_ref_mm"] >= creep_end_mm(p, dw) - 1e-9
+        creep_end = dw["x_c_ref_mm"] >= creep_end_mm(p, dw) - lit(w_e, 1e-9)
         w_ok = w_e >= engine_goal_rad_s(p, dw, u) - p["w_gts_tol_rad_s"]
         late = dw["k_phase"] >= p["n_gts_max"]
         if pedal_ok and ((dw["felt"] != 0 and w_ok) or creep_end or late):
@@ -190,7 +191,7 @@ def phase_update(p, dw, u):
         # lock-up: the slip, low-passed so that sensor noise cannot fool the band, within it
         # once the slip's plan has come to zero, for n_lock_ticks in a row
         dw["slip_lock_f"] = p["a_lock"] * dw["slip_lock_f"] + p["b_lock"] * (w_e - w_c)
-        if abs(dw["slip_lock_f"]) < p["w_lock_tol_rad_s"] and dw["s_ref_rad_s"] <= 0.0:
+        if abs(dw["slip_lock_f"]) < p["w_lock_tol_rad_s"] and dw["s_ref_rad_s"] <= lit(w_e, 0.0):
             dw["lock_count"] += 1
         else:
             dw["lock_count"] = 0

@@ -9,6 +9,7 @@ from it; the integrator itself is clamped to +-i_lim. The bounds (lo, hi) may ch
 so a rate limit on the output is handled as a moving saturation and cannot wind up the loop.
 """
 from blocks.jit import njit
+from controller.precision import lit
 from controller.saturation import clamp
 
 
@@ -16,16 +17,17 @@ from controller.saturation import clamp
 def _saturate(u_raw, d, integ, lo, hi, i_lim):
     """Clamp the output to [lo, hi] and keep the integrator increment `d` only where it does not
     push further into the saturation (conditional integration: anti-windup)."""
+    zero = lit(d, 0.0)
     if u_raw > hi:
         u = hi
-        if d > 0.0:
-            d = 0.0
+        if d > zero:
+            d = zero
     elif u_raw >= lo:
         u = u_raw
     else:
         u = lo
-        if d < 0.0:
-            d = 0.0
+        if d < zero:
+            d = zero
     return u, clamp(integ + d, -i_lim, i_lim)
 
 

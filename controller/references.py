@@ -13,14 +13,15 @@
 import math
 
 from blocks.jit import njit
+from controller.precision import lit
 from controller.saturation import clamp
 
 
 @njit
 def smoothstep(sig):
     """3 s^2 - 2 s^3 on [0, 1], 0 below, 1 above."""
-    s = clamp(sig, 0.0, 1.0)
-    return s * s * (3.0 - 2.0 * s)
+    s = clamp(sig, lit(sig, 0.0), lit(sig, 1.0))
+    return s * s * (lit(s, 3.0) - lit(s, 2.0) * s)
 
 
 @njit
@@ -28,10 +29,12 @@ def sync_ramp(w0, w_tgt, k, inv_n, inv_t):
     """(w_c_ref, dw_c_ref/dt) of the synchronization reference at tick k of the phase:
     w0 + (w_tgt - w0) (3 f^2 - 2 f^3), f = k / n; the slope 6 f (1 - f) (w_tgt - w0) / t_sync
     peaks at 1.5 times the linear ramp's."""
-    f = k * inv_n
-    if f >= 1.0:
-        return w_tgt, 0.0
-    return w0 + (w_tgt - w0) * f * f * (3.0 - 2.0 * f), (w_tgt - w0) * 6.0 * f * (1.0 - f) * inv_t
+    f = lit(inv_n, k) * inv_n
+    one = lit(f, 1.0)
+    if f >= one:
+        return w_tgt, lit(f, 0.0)
+    return (w0 + (w_tgt - w0) * f * f * (lit(f, 3.0) - lit(f, 2.0) * f),
+            (w_tgt - w0) * lit(f, 6.0) * f * (one - f) * inv_t)
 
 
 @njit
@@ -60,13 +63,14 @@ def slip_decel(r_prev, s, s_target, rho, r_max, r_end, inv_tail, dt):
     r = r_max
     if r > r_prev + rho * dt:
         r = r_prev + rho * dt
+    zero = lit(r_max, 0.0)
     room = s - s_target
-    if room < 0.0:
-        room = 0.0
-    land = math.sqrt(r_end * r_end + 2.0 * rho * room)
+    if room < zero:
+        room = zero
+    land = math.sqrt(r_end * r_end + lit(rho, 2.0) * rho * room)
     if r > land:
         r = land
     tail = r_end + room * inv_tail
     if r > tail:
         r = tail
-    return r if r > 0.0 else 0.0
+    return r if r > zero else zero

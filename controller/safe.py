@@ -19,6 +19,7 @@ import math
 from blocks.codes import N_GEARS
 from blocks.jit import njit
 from controller.laws import pedal_torque_nm
+from controller.precision import lit
 from controller.saturation import rate_limit
 
 SAFE_HOLD = 1
@@ -35,7 +36,7 @@ PEDAL_HI = 1.05
 
 @njit
 def _in(v, lo, hi):
-    return math.isfinite(v) and lo <= v <= hi
+    return math.isfinite(v) and lit(v, lo) <= v <= lit(v, hi)
 
 
 @njit
@@ -70,7 +71,7 @@ def law_safe(p, dw):
         dw["gear_cmd"] = dw["gear"]
     else:
         dw["T_e_ref_nm"] = rate_limit(dw["T_e_ref_nm"], p["T_safe_open_nm"], p["T_e_step_nm"])
-        dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], 0.0, p["x_step_mm"])
+        dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], lit(p["x_step_mm"], 0.0), p["x_step_mm"])
         if dw["k_safe"] >= p["n_safe_open"]:
             dw["gear_cmd"] = 0
     dw["T_s_ref_nm"] = 0.0

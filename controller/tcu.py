@@ -51,6 +51,7 @@ from controller.phases import (
     phase_update,
 )
 from controller.safe import inputs_plausible, law_safe, safe_enter
+from controller.precision import lit
 from controller.saturation import clamp
 from controller.status import (
     FLT_GEAR_MISMATCH,
@@ -171,7 +172,8 @@ def tcu_reset(p, dw, y, gear):
     dw["i4"] = 0.0
     dw["i5"] = 0.0
     dw["T_e_ref_nm"] = 0.0
-    dw["x_c_ref_mm"] = p["x_full_mm"] if g > 0 else 0.0
+    zero = lit(p["x_full_mm"], 0.0)
+    dw["x_c_ref_mm"] = p["x_full_mm"] if g > 0 else zero
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = 0.0
     dw["w_e_ref_rad_s"] = 0.0
@@ -185,7 +187,7 @@ def tcu_reset(p, dw, y, gear):
     dw["pedal_last"] = 0.0
     dw["fault_latched"] = 0
     kiss_reset(p, dw, p["x_kiss_init_mm"])
-    estimator_reset(p, dw, 0.0, 0.0, 0.0, dw["x_c_ref_mm"], 0.0)
+    estimator_reset(p, dw, zero, zero, zero, dw["x_c_ref_mm"], zero)
     _outputs(p, dw, y, 0, 0)
 
 
@@ -194,7 +196,7 @@ def _first_tick(p, dw, u):
     """Filters and commands start from the measurements: nothing jumps on the first tick."""
     estimator_reset(p, dw, u["w_e_meas_rad_s"], u["w_c_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
     dw["T_e_ref_nm"] = clamp(u["T_e_est_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
-    dw["x_c_ref_mm"] = clamp(u["x_c_meas_mm"], 0.0, p["x_full_mm"])
+    dw["x_c_ref_mm"] = clamp(u["x_c_meas_mm"], lit(p["x_full_mm"], 0.0), p["x_full_mm"])
     dw["w_e_ref_rad_s"] = u["w_e_meas_rad_s"]
     dw["w_c_ref_rad_s"] = u["w_c_meas_rad_s"]
     dw["pedal_last"] = u["pedal"]
@@ -226,8 +228,9 @@ def _run_law(p, dw, u):
 def _outputs(p, dw, y, status, faults):
     """Copy the commands out, each within its bounds (the last line of defence)."""
     y["T_e_ref_nm"] = clamp(dw["T_e_ref_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
-    y["x_c_ref_mm"] = clamp(dw["x_c_ref_mm"], 0.0, p["x_full_mm"])
-    y["T_s_ref_nm"] = clamp(dw["T_s_ref_nm"], 0.0, p["T_s_max_nm"])
+    zero = lit(p["x_full_mm"], 0.0)
+    y["x_c_ref_mm"] = clamp(dw["x_c_ref_mm"], zero, p["x_full_mm"])
+    y["T_s_ref_nm"] = clamp(dw["T_s_ref_nm"], zero, p["T_s_max_nm"])
     g = dw["gear_cmd"]
     y["gear_cmd"] = g if 0 <= g <= N_GEARS else 0
     y["phase"] = dw["phase"]

@@ -1,0 +1,33 @@
+"""Number formats of the TCU: one source of logic, compiled per record dtype.
+
+The TCU's step functions are generic over the float type of their records. numba compiles
+one specialisation per record dtype (its type dispatch), so the float64 reference and the
+float32 variant (`controller.variants`) run the same phase machine and laws, written once.
+
+What would silently break float32 is the promotion rule numba shares with numpy: a Python
+float literal is float64, an int64 times a float32 is float64. In the step, every constant
+and every int that meets a float is therefore written `lit(x, value)`: `value` as a number
+of the float type of `x` (a record field or a local of the step). For float64 records it is
+the literal itself; for float32 records a float32 constant (LLVM folds the conversion).
+`tests/controller/test_controller_float32.py` proves on the compiled code that no double
+arithmetic is left in the float32 step.
+
+Plain Python (NUMBA_DISABLE_JIT=1): `lit` returns `value` in the numpy type of `x`.
+"""
+import numpy as np
+from numba import types
+from numba.extending import overload
+
+
+def lit(like, value):
+    """`value` as a float of the type of `like` (float32 for a float32, float64 otherwise)."""
+    if isinstance(like, np.float32):
+        return np.float32(value)
+    return np.float64(value)
+
+
+@overload(lit, inline="always")
+def _lit_typed(like, value):
+    if isinstance(like, types.Float) and like.bitwidth == 32:
+        return lambda like, value: np.float32(value)
+    return lambda like, value: np.float64(value)

@@ -1,0 +1,58 @@
+"""The TCU's number-format variants and their records.
+
+- ``float64``: the reference (controller.tcu's records as they are).
+- ``float32``: the same step on float32 records: parameters (derived constants computed in
+  float64 by `tcu_init`, then stored in float32, as a calibration tool would flash them),
+  states, inputs and outputs; integer fields stay as they are. numba compiles `tcu_step` once
+  per record dtype, so the logic is the float64 TCU's, written once (controller.precision).
+- ``fixed``: the integer TCU (controller.fixed); `make_variant_records` names what is there.
+
+Which variant ran is a run's `tcu_variant` (metrics.json, `amt-hil sim/run --tcu`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from blocks.params import cast_record, retyped, state_record
+from controller.params import ParamError, TCU
+
+VARIANTS = ("float64", "float32", "fixed")
+DEFAULT_VARIANT = "float64"
+FLOAT_TYPES = {"float64": np.float64, "float32": np.float32}
+
+
+def check_variant(variant: str, where: str = "") -> str:
+    """`variant` if it is one of VARIANTS and built, else ParamError naming the choices."""
+    if variant not in VARIANTS:
+        raise ParamError(f"{where}tcu variant {variant!r}: use one of {', '.join(VARIANTS)}")
+    if variant not in FLOAT_TYPES:
+        raise ParamError(f"{where}tcu variant {variant!r} is not built yet: the fixed-point TCU has its "
+                         "arithmetic, Q formats and range data (controller.fixed) but no step; use float64 or float32")
+    return variant
+
+
+def variant_dtypes(variant: str):
+    """(parameter, state, input, output) dtypes of `variant`."""
+    from controller.tcu import TCU_DW, TCU_U, TCU_Y
+
+    f = FLOAT_TYPES[check_variant(variant)]
+    return tuple(retyped(d, f) for d in (TCU.dtype, TCU_DW, TCU_U, TCU_Y))
+
+
+def make_variant_records(variant: str, overrides: dict | None = None, where: str = ""):
+    """(p, dw, u, y) of `variant`: validated parameters with derived constants, zeroed records."""
+    from controller.tcu import make_tcu_params
+
+    p_dt, dw_dt, u_dt, y_dt = variant_dtypes(variant)
+    p = make_tcu_params(overrides, where)
+    if p_dt != p.dtype:
+        p = cast_record(p, p_dt)
+    return p, state_record(dw_dt), state_record(u_dt), state_record(y_dt)
+
+
+def variant_of(p) -> str:
+    """The variant a TCU parameter record belongs to."""
+    for name, f in FLOAT_TYPES.items():
+        if p.dtype == retyped(TCU.dtype, f):
+            return name
+    raise ValueError("not a TCU parameter record")
