@@ -1,4 +1,5 @@
-"""`amt-hil node tcu --bus BUS [--scenario SCENARIO] [--dbc FILE] [--max-steps N] [--idle-exit S] [--log FILE]`.
+"""`amt-hil node tcu --bus BUS [--scenario SCENARIO] [--dbc FILE] [--max-steps N] [--idle-exit S] [--log FILE]
+[--tcu float64|float32]`.
 
 A TCU node alone on a bus: the controller behind its CAN ports (hil.nodes.tcu_node.TcuNode),
 stepping lock-step on each tick the frames mark (PLANT_Actuation, or the next PLANT_Speeds
@@ -20,7 +21,7 @@ from __future__ import annotations
 
 import argparse
 
-from hil.cli.parser import UsageError
+from hil.cli.parser import UsageError, add_tcu_arg
 
 POLL_S = 0.05  # longest wait in one poll: bounds how late a signal or the idle limit is seen
 RCVBUF_BYTES = 8 << 20  # frames arrive while a step runs; the kernel's default holds a few hundred (capped at rmem_max)
@@ -65,6 +66,7 @@ def add_node(sub) -> None:
     p.add_argument("--max-steps", type=_positive_int, metavar="N", help="stop after N controller steps")
     p.add_argument("--idle-exit", type=_positive_seconds, metavar="S", help="stop after S seconds without any frame")
     p.add_argument("--log", metavar="FILE", help="write the node's counts as JSON to FILE on exit")
+    add_tcu_arg(p)
     p.set_defaults(func=cmd_node)
 
 
@@ -148,6 +150,9 @@ def cmd_node(args) -> int:
     from hil.can.dbc import DEFAULT_DBC, load_dbc
     from hil.sim.scenario import load_scenario
 
+    from controller.variants import check_variant
+
+    check_variant(args.tcu, "--tcu: ")
     spec = parse_bus(args.bus)
     matrix = load_dbc(args.dbc or DEFAULT_DBC)
     scenario = load_scenario(args.scenario) if args.scenario else None
@@ -158,7 +163,7 @@ def cmd_node(args) -> int:
     from hil.runs.replay import default_scenario, initial_gear_of
     from hil.sim.rig import build_tcu_side
 
-    side = build_tcu_side(scenario if scenario is not None else default_scenario(0, "defaults"))
+    side = build_tcu_side(scenario if scenario is not None else default_scenario(0, "defaults"), variant=args.tcu)
     info = {"used": "--scenario", "name": scenario.name, "file": scenario.source} if scenario is not None else \
         {"used": "defaults", "name": "defaults", "file": None, "initial_gear": None}
 
@@ -217,7 +222,7 @@ def cmd_node(args) -> int:
             signal.signal(sig, old)
         bus.shutdown()
     s = summary(node, reason, wall, node.n_unknown)
-    s.update({"bus": str(spec), "scenario": info, "frames_seen": watch.n_frames})
+    s.update({"bus": str(spec), "scenario": info, "frames_seen": watch.n_frames, "tcu_variant": side.variant})
     print(summary_line(s), flush=True)
     if log is not None:
         tmp = log.with_name(f".{log.name}.partial")

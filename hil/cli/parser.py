@@ -29,6 +29,14 @@ def add_out_args(p) -> None:
     p.add_argument("--force", action="store_true", help="replace DIR if it holds a previous run")
 
 
+def add_tcu_arg(p) -> None:
+    from controller.variants import DEFAULT_VARIANT, VARIANTS  # numba-free
+
+    p.add_argument("--tcu", default=DEFAULT_VARIANT, choices=VARIANTS,
+                   help="the TCU's number format: float64 (reference), float32 (the same step on float32 records), "
+                        "fixed (the integer TCU; not built yet: refused with the reason); default float64")
+
+
 def print_written(folder, files) -> None:
     print(f"wrote {folder}/: {', '.join(files)}")
 

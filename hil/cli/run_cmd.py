@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 
 from blocks.errors import RunError
-from hil.cli.parser import add_out_args, add_scenario_arg, print_notes, print_written
+from hil.cli.parser import add_out_args, add_scenario_arg, add_tcu_arg, print_notes, print_written
 
 DEFAULT_TRACE = "trace.blf"
 
@@ -35,6 +35,7 @@ def add_run(sub) -> None:
                        help=f"CAN trace of every frame (.blf, .asc, .log, .trc); default DIR/{DEFAULT_TRACE}")
     trace.add_argument("--no-trace", action="store_true", help="record no trace")
     p.add_argument("--dbc", metavar="FILE", help="CAN matrix (default: the packaged hil/amt.dbc)")
+    add_tcu_arg(p)
     p.set_defaults(func=cmd_run)
 
 
@@ -46,7 +47,10 @@ def cmd_run(args) -> int:
     from hil.runs.outputs import RUN_FILES, RunFolder, format_table
     from hil.sim.scenario import load_scenario
 
+    from controller.variants import check_variant
+
     scenario = load_scenario(args.scenario)
+    check_variant(args.tcu, "--tcu: ")
     print_notes(scenario)
     spec = parse_bus(args.bus)
     trace = None if args.no_trace else Path(args.trace or Path(args.out) / DEFAULT_TRACE)
@@ -64,12 +68,12 @@ def cmd_run(args) -> int:
     if spec.interface == "udp_multicast":
         check_private_netns()
     with RunFolder(args.out, args.force) as folder:
-        rig = build_rig(scenario)  # the nodes build the same records; this validates them first
+        rig = build_rig(scenario, tcu_variant=args.tcu)  # the nodes build the same records; this validates them first
         record, toml = run_record(scenario, rig.plant, rig.tcu, command="run", bus=str(spec), mode=args.mode,
                                   dbc=str(matrix.path), dbc_sha256=matrix.sha256)
         trace_file = (folder.staged(trace) or trace) if trace is not None else None
         try:
-            result = run_hil(scenario, spec, args.mode, trace=trace_file, dbc_path=dbc)
+            result = run_hil(scenario, spec, args.mode, trace=trace_file, dbc_path=dbc, tcu_variant=args.tcu)
         except KeyboardInterrupt:
             kept = folder.abandon("interrupted (Ctrl-C)")
             if kept is not None:

@@ -1,7 +1,7 @@
 """`amt-hil sim SCENARIO --out DIR`: the closed loop in-process, no CAN (the fastest path)."""
 from __future__ import annotations
 
-from hil.cli.parser import add_out_args, add_scenario_arg, print_notes, print_written
+from hil.cli.parser import add_out_args, add_scenario_arg, add_tcu_arg, print_notes, print_written
 from hil.runs.outputs import RUN_FILES, RunFolder, format_table
 from hil.sim.scenario import load_scenario
 
@@ -15,11 +15,15 @@ def add_sim(sub) -> None:
     )
     add_scenario_arg(p)
     add_out_args(p)
+    add_tcu_arg(p)
     p.set_defaults(func=cmd_sim)
 
 
 def cmd_sim(args) -> int:
+    from controller.variants import check_variant
+
     scenario = load_scenario(args.scenario)
+    check_variant(args.tcu, "--tcu: ")
     print_notes(scenario)
     with RunFolder(args.out, args.force) as folder:
         from hil.runs.plot import PlotAhead
@@ -30,7 +34,7 @@ def cmd_sim(args) -> int:
             from hil.sim.cosim import run_rig
             from hil.sim.rig import build_rig
 
-            rig = build_rig(scenario)  # validates the [plant]/[tcu] overrides against the blocks
+            rig = build_rig(scenario, tcu_variant=args.tcu)  # validates the [plant]/[tcu] overrides against the blocks
             record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
             result = run_rig(rig)
             metrics = folder.commit(scenario, result.signals, result.sim_wall_s, record, toml, plotter=plotter)

@@ -181,7 +181,7 @@ def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tc
 
 # -- one process: the virtual bus ------------------------------------------------------------
 
-def _run_in_process(scenario, spec, mode, matrix, trace, faults):
+def _run_in_process(scenario, spec, mode, matrix, trace, faults, tcu_variant):
     from hil.nodes.plant_node import PlantNode
     from hil.nodes.tcu_node import TcuNode
     from hil.sim.rig import build_plant_side, build_tcu_side
@@ -193,7 +193,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace, faults):
     recorder = Recorder(buses[2], trace, matrix.messages["PLANT_Speeds"].frame_id, mode == "lockstep")
     try:
         plant = PlantNode(matrix, buses[0], build_plant_side(scenario), n)
-        tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario), n)
+        tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario, variant=tcu_variant), n)
         if faults:
             faults.install(plant, tcu)
         timing = _Timing(n)
@@ -218,7 +218,7 @@ def _child_setup():
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor decides when a node stops
 
 
-def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
+def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_variant):
     _child_setup()
     from hil.nodes.tcu_node import TcuNode
     from hil.sim.rig import build_tcu_side
@@ -226,7 +226,7 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
     matrix = load_dbc(dbc_path)
     bus = open_bus(spec)
     try:
-        tcu = TcuNode(matrix, bus, build_tcu_side(scenario), n + 16)
+        tcu = TcuNode(matrix, bus, build_tcu_side(scenario, variant=tcu_variant), n + 16)
         tcu.step_warm = None
         ready.set()
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
@@ -277,7 +277,7 @@ def _stop(proc, grace_s=3.0):
         proc.join(1.0)
 
 
-def _run_two_processes(scenario, spec, mode, matrix, trace):
+def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
     import blocks.jit  # noqa: F401  settles the stale-cache check once, before two nodes race on it
 
     n = scenario.n_ticks
@@ -290,7 +290,7 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
     workdir = tempfile.mkdtemp(prefix="amt-hil-")
     tcu_ready, plant_ready, stop = ctx.Event(), ctx.Event(), ctx.Event()
     tcu = ctx.Process(target=_tcu_main, name="tcu-node",
-                      args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode))
+                      args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode, tcu_variant))
     plant = ctx.Process(target=_plant_main, name="plant-node",
                         args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode))
     try:
@@ -335,15 +335,17 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
         os.rmdir(workdir)
 
 
-def run_hil(scenario, spec: BusSpec, mode: str, trace=None, dbc_path=DEFAULT_DBC, faults=None) -> HilResult:
-    """Run `scenario` over `spec` in `mode`; the trace (if a path) is written whatever happens."""
+def run_hil(scenario, spec: BusSpec, mode: str, trace=None, dbc_path=DEFAULT_DBC, faults=None,
+            tcu_variant: str = "float64") -> HilResult:
+    """Run `scenario` over `spec` in `mode` with the TCU in the number format `tcu_variant`
+    (controller.variants); the trace (if a path) is written whatever happens."""
     if mode not in MODES:
         raise ValueError(f"--mode {mode!r}: use {' or '.join(MODES)}")
     matrix = load_dbc(dbc_path)
     if spec.cross_process:
         if faults:
             raise ValueError("fault injection runs on the virtual bus only")
-        sig, wall, hil = _run_two_processes(scenario, spec, mode, matrix, trace)
+        sig, wall, hil = _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant)
     else:
-        sig, wall, hil = _run_in_process(scenario, spec, mode, matrix, trace, faults)
+        sig, wall, hil = _run_in_process(scenario, spec, mode, matrix, trace, faults, tcu_variant)
     return HilResult(scenario, sig, wall, hil, Path(trace) if trace else None)

@@ -414,13 +414,13 @@ def tcu_node_tick(st, n_rx, log):
     return due << TX_SHIFT
 
 
-def compile_all(scenario_name: str = "upshift-2-3") -> None:
+def compile_all(scenario_name: str = "upshift-2-3", tcu_variant: str = "float64") -> None:
     """Compile (or load from the cache) every jitted function the sim and the HIL nodes use,
-    by running a few ticks of each path; for a cache to be warm before a slow machine (the vcan
-    VM) or a real-time run needs it."""
+    by running a few ticks of each path, with the TCU in `tcu_variant`; for a cache to be warm
+    before a slow machine (the vcan VM) or a real-time run needs it."""
     from hil.can.dbc import load_dbc
 
-    rig = build_rig(load_scenario(scenario_name))
+    rig = build_rig(load_scenario(scenario_name), tcu_variant=tcu_variant)
     ps, ts = rig.plant, rig.tcu
     sig = np.zeros(20, SIGNALS_DTYPE)
     run_ticks(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
@@ -433,3 +433,8 @@ def compile_all(scenario_name: str = "upshift-2-3") -> None:
     tst = tcu_node_state(matrix, ts)
     tcu_node_rx(tst, 0)
     tcu_node_tick(tst, 0, np.zeros(1, LOG_DTYPE))
+
+
+def compile_float32() -> None:
+    """`compile_all` with the float32 TCU (the vcan VM's warm-up target for its runs)."""
+    compile_all(tcu_variant="float32")

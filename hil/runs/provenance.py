@@ -59,13 +59,15 @@ def run_record(scenario, plant_side, tcu_side, command: str, **rig) -> tuple[dic
 
     metrics.json gets `parameters` (every plant, TCU and driver parameter as resolved after
     the wear curve and the overrides), `rig` (the command and whatever `rig` adds: bus, mode,
-    DBC) and `code` (`code_version`)."""
+    DBC), `code` (`code_version`) and `tcu_variant` (the TCU's number format: float64, float32)."""
     from hil.sim.resolved import resolved_parameters, resolved_scenario_toml
 
     code = code_version()
-    params = resolved_parameters(plant_side.plant_p, tcu_side.tcu_p, plant_side.drv_p)
-    record = {"parameters": params, "rig": {"command": command, **rig}, "code": code}
+    tcu_p = tcu_side.design_p if tcu_side.design_p is not None else tcu_side.tcu_p
+    params = resolved_parameters(plant_side.plant_p, tcu_p, plant_side.drv_p)
+    record = {"parameters": params, "rig": {"command": command, **rig}, "code": code,
+              "tcu_variant": tcu_side.variant}
     where = f"amt-hil {code['version'] or ''} {command}".replace("  ", " ")
     comment = (f"Resolved scenario of '{scenario.name}' ({scenario.source}), written by {where}.\n"
                "Every parameter is explicit: `amt-hil sim` or `amt-hil run` on this file reruns the run.")
-    return record, resolved_scenario_toml(scenario, plant_side.plant_p, tcu_side.tcu_p, comment)
+    return record, resolved_scenario_toml(scenario, plant_side.plant_p, tcu_p, comment)

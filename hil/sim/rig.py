@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from blocks.jit import njit
-from blocks.params import state_record
 from controller.calibrations import CALIBRATIONS
-from controller.tcu import TCU_DW, TCU_U, TCU_Y, make_tcu_params, tcu_reset
+from controller.tcu import tcu_reset
+from controller.variants import DEFAULT_VARIANT, check_variant, make_variant_records
 from plant.driver import driver_reset, make_driver_params, new_driver_records
 from plant.params import ACTUATOR_MODELS
 from plant.plant import make_plant_params, new_plant_records, plant_reset
@@ -35,12 +35,16 @@ class PlantSide:
 
 @dataclass
 class TcuSide:
-    """Records of the TCU node, reset to a scenario's start."""
+    """Records of the TCU node, reset to a scenario's start, in the number format `variant`
+    (controller.variants); `design_p` is the float64 parameter record they were made from
+    (what a run reports as its parameters)."""
 
     tcu_p: np.void
     tcu_dw: np.void
     tcu_u: np.void
     tcu_y: np.void
+    variant: str = DEFAULT_VARIANT
+    design_p: np.void | None = None
 
 
 @dataclass
@@ -109,15 +113,20 @@ def build_plant_side(scenario, where: str | None = None) -> PlantSide:
     return PlantSide(plant_p, plant_dw, plant_u, plant_y, drv_p, drv_dw, drv_y)
 
 
-def build_tcu_side(scenario, where: str | None = None) -> TcuSide:
-    """TCU records for `scenario` (its overrides and kiss-point belief), reset to its start."""
+def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VARIANT) -> TcuSide:
+    """TCU records of `variant` (float64 | float32) for `scenario` (its overrides and kiss-point
+    belief), reset to its start."""
     where = _where(scenario, where)
-    tcu_p = make_tcu_params(tcu_overrides_of(scenario), where=where)
-    tcu_dw, tcu_u, tcu_y = state_record(TCU_DW), state_record(TCU_U), state_record(TCU_Y)
+    check_variant(variant, where)
+    overrides = tcu_overrides_of(scenario)
+    tcu_p, tcu_dw, tcu_u, tcu_y = make_variant_records(variant, overrides, where=where)
+    design_p = tcu_p if variant == DEFAULT_VARIANT else make_variant_records(DEFAULT_VARIANT, overrides, where=where)[0]
     tcu_reset(tcu_p, tcu_dw, tcu_y, scenario.initial_gear)
-    return TcuSide(tcu_p, tcu_dw, tcu_u, tcu_y)
+    return TcuSide(tcu_p, tcu_dw, tcu_u, tcu_y, variant, design_p)
 
 
-def build_rig(scenario, where: str | None = None) -> Rig:
-    """Records for `scenario`, validated (parameter overrides) and reset to its start."""
-    return Rig(scenario, build_plant_side(scenario, where), build_tcu_side(scenario, where), scenario.n_ticks)
+def build_rig(scenario, where: str | None = None, tcu_variant: str = DEFAULT_VARIANT) -> Rig:
+    """Records for `scenario`, validated (parameter overrides) and reset to its start; the TCU
+    in the number format `tcu_variant`."""
+    return Rig(scenario, build_plant_side(scenario, where), build_tcu_side(scenario, where, tcu_variant),
+               scenario.n_ticks)

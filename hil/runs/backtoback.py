@@ -1,0 +1,74 @@
+"""Back-to-back comparison of two closed-loop runs of one scenario: a TCU variant (float32,
+fixed point) against the float64 reference, on the bounds of issue 9 (docs/controller.md
+section 10):
+
+- the same phase sequence, each transition within `PHASE_TICKS` ticks of the reference's;
+- per shift: duration and clutch energy within `REL_TOL` (1 %), slip acceleration at lock-up
+  within `SLIP_ACC_TOL` (1 rad/s^2), jerk peak within `JERK_REL_TOL` (2 %).
+
+`compare(ref, var)` takes two signal tables (hil.sim.signals) and returns a dict of the
+worst differences and the list of bounds broken (empty: equivalent).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hil.runs.metrics import compute_metrics
+
+PHASE_TICKS = 1
+REL_TOL = 0.01
+SLIP_ACC_TOL = 1.0
+JERK_REL_TOL = 0.02
+
+
+def phase_transitions(sig) -> tuple[np.ndarray, np.ndarray]:
+    """(tick of each phase change, phase entered) of a run's `phase` column."""
+    ph = np.asarray(sig["phase"])
+    k = np.flatnonzero(ph[1:] != ph[:-1]) + 1
+    return k, ph[k]
+
+
+def _rel(a, b):
+    return abs(a - b) / abs(a) if a != 0 else abs(b)
+
+
+def compare(ref, var) -> dict:
+    """Differences of run `var` from the reference run `ref` (same scenario)."""
+    out = {"broken": []}
+    k_ref, p_ref = phase_transitions(ref)
+    k_var, p_var = phase_transitions(var)
+    same_sequence = len(p_ref) == len(p_var) and bool(np.all(p_ref == p_var))
+    out["n_transitions"] = int(len(p_ref))
+    out["phase_sequence_equal"] = same_sequence
+    if not same_sequence:
+        out["broken"].append(f"phase sequence: {len(p_ref)} transitions in the reference, {len(p_var)} here")
+        out["transition_ticks_max"] = None
+    else:
+        dk = int(np.abs(k_ref - k_var).max()) if len(k_ref) else 0
+        out["transition_ticks_max"] = dk
+        if dk > PHASE_TICKS:
+            out["broken"].append(f"a phase transition {dk} ticks from the reference's (bound {PHASE_TICKS})")
+    m_ref, m_var = compute_metrics(ref), compute_metrics(var)
+    s_ref, s_var = m_ref["shifts"], m_var["shifts"]
+    worst = {"duration_rel": 0.0, "energy_rel": 0.0, "slip_accel_abs_rad_s2": 0.0, "jerk_rel": 0.0}
+    if len(s_ref) != len(s_var):
+        out["broken"].append(f"{len(s_ref)} shifts in the reference, {len(s_var)} here")
+    for i, (a, b) in enumerate(zip(s_ref, s_var)):
+        if (a["outcome"], a["from_gear"], a["to_gear"]) != (b["outcome"], b["from_gear"], b["to_gear"]):
+            out["broken"].append(f"shift {i}: {a['from_gear']}->{a['to_gear']} {a['outcome']} in the reference, "
+                                 f"{b['from_gear']}->{b['to_gear']} {b['outcome']} here")
+            continue
+        d = {"duration_rel": _rel(a["duration_s"], b["duration_s"]) if a["duration_s"] is not None else 0.0,
+             "energy_rel": _rel(a["energy_J"], b["energy_J"]),
+             "slip_accel_abs_rad_s2": (abs(a["slip_accel_lockup_rad_s2"] - b["slip_accel_lockup_rad_s2"])
+                                       if a["slip_accel_lockup_rad_s2"] is not None else 0.0),
+             "jerk_rel": _rel(a["jerk_peak_m_s3"], b["jerk_peak_m_s3"]) if a["jerk_peak_m_s3"] is not None else 0.0}
+        for key, v in d.items():
+            worst[key] = max(worst[key], float(v))
+        for key, bound in (("duration_rel", REL_TOL), ("energy_rel", REL_TOL),
+                           ("slip_accel_abs_rad_s2", SLIP_ACC_TOL), ("jerk_rel", JERK_REL_TOL)):
+            if d[key] > bound:
+                out["broken"].append(f"shift {i} ({a['from_gear']}->{a['to_gear']}): {key} {d[key]:.4g} > {bound:g}")
+    out["n_shifts"] = len(s_ref)
+    out.update(worst)
+    return out

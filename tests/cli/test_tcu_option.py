@@ -1,0 +1,41 @@
+"""`--tcu float64|float32|fixed` on `amt-hil sim` and `amt-hil run`: metrics.json says which
+TCU ran; a variant that is not built is refused in one line, before any output."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+AMT = [sys.executable, "-m", "hil.cli"]
+
+
+def amt(*args):
+    return subprocess.run(AMT + list(args), capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.parametrize("cmd", ["sim", "run"])
+def test_float32_runs_and_metrics_say_so(tmp_path, cmd):
+    out64, out32 = tmp_path / "a", tmp_path / "b"
+    extra = ["--no-trace"] if cmd == "run" else []
+    r = amt(cmd, "upshift-2-3", "--out", str(out64), *extra)
+    assert r.returncode == 0, r.stderr
+    r = amt(cmd, "upshift-2-3", "--out", str(out32), "--tcu", "float32", *extra)
+    assert r.returncode == 0, r.stderr
+    m64, m32 = (json.loads((o / "metrics.json").read_text()) for o in (out64, out32))
+    assert m64["tcu_variant"] == "float64" and m32["tcu_variant"] == "float32"
+    assert m32["all_shifts_completed"]
+    (a,), (b,) = m64["shifts"], m32["shifts"]
+    assert b["duration_s"] == pytest.approx(a["duration_s"], rel=0.01)
+    assert b["energy_J"] == pytest.approx(a["energy_J"], rel=0.01)
+    # the resolved scenario is the float64 design's (it reruns either variant)
+    assert (out64 / "scenario.toml").read_text().split("\n", 3)[3] == (out32 / "scenario.toml").read_text().split("\n", 3)[3]
+
+
+@pytest.mark.parametrize("cmd", ["sim", "run"])
+def test_unbuilt_or_unknown_variants_are_refused_in_one_line(tmp_path, cmd):
+    r = amt(cmd, "upshift-2-3", "--out", str(tmp_path / "o"), "--tcu", "fixed")
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "--tcu: tcu variant 'fixed' is not built yet" in r.stderr
+    r = amt(cmd, "upshift-2-3", "--out", str(tmp_path / "o"), "--tcu", "float16")
+    assert r.returncode == 2 and "invalid choice: 'float16'" in r.stderr
+    assert not (tmp_path / "o").exists()
