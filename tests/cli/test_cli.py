@@ -115,11 +115,11 @@ class FakeCosim:
         monkeypatch.setitem(sys.modules, "hil.sim.rig", rig)
         return self
 
-    def build_rig(self, scenario):
+    def build_rig(self, scenario, tcu_variant="float64"):
         if self.fail_build:
             raise self.fail_build
         self.built.append(scenario)
-        return real_build_rig(scenario)
+        return real_build_rig(scenario, tcu_variant=tcu_variant)
 
     def run_rig(self, rig):
         if self.fail_run:

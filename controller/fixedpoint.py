@@ -1,0 +1,136 @@
+"""Fixed-point arithmetic for the integer TCU: int32 storage, int64 products, round to
+nearest, saturating stores that count their overflows.
+
+A value v with `frac` fraction bits (Q format Qm.frac, m + frac = 31 plus the sign) is stored
+as the int32 round(v * 2^frac); the formats of the TCU's signals are in controller.qformats.
+The helpers take and return int64 (numba widens int32 arithmetic to int64 anyway, and wraps int64
+silently): a product of two int32 fits in int64 with room for the rounding constant, and the
+store into an int32 field goes through `sat32`, which clamps instead of truncating and counts.
+
+Rounding: to nearest, ties toward +infinity (TI IQmath's convention: add half an LSB, then an
+arithmetic shift right, which floors on negative numbers too). numba's `>>` on a signed int is
+arithmetic (floor), as Python's is, so the jitted helpers and the Python-integer oracles of
+`tests/controller/test_controller_fixedpoint.py` agree bit for bit.
+
+Integrators and filter states keep `GUARD` extra fraction bits (Infineon's fixed-point PI):
+without them an increment below half an LSB rounds to nothing, and a low-pass or integrator
+stops short of its input by up to (1 - a)^-1 / 2 LSB (a dead band; the test shows it).
+
+No division at run time: a table's index comes from a multiply by the precomputed reciprocal
+of its spacing, and its interpolation from precomputed slopes (`table_lookup`).
+
+CMSIS-DSP's q31 functions wrap on overflow and have no anti-windup; these saturate, count, and
+the PI (`pi_step_q`) integrates conditionally as `controller.pi` does.
+"""
+from blocks.jit import njit
+
+INT32_MIN = -(1 << 31)
+INT32_MAX = (1 << 31) - 1
+GUARD = 8  # extra fraction bits of integrator and filter states
+
+
+@njit
+def round_shift(x, s):
+    """x / 2^s rounded to nearest, ties toward +inf (s >= 1); x / 2^0 = x. s < 0 shifts left,
+    and a result beyond int32 comes out as INT32_MAX + 1 or INT32_MIN - 1 (int64 would wrap
+    silently), which the store's `sat32` then clamps and counts."""
+    if s >= 1:
+        return (x + (1 << (s - 1))) >> s
+    if s == 0:
+        return x
+    k = -s
+    if x > (INT32_MAX >> k):
+        return INT32_MAX + 1
+    if x < (INT32_MIN >> k):
+        return INT32_MIN - 1
+    return x << k
+
+
+@njit
+def sat32(x, overflows, i):
+    """`x` clamped to int32; `overflows[i]` counts each clamp."""
+    if x > INT32_MAX:
+        overflows[i] += 1
+        return INT32_MAX
+    if x < INT32_MIN:
+        overflows[i] += 1
+        return INT32_MIN
+    return x
+
+
+@njit
+def q_mul(a, fa, b, fb, fr):
+    """a (fa fraction bits) times b (fb) in the format with fr fraction bits: one int64
+    product, one rounding shift. Not saturated (the caller stores through `sat32`)."""
+    return round_shift(a * b, fa + fb - fr)
+
+
+@njit
+def q_convert(x, f_from, f_to):
+    """x from f_from to f_to fraction bits (rounded when bits are dropped)."""
+    return round_shift(x, f_from - f_to)
+
+
+@njit
+def q_clamp(x, lo, hi):
+    """x within [lo, hi] (same format)."""
+    if x > hi:
+        return hi
+    if x < lo:
+        return lo
+    return x
+
+
+@njit
+def lowpass_q(xg, e, a, b, fc):
+    """Next state of x[k+1] = a x[k] + b e[k] with the state `xg` carrying GUARD extra bits
+    over e's format and coefficients a, b with fc fraction bits. Returns the guarded state;
+    the output in e's format is round_shift(xg, GUARD)."""
+    return round_shift(a * xg + b * (e << GUARD), fc)
+
+
+@njit
+def pi_step_q(kp, ki_dt, fk, e, ff, ig, lo, hi, i_lim, overflows, slot):
+    """`controller.pi.pi_step` in fixed point: gains kp, ki_dt with fk fraction bits, error e,
+    feedforward ff, bounds lo, hi, i_lim and the output in the output's format; the integrator
+    `ig` carries GUARD extra bits. Returns (u, next ig). Anti-windup by conditional
+    integration: while the output sits on a bound the integrator only moves away from it."""
+    i_out = round_shift(ig, GUARD)
+    u_raw = ff + q_mul(kp, fk, e, 0, 0) + i_out
+    d = round_shift(ki_dt * e, fk - GUARD)
+    if u_raw > hi:
+        u = hi
+        if d > 0:
+            d = 0
+    elif u_raw >= lo:
+        u = u_raw
+    else:
+        u = lo
+        if d < 0:
+            d = 0
+    lim = i_lim << GUARD
+    return sat32(u, overflows, slot), q_clamp(ig + d, -lim, lim)
+
+
+@njit
+def table_lookup(x, inv_dx, f_inv, tab, slope, f_slope):
+    """Uniform table y(x): x >= 0 in some format, `inv_dx` (f_inv fraction bits) the
+    reciprocal of the spacing, so that x * inv_dx is the index with its fraction; tab[i] the
+    values, slope[i] = tab[i + 1] - tab[i] with f_slope extra fraction bits (precomputed: no
+    division). Below 0: tab[0]; past the end: tab[-1]."""
+    n = len(tab) - 1
+    if x <= 0:
+        return tab[0]
+    q = x * inv_dx  # index in f_inv fraction bits
+    i = q >> f_inv
+    if i >= n:
+        return tab[n]
+    frac = q - (i << f_inv)
+    return tab[i] + round_shift(slope[i] * frac, f_inv + f_slope)
+
+
+def to_q(v: float, frac: int) -> int:
+    """A float as the nearest integer of `frac` fraction bits (init and tools, not the step)."""
+    import math
+
+    return int(math.floor(v * (1 << frac) + 0.5)) if frac >= 0 else int(math.floor(v / (1 << -frac) + 0.5))
