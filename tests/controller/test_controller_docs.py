@@ -7,3 +7,10 @@ from controller.params import TCU
 def test_the_doc_parameter_table_is_the_generated_one():
     doc = (Path(__file__).resolve().parents[2] / "docs" / "controller.md").read_text()
     assert TCU.markdown() in doc
+
+
+def test_the_doc_fixed_point_signal_table_is_the_generated_one():
+    from controller.qformats import markdown
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "controller.md").read_text()
+    assert markdown() in doc

@@ -1,0 +1,283 @@
+"""Range instrumentation of the float64 TCU and the Q formats proposed from it (issue 9), as
+MathWorks' Fixed-Point Designer does it: log the min and max of every signal over the runs,
+add the design ranges, propose a format per signal with a stated margin.
+
+- `measure(scenarios)`: the closed loop of each scenario is stepped tick by tick (the same
+  compiled `run_ticks` as `amt-hil sim`), and after every tick the TCU's inputs, states and
+  outputs are logged; `measured` is {name: (min, max)} over all runs, for every field (array
+  fields per row where the rows are different quantities: loop_info per loop and part, the
+  bias fit's five sums), plus intermediates the laws form from them (`INTERMEDIATES`: the
+  inverse clutch table's index, the slip and its error, the bias fit's variance product).
+- `propose(measured)`: per signal a range, the measured one widened by `MARGIN` around zero,
+  joined with the design range where there is one (the DBC's range of a CAN signal, the
+  parameter table's [lo, hi] of a parameter); its Q format has the integer bits that range
+  needs and the rest of an int32's 31 bits as fraction. Integer fields stay integers.
+- `qformats_source(formats)`: controller/qformats.py, the table the fixed-point code reads and
+  docs/controller.md shows (`controller.qformats.markdown`), regenerated with
+  `python -m hil.runs.ranges --write`.
+
+The samples are every built-in scenario and the first `N_CAMPAIGN` variants of the envelope
+campaign (all nine bases).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from blocks.codes import N_GEARS
+from controller.fixedpoint import GUARD
+from controller.params import TCU
+from controller.tcu import TCU_DW, TCU_U, TCU_Y
+
+MARGIN = 2.0       # measured ranges are widened by this factor (one bit of headroom)
+N_CAMPAIGN = 18
+FRAC_MAX = 40      # a signal whose range is tiny still gets no more than this many fraction bits
+LOOP_ROWS = ("c3", "slip", "sync")
+LOOP_COLS = ("P", "I", "FF", "limit")
+BIAS_SUMS = ("n", "sum_T", "sum_T2", "sum_d", "sum_Td")
+# what carries each CAN signal's range onto a record field (hil.can.interface binds the fields)
+CAN_FIELDS = {"u": ("PLANT_Speeds", "PLANT_Actuation", "DRIVER"), "y": ("TCU_Command", "TCU_Status")}
+# states that are copies of a CAN output (same quantity, same range)
+DW_AS_Y = ("T_e_ref_nm", "x_c_ref_mm", "T_s_ref_nm", "x_kiss_est_mm")
+INTEGRATORS = ("i2", "i3", "i4", "i5", "is_", "obs_ve", "obs_ac", "obs_aw")
+FILTERS = ("obs_we", "obs_wc", "obs_ww", "est_xc", "x_c_lp_mm", "slip_lock_f", "bias_acc")
+
+
+def _columns(prefix, rec_dtype):
+    """(name, field, index or None) of every logged column of a record dtype."""
+    out = []
+    for f in rec_dtype.names:
+        sub = rec_dtype.fields[f][0]
+        if sub.shape == (3, 4):
+            out += [(f"{prefix}.{f}.{LOOP_ROWS[r]}.{LOOP_COLS[c]}", f, (r, c)) for r in range(3) for c in range(4)]
+        elif f == "bias_acc":
+            out += [(f"{prefix}.{f}.{BIAS_SUMS[i]}", f, (i,)) for i in range(len(BIAS_SUMS))]
+        else:
+            out.append((f"{prefix}.{f}", f, None))  # a buffer (kiss_buf) as one quantity
+    return out
+
+
+def _col(log, field, idx):
+    v = log[field]
+    if idx is None:
+        return v.reshape(len(v), -1)
+    return v[(slice(None), *idx)][:, None]
+
+
+INTERMEDIATES = {
+    "int.T_hat_nm": "the engine's torque as the TCU believes it, T_e_est - bias (opening, closing)",
+    "int.inv_tab_index": "the inverse clutch table's index with its fraction, T_c_ref * inv_dT_tab (closing)",
+    "int.slip_rad_s": "observed slip w_e - w_c",
+    "int.slip_err_rad_s": "slip loop error, slip - s_ref (closing)",
+    "int.bias_var": "the bias fit's n^2 var(T) = n sum_T2 - sum_T^2 (N m)^2",
+    "int.bias_cov": "the bias fit's n sum_Td - sum_T sum_d (N m)^2",
+}
+
+
+def _intermediates(p, u, dw):
+    acc = dw["bias_acc"]
+    slip = dw["obs_we"] - dw["obs_wc"]
+    return {
+        "int.T_hat_nm": u["T_e_est_nm"] - dw["bias_nm"],
+        "int.inv_tab_index": np.clip(dw["T_c_ref_nm"] * p["inv_dT_tab"], 0.0, None),
+        "int.slip_rad_s": slip,
+        "int.slip_err_rad_s": slip - dw["s_ref_rad_s"],
+        "int.bias_var": acc[:, 2] * acc[:, 0] - acc[:, 1] ** 2,
+        "int.bias_cov": acc[:, 0] * acc[:, 4] - acc[:, 1] * acc[:, 3],
+    }
+
+
+def _run_logged(scenario):
+    """(p, u log, dw log, y log) of one closed-loop run of the float64 TCU."""
+    from hil.sim.cosim import DRIVER_PERIOD_TICKS, run_ticks
+    from hil.sim.rig import build_rig
+    from hil.sim.signals import SIGNALS_DTYPE
+
+    rig = build_rig(scenario)
+    ps, ts = rig.plant, rig.tcu
+    n = rig.n_ticks
+    sig = np.zeros(n, SIGNALS_DTYPE)
+    logs = {k: np.zeros(n, d) for k, d in (("u", TCU_U), ("dw", TCU_DW), ("y", TCU_Y))}
+    args = (ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
+            ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y, sig)
+    for k in range(n):
+        run_ticks(*args, k, 1, DRIVER_PERIOD_TICKS)
+        logs["u"][k] = ts.tcu_u
+        logs["dw"][k] = ts.tcu_dw
+        logs["y"][k] = ts.tcu_y
+    return ts.tcu_p, logs["u"], logs["dw"], logs["y"]
+
+
+def sample_scenarios():
+    """{name: Scenario}: every built-in and the first N_CAMPAIGN envelope variants."""
+    from hil.runs.campaign.design import design_columns, noise_seeds
+    from hil.runs.campaign.spec import load_campaign
+    from hil.runs.campaign.variants import variant_scenario
+    from hil.sim.scenario import builtin_names, load_scenario
+
+    out = {n: load_scenario(n) for n in builtin_names()}
+    c = load_campaign("envelope")
+    cols = design_columns(c)
+    seeds = noise_seeds(c.seed, 0, N_CAMPAIGN)
+    for i in range(N_CAMPAIGN):
+        out[f"envelope-{i}"] = variant_scenario(c, i % len(c.bases), {k: v[i] for k, v in cols.items()}, int(seeds[i]), i)
+    return out
+
+
+def measure(scenarios) -> dict:
+    """{signal: (min, max)} over every tick of every scenario's run (float64 TCU)."""
+    cols = [("u", c) for c in _columns("u", TCU_U)] + [("dw", c) for c in _columns("dw", TCU_DW)] + \
+        [("y", c) for c in _columns("y", TCU_Y)]
+    lo, hi = {}, {}
+
+    def fold(name, v):
+        v = np.asarray(v, dtype=np.float64)
+        a, b = float(np.nanmin(v)), float(np.nanmax(v))
+        lo[name] = min(lo.get(name, a), a)
+        hi[name] = max(hi.get(name, b), b)
+
+    for sc in scenarios.values():
+        p, u, dw, y = _run_logged(sc)
+        logs = {"u": u, "dw": dw, "y": y}
+        for rec, (name, field, idx) in cols:
+            fold(name, _col(logs[rec], field, idx))
+        for name, v in _intermediates(p, u, dw).items():
+            fold(name, v)
+    return {k: (lo[k], hi[k]) for k in lo}
+
+
+def _dbc_ranges() -> dict:
+    """{record name: (lo, hi, 'DBC Signal', scale)} of the record fields CAN signals carry."""
+    from hil.can.dbc import load_dbc
+    from hil.can.interface import INTERFACE
+
+    matrix = load_dbc()
+    out = {}
+    for rec, names in CAN_FIELDS.items():
+        for mname in names:
+            msg = matrix.messages[mname].message
+            for s in INTERFACE[mname].signals:
+                sig = msg.get_signal_by_name(s.name)
+                if s.field in TCU_U.names + TCU_Y.names:
+                    out[f"{rec}.{s.field}"] = (float(sig.minimum), float(sig.maximum), f"DBC {s.name}", float(sig.scale))
+    for f in DW_AS_Y:
+        if f"y.{f}" in out:
+            lo, hi, src, scale = out[f"y.{f}"]
+            out[f"dw.{f}"] = (lo, hi, src, scale)
+    return out
+
+
+def int_bits(a: float) -> int:
+    """Integer bits (sign excluded) that hold magnitudes up to `a` in an int32's 31 bits."""
+    return 0 if a <= 0 else max(-(FRAC_MAX - 31), math.ceil(math.log2(a * (1 + 1e-12))))
+
+
+def _is_integer(name: str) -> bool:
+    rec, _, rest = name.partition(".")
+    field = rest.split(".")[0]
+    dt = {"u": TCU_U, "dw": TCU_DW, "y": TCU_Y}.get(rec)
+    if dt is None:
+        return False
+    return dt.fields[field][0].base.kind == "i" or rest.endswith(".limit")
+
+
+def _fmt(lo, hi):
+    """(storage, fraction bits) for a range: int32 when its integer bits fit, else int64 (the
+    products the laws form, e.g. the bias fit's n^2 var(T), held in int64 as products are)."""
+    m = int_bits(max(abs(lo), abs(hi)))
+    return ("int32", 31 - m) if m <= 31 else ("int64", 63 - m)
+
+
+def propose(measured: dict) -> dict:
+    """{signal: (lo, hi, storage, frac_bits, source)}: the range each format must hold, its
+    storage (int32; int64 for a product beyond 31 integer bits; "int" for an integer signal
+    stored as is, frac 0), its fraction bits, and where the range came from."""
+    dbc = _dbc_ranges()
+    out = {}
+    for name, (a, b) in sorted(measured.items()):
+        lo, hi = MARGIN * min(a, 0.0), MARGIN * max(b, 0.0)
+        src = f"measured x{MARGIN:g}"
+        if name in dbc:
+            dlo, dhi, dsrc, _ = dbc[name]
+            lo, hi = min(lo, dlo), max(hi, dhi)
+            src = f"{dsrc} [{dlo:g}, {dhi:g}] + {src}"
+        if _is_integer(name):
+            out[name] = (float(math.floor(a)), float(math.ceil(b)), "int", 0, "integer, measured")
+            continue
+        out[name] = (lo, hi, *_fmt(lo, hi), src)
+    # the parameters: the table's own range (derived constants are not swept: the default design)
+    for prm in TCU.params:
+        if prm.dtype is np.int64:
+            continue
+        out[f"p.{prm.name}"] = (float(prm.lo), float(prm.hi), *_fmt(prm.lo, prm.hi), "parameter table")
+    return out
+
+
+def qformats_source(formats: dict) -> str:
+    rows = "\n".join(f"    {k!r}: ({lo!r}, {hi!r}, {st!r}, {f}, {src!r})," for k, (lo, hi, st, f, src) in formats.items())
+    return f'''"""Q formats of the fixed-point TCU: per signal (u. inputs, dw. states, y. outputs, int.
+intermediates of the laws, p. parameters) the range it must hold, its storage (int32; int64 for
+a product beyond 31 integer bits; int: an integer signal stored as is), its fraction bits, and
+where the range came from.
+
+Generated by `python -m hil.runs.ranges --write` from the range instrumentation of the float64
+TCU over every built-in scenario and {N_CAMPAIGN} envelope variants, widened by {MARGIN:g}, joined with
+the DBC's signal ranges and the parameter table's; do not edit by hand.
+tests/runs/test_ranges.py re-measures and checks this table; docs/controller.md shows
+`markdown()`.
+"""
+
+GUARD = {GUARD}  # extra fraction bits of the integrator and filter states (controller.fixedpoint)
+INTEGRATORS = {INTEGRATORS!r}
+FILTERS = {FILTERS!r}
+
+FORMATS = {{
+{rows}
+}}
+
+
+def q_name(storage: str, frac: int) -> str:
+    """Q notation (sign bit not counted): Qm.f in an int32 or an int64; int for integers."""
+    if storage == "int":
+        return "int32 (integer)"
+    bits = 31 if storage == "int32" else 63
+    return f"Q{{bits - frac}}.{{frac}}" + (" int64" if storage == "int64" else "")
+
+
+def _guarded(name: str) -> bool:
+    field = name.split(".")[1] if name.startswith("dw.") else ""
+    return field in INTEGRATORS or field in FILTERS
+
+
+def markdown() -> str:
+    rows = ["| signal | range | Q format | resolution | range from |", "|---|---|---|---|---|"]
+    for name, (lo, hi, storage, frac, src) in FORMATS.items():
+        res = f"2^{{-frac}} = {{2.0 ** -frac:.3g}}"
+        q = q_name(storage, frac)
+        if storage != "int" and _guarded(name):
+            q += f" (state: {{GUARD}} guard bits, read at {{frac - GUARD}})"
+        rows.append(f"| `{{name}}` | [{{lo:.6g}}, {{hi:.6g}}] | {{q}} | {{res}} | {{src}} |")
+    return "\\n".join(rows) + "\\n"
+'''
+
+
+if __name__ == "__main__":
+    import sys
+    from pathlib import Path
+
+    import json
+
+    cache = next((a.split("=", 1)[1] for a in sys.argv if a.startswith("--measured=")), None)
+    if cache and Path(cache).is_file():
+        measured = {k: tuple(v) for k, v in json.loads(Path(cache).read_text()).items()}
+    else:
+        measured = measure(sample_scenarios())
+        if cache:
+            Path(cache).write_text(json.dumps(measured))
+    formats = propose(measured)
+    text = qformats_source(formats)
+    if "--write" in sys.argv:
+        Path(__file__).resolve().parents[2].joinpath("controller", "qformats.py").write_text(text)
+    else:
+        print(text)

@@ -1,0 +1,75 @@
+"""The range instrumentation of the float64 TCU and the Q formats of controller.qformats: the
+committed table is what a fresh measurement proposes, every format holds its range (and the
+DBC's, for a CAN signal), and every field of the TCU's records has a format."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller import qformats
+from controller.params import TCU
+from controller.tcu import TCU_DW, TCU_U, TCU_Y
+from hil.runs import ranges
+
+
+@pytest.fixture(scope="module")
+def measured():
+    return ranges.measure(ranges.sample_scenarios())
+
+
+def test_the_committed_q_formats_are_what_the_instrumentation_proposes(measured):
+    fresh = ranges.propose(measured)
+    assert fresh.keys() == qformats.FORMATS.keys()
+    for name, (lo, hi, storage, frac, src) in fresh.items():
+        c_lo, c_hi, c_storage, c_frac, c_src = qformats.FORMATS[name]
+        assert (storage, frac, src) == (c_storage, c_frac, c_src), name
+        assert lo == pytest.approx(c_lo, rel=1e-9, abs=1e-9) and hi == pytest.approx(c_hi, rel=1e-9, abs=1e-9), name
+
+
+def test_every_format_holds_its_range_and_the_measured_one_with_margin(measured):
+    for name, (lo, hi, storage, frac, _) in qformats.FORMATS.items():
+        if storage == "int":
+            assert frac == 0 and lo <= measured[name][0] and measured[name][1] <= hi, name
+            continue
+        top = 2.0 ** ((31 if storage == "int32" else 63) - frac)
+        assert max(abs(lo), abs(hi)) < top, name
+        if name in measured:
+            a, b = measured[name]
+            assert lo <= ranges.MARGIN * min(a, 0.0) and ranges.MARGIN * max(b, 0.0) <= hi, name
+            # and not wastefully: one bit fewer would not hold the range
+            assert max(abs(lo), abs(hi)) >= top / 2 or top <= 1.0, name
+
+
+def test_can_signals_hold_the_dbcs_range_and_resolve_its_scale():
+    from hil.can.dbc import load_dbc
+
+    matrix = load_dbc()
+    cases = {"u.w_e_meas_rad_s": ("PLANT_Speeds", "EngineSpeed"), "u.T_e_est_nm": ("PLANT_Actuation", "EngineTorqueEst"),
+             "y.T_e_ref_nm": ("TCU_Command", "EngineTorqueReq"), "y.x_kiss_est_mm": ("TCU_Status", "KissPointEst"),
+             "u.pedal": ("DRIVER", "AccelPedal"), "y.T_s_ref_nm": ("TCU_Command", "SyncTorqueReq")}
+    for name, (msg, sig_name) in cases.items():
+        sig = matrix.messages[msg].message.get_signal_by_name(sig_name)
+        lo, hi, storage, frac, src = qformats.FORMATS[name]
+        assert lo <= sig.minimum and sig.maximum <= hi and f"DBC {sig_name}" in src, name
+        assert 2.0 ** -frac < sig.scale / 1000, name  # the raw integer's LSB is resolved a thousandfold
+
+
+def test_every_record_field_and_float_parameter_has_a_format():
+    names = set(qformats.FORMATS)
+    for prefix, dt in (("u", TCU_U), ("dw", TCU_DW), ("y", TCU_Y)):
+        for f in dt.names:
+            assert any(n == f"{prefix}.{f}" or n.startswith(f"{prefix}.{f}.") for n in names), f"{prefix}.{f}"
+    for p in TCU.params:
+        if p.dtype is not np.int64:
+            assert f"p.{p.name}" in names
+    assert set(ranges.INTERMEDIATES) <= names
+    # the bias fit's n^2 var(T) is the one product of the laws measured near int32's limit
+    assert qformats.FORMATS["int.bias_var"][3] <= 4
+
+
+def test_int_bits_hold_the_magnitude_itself():
+    # 2^m is just out of reach of m integer bits (its largest value is 2^m - 1 LSB)
+    assert [ranges.int_bits(a) for a in (0.0, 0.5, 1.0, 1.5, 2.0, 255.9, 256.0, 1e9)] == \
+        [0, 0, 1, 1, 2, 8, 9, math.ceil(math.log2(1e9))]
