@@ -72,3 +72,33 @@ def compare(ref, var) -> dict:
     out["n_shifts"] = len(s_ref)
     out.update(worst)
     return out
+
+
+# the TCU's continuous outputs, compared open loop
+REPLAY_OUTPUTS = ("T_e_ref_nm", "x_c_ref_mm", "T_s_ref_nm", "w_e_ref_rad_s", "w_c_ref_rad_s", "T_c_hat_nm",
+                  "x_kiss_est_mm", "T_c_ref_nm")
+
+
+def replay_open_loop(scenario, variant: str) -> dict:
+    """The float64 TCU's inputs of a closed-loop run of `scenario`, recorded, replayed into the
+    `variant` TCU open loop: {output: max |error| / its range} (ranges: controller.qformats,
+    y.*) and `phase_ticks`, the ticks whose phase differs."""
+    from controller.qformats import FORMATS
+    from controller.tcu import tcu_reset, tcu_step
+    from controller.variants import make_variant_records
+    from hil.runs.ranges import _run_logged
+    from hil.sim.rig import tcu_overrides_of
+
+    _, us, _, ys = _run_logged(scenario)
+    p, dw, u, y = make_variant_records(variant, tcu_overrides_of(scenario))
+    tcu_reset(p, dw, y, scenario.initial_gear)
+    uv = us.astype(u.dtype)
+    out = np.zeros(len(us), y.dtype)
+    for k in range(len(us)):
+        tcu_step(p, dw, uv[k], y)
+        out[k] = y
+    res = {"phase_ticks": int(np.count_nonzero(out["phase"] != ys["phase"]))}
+    for f in REPLAY_OUTPUTS:
+        lo, hi = FORMATS[f"y.{f}"][:2]
+        res[f] = float(np.max(np.abs(out[f].astype(np.float64) - ys[f])) / (hi - lo))
+    return res

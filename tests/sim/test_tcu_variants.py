@@ -98,3 +98,26 @@ def test_some_runs_are_ill_conditioned_for_any_arithmetic(results):
     assert {"robust-estimate", "robust-downshift", "envelope-17"} <= floor_broken
     c, f = results["envelope-17"]
     assert c["transition_ticks_max"] == f["transition_ticks_max"] > 1000  # the same launch decision, either way
+
+
+ESTIMATES = ("T_c_hat_nm", "w_c_ref_rad_s", "T_s_ref_nm")
+
+
+def test_open_loop_replay_float32_outputs_within_their_range_resolution():
+    """Recorded float64 inputs of every built-in replayed into the float32 TCU: estimates agree
+    to 1e-5 of their range everywhere; the commands to 6e-3 of their range (measured: at most
+    5.3e-3, the bearing in upshifts; mostly below 1e-3) wherever the phase
+    decisions coincide tick for tick (a decision a tick apart is a different command for a
+    while, and open loop nothing pulls it back: robust-estimate, measured below)."""
+    from hil.runs.backtoback import REPLAY_OUTPUTS, replay_open_loop
+
+    for name in builtin_names():
+        r = replay_open_loop(load_scenario(name), "float32")
+        for f in ESTIMATES:
+            assert r[f] < 1e-5, (name, f, r[f])
+        if name == "robust-estimate":
+            assert r["phase_ticks"] <= 40 and max(r[f] for f in REPLAY_OUTPUTS) < 0.12, r
+            continue
+        assert r["phase_ticks"] == 0, (name, r)
+        for f in REPLAY_OUTPUTS:
+            assert r[f] < 6e-3, (name, f, r[f])

@@ -1,0 +1,106 @@
+"""Cost of the TCU's step in each number format (controller.variants), side by side:
+
+- in a compiled loop: `tcu_step` over the same 1400 recorded input ticks of `upshift-2-3` as
+  bench/test_bench_controller.py (the inputs cast to each variant's input record);
+- through the TCU node: the PLANT frames of a recorded lock-step HIL run of `upshift-2-3`
+  (2500 ticks) fed to a real `TcuNode` (ports, E2E checks, decode, step, encode, as
+  `amt-hil replay` does), one round = the whole trace.
+
+The fixed-point variant has no step yet (docs/controller.md 10.3): no row. Timings only;
+nothing here passes or fails on speed.
+
+Run: .venv/bin/python -m pytest bench/test_bench_variants.py --benchmark-only \
+         --benchmark-columns=min,median,mean,max,rounds --benchmark-group-by=group
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from blocks.jit import JIT_OPTIONS
+from controller.tcu import TCU_U, tcu_reset, tcu_step
+from controller.variants import make_variant_records
+from hil.sim.cosim import DRIVER_PERIOD_TICKS, sensors_to_tcu, tcu_to_plant
+from hil.sim.rig import build_rig, build_tcu_side
+from hil.sim.scenario import load_scenario
+from plant.driver import driver_step
+from plant.plant import plant_step
+
+N_TICKS = 1400
+BUILT = ("float64", "float32")
+
+
+def _record_inputs(n):
+    rig = build_rig(load_scenario("upshift-2-3"))
+    ps, ts = rig.plant, rig.tcu
+    us = np.zeros(n, TCU_U)
+    for k in range(n):
+        if k > 0:
+            driver_step(ps.drv_p, ps.drv_dw, ps.drv_y)
+        if k % DRIVER_PERIOD_TICKS == 0:
+            ts.tcu_u["pedal"] = ps.drv_y["pedal"]
+            ts.tcu_u["gear_request"] = ps.drv_y["gear_request"]
+        sensors_to_tcu(ps.plant_y, ts.tcu_u)
+        ts.tcu_u["inputs_valid"] = 1
+        us[k] = ts.tcu_u
+        tcu_step(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y)
+        tcu_to_plant(ts.tcu_y, ps.plant_u)
+        plant_step(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y)
+    return us
+
+
+US = _record_inputs(N_TICKS)
+
+
+@numba.njit(**{**JIT_OPTIONS, "cache": False})
+def _jitted_loop(p, dw, us, y):
+    acc = 0
+    for k in range(us.shape[0]):
+        acc |= tcu_step(p, dw, us[k], y)
+    return acc
+
+
+@pytest.mark.parametrize("variant", BUILT)
+def test_tcu_step_in_a_jitted_loop(benchmark, variant):
+    benchmark.group = f"TCU step by variant: {N_TICKS} ticks in a jitted loop (upshift-2-3 inputs)"
+    p, dw0, u, y0 = make_variant_records(variant)
+    us = US.astype(u.dtype)
+
+    def run():
+        dw, y = dw0.copy(), y0.copy()
+        tcu_reset(p, dw, y, 2)
+        _jitted_loop(p, dw, us, y)
+        return y
+
+    run()  # compile outside the timing
+    y = benchmark(run)
+    benchmark.extra_info["shift_count"] = int(y["shift_count"])
+    benchmark.extra_info["per_tick_ns"] = benchmark.stats.stats.median / N_TICKS * 1e9
+
+
+@pytest.fixture(scope="module")
+def plant_frames(tmp_path_factory):
+    from hil.can.bus import parse_bus
+    from hil.can.dbc import load_dbc
+    from hil.nodes.runner import run_hil
+    from hil.runs.replay import read_trace, split_trace
+
+    trace = tmp_path_factory.mktemp("trace") / "t.log"
+    run_hil(load_scenario("upshift-2-3"), parse_bus("virtual"), "lockstep", trace=trace)
+    matrix = load_dbc()
+    return matrix, split_trace(matrix, read_trace(trace)).plant
+
+
+@pytest.mark.parametrize("variant", BUILT)
+def test_tcu_node_on_a_recorded_trace(benchmark, plant_frames, variant):
+    from hil.runs.replay import drive_tcu
+
+    benchmark.group = "TCU step by variant: through the TCU node (2500 ticks of upshift-2-3 frames)"
+    matrix, frames = plant_frames
+    sc = load_scenario("upshift-2-3")
+    drive_tcu(matrix, build_tcu_side(sc, variant=variant), frames[:30])  # compile / load outside the timing
+    node, _ = benchmark.pedantic(lambda: drive_tcu(matrix, build_tcu_side(sc, variant=variant), frames),
+                                 rounds=5, iterations=1)
+    benchmark.extra_info["steps"] = node.j
+    benchmark.extra_info["per_step_us"] = benchmark.stats.stats.median / node.j * 1e6
