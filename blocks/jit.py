@@ -35,12 +35,21 @@ def njit(fn):
     return numba.njit(**JIT_OPTIONS)(fn)
 
 
+# every file of these packages counts, jitted or not: compiled code freezes the module constants
+# it reads (controller.params.N_INV_TAB in controller.clutch_model), and numba keys a cache
+# on the reading function's file only
+_CONSTANT_PACKAGES = ("blocks", "controller", "plant")
+
+
 def _jitted_sources() -> list[Path]:
-    """Every source file under the jitted packages (subpackages included) that holds jitted code."""
+    """Every source file under the jitted packages (subpackages included) that holds jitted code
+    (`@njit`, or an `@overload` that jitted code inlines), and every file of the packages whose
+    module constants jitted code reads."""
     files = []
     for pkg in _JIT_PACKAGES:
         for f in sorted((_ROOT / pkg).rglob("*.py")):
-            if b"@njit" in f.read_bytes() or b"@overload" in f.read_bytes():
+            text = f.read_bytes()
+            if pkg in _CONSTANT_PACKAGES or b"@njit" in text or b"@overload" in text:
                 files.append(f)
     return files
 

@@ -122,3 +122,14 @@ def test_unknown_or_unbuilt_variants_are_refused_with_the_choices():
         check_variant("float16")
     with pytest.raises(ParamError, match="not built yet"):
         check_variant("fixed")
+
+
+def test_the_stale_cache_guard_hashes_module_constants_and_overloads():
+    """A cached caller freezes the constants it read (N_INV_TAB from controller.params, a file
+    without jitted code) and inlines `lit` (an @overload): both files are in the hash."""
+    from pathlib import Path
+
+    from blocks.jit import _jitted_sources
+
+    names = {str(Path(f).relative_to(REPO)) for f in _jitted_sources()}
+    assert {"controller/params.py", "controller/precision.py", "blocks/codes.py", "controller/tcu.py"} <= names

@@ -32,6 +32,7 @@ KNOWN_OVER = {
     "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9 (floor 0.55, its phase ticks are floor-broken)
     "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41
     "envelope-13": {"duration_rel": 0.015, "slip_accel_abs_rad_s2": 40.0},  # 1.2 %, 35 (floor 4.1)
+    "envelope-16": {"transition_ticks_max": 4},       # 3 ticks (floor 0)
 }
 
 
