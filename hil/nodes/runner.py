@@ -245,7 +245,7 @@ def _combine(n_faults, *parts) -> list[dict]:
     return out
 
 
-def _run_in_process(scenario, spec, mode, matrix, trace):
+def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
     from hil.nodes.plant_node import PlantNode
     from hil.nodes.tcu_node import TcuNode
     from hil.sim.rig import build_plant_side, build_tcu_side
@@ -257,7 +257,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace):
     recorder = Recorder(buses[2], trace, matrix.messages["PLANT_Speeds"].frame_id, mode == "lockstep")
     try:
         plant = PlantNode(matrix, buses[0], build_plant_side(scenario), n)
-        tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario), n)
+        tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario, variant=tcu_variant), n)
         plant.install_faults(scenario.faults, matrix)
         tcu.install_faults(scenario.faults, matrix, n)
         timing = _Timing(n)
@@ -298,7 +298,7 @@ def _mapped(path, like):
     return mm.view(np.ndarray)
 
 
-def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
+def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_variant):
     _child_setup()
     from hil.nodes.inject import fault_table
     from hil.nodes.tcu_node import TcuNode
@@ -307,7 +307,7 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode):
     matrix = load_dbc(dbc_path)
     bus = open_bus(spec)
     try:
-        tcu = TcuNode(matrix, bus, build_tcu_side(scenario), n + 16)
+        tcu = TcuNode(matrix, bus, build_tcu_side(scenario, variant=tcu_variant), n + 16)
         tcu.step_warm = None
         # the log and the fault table are files mapped in memory: what a killed node did is kept
         tcu.install_faults(scenario.faults, matrix, n, _mapped(Path(workdir) / "tcu_faults.npy", fault_table(len(scenario.faults))))
@@ -422,7 +422,7 @@ class _Supervised:
         return [it["r"] for it in self.items]
 
 
-def _run_two_processes(scenario, spec, mode, matrix, trace):
+def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
     import blocks.jit  # noqa: F401  settles the stale-cache check once, before two nodes race on it
 
     n = scenario.n_ticks
@@ -437,7 +437,7 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
     kills_tcu = any(f.kind == "kill" and f.target == ("tcu",) for f in scenario.faults)
     tcu_gone = ctx.Event() if kills_tcu and mode == "lockstep" else None
     tcu = ctx.Process(target=_tcu_main, name="tcu-node",
-                      args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode))
+                      args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode, tcu_variant))
     plant = ctx.Process(target=_plant_main, name="plant-node",
                         args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode, tcu_gone))
     sup = _Supervised(scenario, n, {"tcu": tcu, "plant": plant}, tcu_gone)
@@ -513,14 +513,16 @@ def _run_two_processes(scenario, spec, mode, matrix, trace):
         os.rmdir(workdir)
 
 
-def run_hil(scenario, spec: BusSpec, mode: str, trace=None, dbc_path=DEFAULT_DBC) -> HilResult:
-    """Run `scenario` over `spec` in `mode`, with its [[faults]] injected; the trace (if a
-    path) is written whatever happens."""
+def run_hil(scenario, spec: BusSpec, mode: str, trace=None, dbc_path=DEFAULT_DBC,
+            tcu_variant: str = "float64") -> HilResult:
+    """Run `scenario` over `spec` in `mode`, with its [[faults]] injected and the TCU in the
+    number format `tcu_variant` (controller.variants); the trace (if a path) is written
+    whatever happens."""
     if mode not in MODES:
         raise ValueError(f"--mode {mode!r}: use {' or '.join(MODES)}")
     matrix = load_dbc(dbc_path)
     if spec.cross_process:
-        sig, wall, hil, injected = _run_two_processes(scenario, spec, mode, matrix, trace)
+        sig, wall, hil, injected = _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant)
     else:
-        sig, wall, hil, injected = _run_in_process(scenario, spec, mode, matrix, trace)
+        sig, wall, hil, injected = _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant)
     return HilResult(scenario, sig, wall, hil, Path(trace) if trace else None, injected)
