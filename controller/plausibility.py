@@ -32,6 +32,7 @@ from blocks.detectors import (
     DET_TCU_RATIO,
 )
 from blocks.jit import njit
+from controller.precision import lit
 
 
 @njit
@@ -60,7 +61,7 @@ def plausibility_step(p, dw, u):
     x_c = u["x_c_meas_mm"]
     prev = dw["pl_prev"]
     if dw["pl_age"] > 0:
-        span = dw["pl_age"] * p["dt_s"]
+        span = lit(p["dt_s"], dw["pl_age"]) * p["dt_s"]  # ticks since the last sample, in s
         if _jump(w_e, prev[0], p["w_e_rate_max_rad_s2"], span):
             det |= DET_TCU_RATE_W_E
         if _jump(w_c, prev[1], p["w_c_rate_max_rad_s2"], span):
