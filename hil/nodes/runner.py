@@ -275,6 +275,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
         sig = _merge(plant, tcu.log[: tcu.j])
         hil = _hil_section(spec, mode, matrix, plant.counts(), tcu.counts(), plant_state, timing.summary(),
                            tcu.n_invalid_steps, n, recorder, plant.withheld() + tcu.withheld())
+        hil["tcu_own_clock_steps"] = tcu.n_own_steps
         injected = _combine(len(scenario.faults), plant.fault_results(), tcu.fault_results(),
                             gate.results() if gate else [])
         return sig, wall, hil, injected
@@ -321,7 +322,7 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
             os._exit(3)
         tcu.poll(0.0)
         (Path(workdir) / "tcu_counts.json").write_text(json.dumps({
-            "counts": tcu.counts(), "invalid": tcu.n_invalid_steps, "steps": tcu.j}))
+            "counts": tcu.counts(), "invalid": tcu.n_invalid_steps, "steps": tcu.j, "own_steps": tcu.n_own_steps}))
     finally:
         bus.shutdown()
 
@@ -494,6 +495,7 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
         ptab, ttab = np.load(w / "plant_faults.npy"), np.load(w / "tcu_faults.npy")
         hil = _hil_section(spec, mode, matrix, state["counts"], tcu_state["counts"], plant_state, state["timing"],
                            tcu_state["invalid"], len(sig), recorder, withheld(ptab) + withheld(ttab))
+        hil["tcu_own_clock_steps"] = int(tcu_state.get("own_steps", 0))
         injected = _combine(len(scenario.faults), table_results(ptab), table_results(ttab), sup.results())
         return sig, state["wall"], hil, injected
     finally:

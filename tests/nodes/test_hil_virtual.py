@@ -117,7 +117,7 @@ def test_trace_holds_every_frame_sent_and_decodes_with_the_dbc(hil_run):
 def test_clean_run_counts_no_e2e_errors(hil_run):
     h = hil_run.hil
     assert h["crc_errors"] == h["counter_errors"] == h["timeouts"] == h["lost_frames"] == h["late_replies"] == 0
-    assert h["tcu_steps_with_invalid_inputs"] == 0
+    assert h["tcu_steps_with_invalid_inputs"] == 0 and h["tcu_own_clock_steps"] == 0
     assert 0 < h["bus_load_worst_case_pct"] <= 50.0
 
 

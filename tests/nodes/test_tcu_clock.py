@@ -61,3 +61,28 @@ def test_silent_plant_is_detected_by_the_tcus_own_clock_within_the_timeout_plus_
         assert _first(log, f"{name}.timeout", j_last) == j_last + timeout_ms + 1
     assert log["inputs_valid"][j_last + 3] == 0
     assert (log["phase"][j_last + 30:] == SAFE).all()
+
+
+def test_all_plant_frames_stopped_on_the_virtual_bus_are_seen_by_the_tcus_own_ticks(tmp_path):
+    from blocks.detectors import fired
+    from hil.nodes.runner import run_hil
+    from tests.nodes.faultcase import faulted
+
+    sc = faulted(tmp_path, """
+[[faults]]
+target = ["PLANT_Speeds", "PLANT_Actuation", "DRIVER"]
+kind = "stop"
+t_start = 0.3
+""", replace={"duration_s = 2.5": "duration_s = 0.5"})
+    r = run_hil(sc, BusSpec("virtual", "amt-hil-clock-stop"), "lockstep")
+    det, phase = r.signals["detectors_tcu"], r.signals["phase"]
+    n = len(det)
+    assert not det[:300].any()
+    # from tick 300 no frame: one own step per tick, every one of them the TCU's
+    assert r.hil["tcu_own_clock_steps"] == n - 300
+    first = {name: int(np.flatnonzero(det & _bit(name))[0]) for name in ("PLANT_Speeds.invalid", "PLANT_Speeds.timeout")}
+    assert first == {"PLANT_Speeds.invalid": 299 + 3, "PLANT_Speeds.timeout": 299 + 5 + 1}
+    assert set(fired(int(np.bitwise_or.reduce(det)), "tcu")) == {
+        f"{m}.{k}" for m in ("PLANT_Speeds", "PLANT_Actuation", "DRIVER") for k in ("invalid", "timeout")}
+    assert r.hil["tcu_steps_with_invalid_inputs"] == n - 302
+    assert (phase[310:] == SAFE).all()  # the commands the plant got: SAFE, n_fault_debounce steps on
