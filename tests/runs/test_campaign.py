@@ -364,10 +364,14 @@ def test_resume_runs_only_the_missing_chunks_and_gives_the_same_rows(campaign_fi
         run_sweep(c.with_overrides(seed=3), out, jobs=1, chunk_size=5, resume=True, progress=False)
 
 
-def test_ctrl_c_keeps_finished_chunks_and_resume_completes_them(campaign_file, reference, tmp_path):
-    _, ref = reference
+def test_ctrl_c_keeps_finished_chunks_and_resume_completes_them(campaign_file, tmp_path):
+    # 64 one-variant chunks: a warm worker runs a chunk in milliseconds, and with 12 the sweep
+    # could finish between the third chunk and the signal
+    n = 64
+    ref = run_sweep(load_campaign(campaign_file).with_overrides(variants=n), tmp_path / "ref", jobs=1,
+                    chunk_size=16, progress=False, reports=False).table
     out = tmp_path / "int"
-    cmd = AMT + ["sweep", str(campaign_file), "--out", str(out), "--jobs", "1", "--chunk", "1"]
+    cmd = AMT + ["sweep", str(campaign_file), "--out", str(out), "--jobs", "1", "--chunk", "1", "--variants", str(n)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and len(list((out / "chunks").glob("*.parquet")) if (out / "chunks").is_dir() else []) < 3:
@@ -376,7 +380,7 @@ def test_ctrl_c_keeps_finished_chunks_and_resume_completes_them(campaign_file, r
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     kept = len(list((out / "chunks").glob("*.parquet")))
-    assert 3 <= kept < 24 and "rerun with --resume" in err
+    assert 3 <= kept < 2 * n and "rerun with --resume" in err
     assert not (out / "results.parquet").exists()
     r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
