@@ -21,6 +21,11 @@ def add_sim(sub) -> None:
 def cmd_sim(args) -> int:
     scenario = load_scenario(args.scenario)
     print_notes(scenario)
+    if scenario.faults:
+        import sys
+
+        print(f"amt-hil: note: {scenario.source}: its {len(scenario.faults)} [[faults]] act on the CAN rig "
+              "(amt-hil run); amt-hil sim runs without them", file=sys.stderr)
     with RunFolder(args.out, args.force) as folder:
         from hil.runs.plot import PlotAhead
 
