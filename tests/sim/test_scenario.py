@@ -46,7 +46,9 @@ def error_of(path) -> str:
 
 
 def test_builtins_are_the_papers_figures_and_all_load():
-    assert builtin_names() == ["downshift-5-4", "launch", "robust-downshift", "robust-estimate", "robust-kiss",
+    assert builtin_names() == ["downshift-5-4", "fault-crc-burst", "fault-frozen-counter", "fault-masquerade",
+                               "fault-random-loss", "fault-speeds-lost", "fault-stuck-clutch-speed", "fault-tcu-kill",
+                               "fault-tcu-pause", "launch", "robust-downshift", "robust-estimate", "robust-kiss",
                                "robust-lag-noise", "robust-launch-hill", "upshift-2-3", "upshift-2-3-high-wear",
                                "upshifts"]
     for name in builtin_names():
