@@ -196,7 +196,7 @@ def test_missing_file_and_unknown_name(tmp_path):
     missing = tmp_path / "nope.toml"
     assert error_of(missing) == f"{missing}: no such file"
     msg = error_of("upshift")
-    assert msg.startswith("upshift: no such file, and not a built-in scenario (downshift-5-4, launch,")
+    assert msg.startswith("upshift: no such file, and not a built-in scenario (downshift-5-4, fault-crc-burst,")
 
 
 def test_directory_and_non_utf8_file_are_refused(tmp_path):
