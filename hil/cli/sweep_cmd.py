@@ -10,13 +10,33 @@ def add_campaigns(sub) -> None:
     p.set_defaults(func=cmd_campaigns)
 
 
+def _fault_campaign_path(text: str):
+    """The path of `text` (a built-in name or a file) if it is a fault campaign, else None."""
+    from pathlib import Path
+
+    from hil.runs.campaign.spec import _campaign_dir, builtin_campaigns
+    from hil.runs.faultcampaign import is_fault_campaign
+
+    path = _campaign_dir() / f"{text}.toml" if text in builtin_campaigns() else Path(text)
+    return path if path.is_file() and is_fault_campaign(path) else None
+
+
 def cmd_campaigns(args) -> int:
     from hil.runs.campaign.spec import builtin_campaigns, load_campaign
+    from hil.runs.faultcampaign import load_fault_campaign
 
-    rows = [load_campaign(n) for n in builtin_campaigns()]
-    width = max(len(c.name) for c in rows)
-    for c in rows:
-        print(f"{c.name:<{width}}  {c.method:<14} {c.variants:>7} variants x {len(c.bases)} base(s)  {c.description}")
+    rows = []
+    for n in builtin_campaigns():
+        fpath = _fault_campaign_path(n)
+        if fpath is not None:
+            fc = load_fault_campaign(fpath, f"{n}.toml")
+            rows.append((fc.name, "faults", len(fc.variants), len(fc.bases), fc.description))
+        else:
+            c = load_campaign(n)
+            rows.append((c.name, c.method, c.variants, len(c.bases), c.description))
+    width = max(len(r[0]) for r in rows)
+    for name, method, variants, bases, description in rows:
+        print(f"{name:<{width}}  {method:<14} {variants:>7} variants x {bases} base(s)  {description}")
     return 0
 
 
@@ -55,6 +75,9 @@ def cmd_sweep(args) -> int:
 
     if args.resume and args.force:
         raise UsageError("--resume and --force: choose one")
+    fpath = _fault_campaign_path(args.campaign)
+    if fpath is not None:
+        return _fault_sweep(args, fpath)
     campaign = load_campaign(args.campaign).with_overrides(args.variants, args.seed)
     outcome = run_sweep(campaign, args.out, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
                         resume=args.resume, force=args.force, chunk_size=args.chunk or DEFAULT_CHUNK)
@@ -65,4 +88,23 @@ def cmd_sweep(args) -> int:
     rate = f", {outcome.variants_per_s:.0f} variants/s" if outcome.variants_per_s else ""
     print(f"ran {outcome.n_run} of {outcome.n_chunks} chunks in {outcome.wall_s:.1f} s{rate}; "
           f"wrote {args.out}/: results.parquet, summary.json, worst/, plots/, manifest.json")
+    return 0
+
+
+def _fault_sweep(args, path) -> int:
+    """A fault campaign (hil.runs.faultcampaign): HIL runs on the virtual bus, local cores."""
+    from hil.runs.faultcampaign import format_coverage, load_fault_campaign, run_fault_campaign
+
+    for opt, given in (("--variants", args.variants), ("--seed", args.seed), ("--resume", args.resume),
+                       ("--scheduler", args.scheduler), ("--chunk", args.chunk)):
+        if given:
+            raise UsageError(f"{opt}: a fault campaign takes its kinds, targets and seeds from its file (and runs whole)")
+    if args.engine != "local":
+        raise UsageError("--engine dask: a fault campaign runs HIL runs on this machine's cores (--engine local)")
+    from hil.runs.campaign.spec import builtin_campaigns
+
+    fc = load_fault_campaign(path, f"{args.campaign}.toml" if args.campaign in builtin_campaigns() else args.campaign)
+    summary = run_fault_campaign(fc, args.out, jobs=args.jobs, force=args.force)
+    print(format_coverage(summary))
+    print(f"ran {summary['variants']} fault variants in {summary['wall_s']:.1f} s; wrote {args.out}/: results.parquet, summary.json")
     return 0

@@ -110,6 +110,14 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return _load(path, label=text)
 
 
+def with_faults(scenario: Scenario, raw: list, label: str) -> Scenario:
+    """`scenario` with the [[faults]] tables `raw` (dicts, as in a file) in place of its own,
+    checked as a file's are; errors start with `label`."""
+    import dataclasses
+
+    return dataclasses.replace(scenario, faults=read_faults(_Reader(label), raw, scenario.duration_s))
+
+
 def _load(path: Path, label: str) -> Scenario:
     try:
         raw = path.read_bytes()
