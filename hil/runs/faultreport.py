@@ -14,10 +14,13 @@ entry: frames or ticks seen in the window, affected, first and last tick), the C
 - `bound_s`, the time detection may take: frame corruption is caught by the check of the first
   bad frame (one period, plus the tick the check waits for; a frozen counter: the second frame);
   a frame that does not come, a delay or a silent node by its E2E timeout plus one period plus a
-  tick; a value that a valid frame carries by the TCU's plausibility debounce
-  (`PLAUSIBILITY_BOUND_S`) plus a period.
-- hazards after the first injected tick: the clutch locking up in a gear other than the TCU's
-  target (`wrong_gear`), the engine below the TCU's w_e_min (`engine_below_w_e_min`), the drive
+  tick; a value that a valid frame carries by the TCU's longest plausibility debounce
+  (n_ratio_debounce, n_lock_debounce) plus a period and a tick, counted from the first injected
+  tick: a stuck value becomes implausible only once the truth has moved away from it, so such a
+  fault may well be `detected_late`.
+- hazards after the first injected tick: the clutch locking up in a gear that is neither the one
+  the car was last locked in (an aborted shift goes back there) nor the driver's request
+  (`wrong_gear`), the engine below the TCU's w_e_min (`engine_below_w_e_min`), the drive
   lost (neutral, or the clutch carrying under 1 N m with the pedal pressed) longer than the sum
   of the TCU's shift-phase bounds while neither node was in its announced safe state
   (`lost_drive`).
@@ -42,7 +45,8 @@ from controller.status import ST_SAFE
 from hil.sim.faults import NODE, SENSOR, SIGNAL, window_ticks
 
 ATTRIBUTION_SLACK_S = 0.1
-PLAUSIBILITY_BOUND_S = 0.05  # the TCU's plausibility debounce (controller.plausibility) plus margin
+PLAUSIBILITY_BOUND_S = 0.05  # the TCU's plausibility debounce where its parameters do not say
+_DEBOUNCES = ("n_ratio_debounce", "n_lock_debounce")  # ticks (controller.plausibility)
 LOST_DRIVE_T_C_NM = 1.0
 OUTCOMES = ("detected_safe", "detected_late", "undetected_harmless", "undetected_hazard")
 SENSOR_MESSAGE = {"w_e": "PLANT_Speeds", "w_c": "PLANT_Speeds", "w_w": "PLANT_Speeds", "x_c": "PLANT_Actuation"}
@@ -84,7 +88,7 @@ def _active(sig, name) -> np.ndarray:
     return np.zeros(len(sig), bool)
 
 
-def bound_s(f, matrix) -> float:
+def bound_s(f, matrix, tcu_p=None) -> float:
     """The time detection of fault `f` may take (see the module docstring)."""
     if f.target_class == NODE:
         listener = "TCU_Command" if f.target[0] == "tcu" else "PLANT_Speeds"
@@ -94,7 +98,10 @@ def bound_s(f, matrix) -> float:
         return spec.e2e.timeout_ms * 1e-3 + TICK_S
     if f.target_class in (SIGNAL, SENSOR):
         msg = f.target[0] if f.target_class == SIGNAL else SENSOR_MESSAGE[f.target[0]]
-        return PLAUSIBILITY_BOUND_S + matrix.messages[msg].cycle_ms * 1e-3 + TICK_S
+        names = tcu_p.dtype.names if tcu_p is not None else ()
+        deb = [int(tcu_p[k]) for k in _DEBOUNCES if k in names]
+        debounce_s = max(deb) * TICK_S if deb else PLAUSIBILITY_BOUND_S
+        return debounce_s + matrix.messages[msg].cycle_ms * 1e-3 + TICK_S
     out = []
     for name in f.target:
         spec = matrix.messages[name]
@@ -120,12 +127,18 @@ def hazards(sig, k0: int, tcu_p) -> list[dict]:
     if k0 < 0 or k0 >= n:
         return out
     s = sig[k0:]
-    locked = s["locked"] != 0
-    rise = np.flatnonzero(locked & ~np.concatenate(([bool(sig["locked"][k0 - 1]) if k0 > 0 else True], locked[:-1])))
-    bad = [k for k in rise if s["gear"][k] > 0 and s["target_gear"][k] >= 0 and s["gear"][k] != s["target_gear"][k]]
-    if bad:
-        out.append({"kind": "wrong_gear", "t_s": round(float(s["t"][bad[0]]), 6),
-                    "gear": int(s["gear"][bad[0]]), "target_gear": int(s["target_gear"][bad[0]])})
+    # the gear the car was last locked in before k0 (none: -1)
+    before = np.flatnonzero((sig["locked"][:k0] != 0) & (sig["gear"][:k0] > 0))
+    last = int(sig["gear"][before[-1]]) if before.size else -1
+    locked = (s["locked"] != 0) & (s["gear"] > 0)
+    prev = np.concatenate(([bool(sig["locked"][k0 - 1]) and sig["gear"][k0 - 1] > 0] if k0 > 0 else [False], locked[:-1]))
+    for k in np.flatnonzero(locked):
+        g = int(s["gear"][k])
+        if not prev[k] and g != last and g != int(s["gear_request"][k]):
+            out.append({"kind": "wrong_gear", "t_s": round(float(s["t"][k]), 6), "gear": g,
+                        "gear_before": last, "gear_request": int(s["gear_request"][k])})
+            break
+        last = g
     w_min = float(tcu_p["w_e_min_rad_s"])
     low = np.flatnonzero(s["w_e"] < w_min)
     if low.size:
@@ -166,7 +179,7 @@ def fault_report(scenario, sig, injected, matrix, tcu_p) -> dict:
     entries, windows = [], []
     for f, inj in zip(scenario.faults, injected or [{}] * len(scenario.faults)):
         k0, k1 = inj.get("first_tick", -1), inj.get("last_tick", -1)
-        b = bound_s(f, matrix)
+        b = bound_s(f, matrix, tcu_p)
         win = (k0, k1 + round((b + ATTRIBUTION_SLACK_S) / TICK_S)) if k0 >= 0 else None
         windows.append(win)
         fired = {}
@@ -186,7 +199,7 @@ def fault_report(scenario, sig, injected, matrix, tcu_p) -> dict:
             s = np.flatnonzero(safe[k0:])
             t_safe = s[0] * TICK_S if s.size else None
         t_rec = None
-        if k1 >= 0:
+        if 0 <= k1 < n - 1:  # a fault to the run's end (a kill) has no recovery
             busy = np.flatnonzero((any_det | safe)[k1 + 1:])
             t_rec = (busy[-1] + 1) * TICK_S if busy.size else 0.0
             if busy.size and k1 + 1 + busy[-1] == n - 1:
