@@ -81,8 +81,13 @@ def cmd_run(args) -> int:
             if kept is None:
                 raise
             raise RunError(f"{reason}; kept {kept}/ with the complete trace so far and incomplete.json") from None
-        metrics = folder.commit(scenario, result.signals, result.sim_wall_s, {**record, "hil": result.hil}, toml)
+        from hil.runs.faultreport import fault_report, format_fault_table
+
+        report = fault_report(scenario, result.signals, result.injected, matrix, rig.tcu.tcu_p)
+        metrics = folder.commit(scenario, result.signals, result.sim_wall_s, {**record, "hil": result.hil, **report}, toml)
     print(format_table(metrics))
+    if scenario.faults or report["false_alarms"]["count"]:
+        print(format_fault_table(report))
     h = result.hil
     print(f"hil: {h['bus']} {h['mode']}, {h['ticks']} ticks, late replies {h['late_replies']}, "
           f"round trip p50 {h['round_trip_ms']['p50']:.3f} ms, CRC errors {h['crc_errors']}, "

@@ -1,0 +1,99 @@
+"""`amt-hil run` with [[faults]] (the report table, metrics.json `faults`, the resolved scenario
+that reruns the same faults) and `amt-hil sweep` on a fault campaign (coverage matrix)."""
+import json
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+
+AMT = [sys.executable, "-m", "hil.cli"]
+
+
+def run(*args, timeout=300):
+    return subprocess.run(AMT + list(args), capture_output=True, text=True, timeout=timeout)
+
+
+def test_run_prints_the_faults_table_and_the_resolved_scenario_reruns_the_same_faults(tmp_path):
+    out, again = tmp_path / "o", tmp_path / "again"
+    r = run("run", "fault-crc-burst", "--out", str(out), "--no-trace")
+    assert r.returncode == 0, r.stderr
+    row = [line for line in r.stdout.splitlines() if line.startswith("0  ")]
+    assert len(row) == 1 and "PLANT_Speeds,PLANT_Actuation" in row[0] and "40/40" in row[0] and "detected_safe" in row[0]
+    assert "false alarms (outside every fault's window): 0" in r.stdout
+    m = json.loads((out / "metrics.json").read_text())
+    (e,) = m["faults"]
+    assert (e["target"], e["kind"], e["injected"], e["detected"], e["outcome"]) == (
+        "PLANT_Speeds,PLANT_Actuation", "crc", 40, True, "detected_safe")
+    assert e["t_detect_s"] <= e["bound_s"] and m["false_alarms"]["count"] == 0
+    assert "[[faults]]" in (out / "scenario.toml").read_text()
+    r = run("run", str(out / "scenario.toml"), "--out", str(again), "--no-trace")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((again / "metrics.json").read_text())["faults"] == m["faults"]
+
+
+def test_a_run_without_faults_prints_no_table_and_reports_no_false_alarm(tmp_path):
+    r = run("run", "upshift-2-3", "--out", str(tmp_path / "o"), "--no-trace")
+    assert r.returncode == 0, r.stderr
+    assert "false alarms" not in r.stdout
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["faults"] == [] and m["false_alarms"] == {"count": 0, "first": []}
+
+
+def test_a_bad_fault_is_one_line_before_anything_runs(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "b"\nduration_s = 1.0\n[initial]\ngear = 2\nw_e = 300.0\n[clutch]\nwear = "b"\n'
+                   '[[faults]]\ntarget = "w_c"\nkind = "crc"\nt_start = 0.5\n')
+    for cmd in (["check", str(bad)], ["run", str(bad), "--out", str(tmp_path / "o")]):
+        r = run(*cmd)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1, r.stderr
+        assert lines[0] == (f"amt-hil: error: {bad}: faults[0].kind = 'crc' does not apply to a sensor target (w_c); "
+                            "a sensor takes: stuck, offset, gain, noise, dropout, intermittent")
+    assert not (tmp_path / "o").exists()
+
+
+CAMPAIGN = """
+name = "tiny-faults"
+description = "two kinds on the speeds, two seeds"
+base = ["upshift-2-3"]
+seeds = [1, 2]
+[window]
+t_start = 0.7
+t_end = 0.72
+[[groups]]
+kinds = ["crc", "bitflip", "dropout"]
+targets = ["PLANT_Speeds"]
+params = { bits = 2 }
+"""
+
+
+def test_sweep_of_a_fault_campaign_writes_the_coverage_matrix(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(CAMPAIGN)
+    out = tmp_path / "sweep"
+    r = run("sweep", str(path), "--out", str(out), "--jobs", "1")
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    # crc is deterministic (one run), bitflip draws its bits (one run per seed); dropout is no frame kind
+    assert [(x["kind"], x["seed"]) for x in rows] == [("crc", 1), ("bitflip", 1), ("bitflip", 2)]
+    assert all(x["detected"] and x["injected"] == 20 and x["first_detector"] == "PLANT_Speeds.crc" for x in rows)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["kinds"]["bitflip"]["runs"] == 2 and s["kinds"]["bitflip"]["detected"] == 2
+    cell = s["matrix"]["crc"]["PLANT_Speeds.crc"]
+    assert cell["n"] == 1 and cell["min"] == cell["max"] == 0.0
+    assert s["hazard_runs"] == 0 and s["false_alarm_runs"] == 0
+    assert "PLANT_Speeds.crc" in r.stdout and "ran 3 fault variants" in r.stdout
+
+
+def test_bad_fault_campaigns_are_one_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    for old, new, reason in ((' = ["crc", "bitflip", "dropout"]', ' = ["crc", "smash"]', "groups[0].kinds: 'smash' is not a fault kind"),
+                             ("seeds = [1, 2]", "seeds = [-1]", "seeds must be an array of integers 0..4294967295"),
+                             ("params = { bits = 2 }", "params = { bits = 20 }", "faults[0].bits = 20 is out of range [1, 8]")):
+        path.write_text(CAMPAIGN.replace(old, new))
+        r = run("sweep", str(path), "--out", str(tmp_path / "o"))
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and reason in lines[0], r.stderr
+    path.write_text(CAMPAIGN)
+    r = run("sweep", str(path), "--out", str(tmp_path / "o"), "--engine", "dask")
+    assert r.returncode == 2 and "a fault campaign runs HIL runs on this machine's cores" in r.stderr
