@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from blocks.detectors import DET_TCU_GEAR, DET_TCU_RANGE
 from blocks.jit import njit
 from blocks.params import state_record
 from controller.design import tcu_design
@@ -38,6 +39,7 @@ from controller.laws import (
     law_synchronization,
 )
 from controller.params import KISS_BUF, N_GEARS, check_tcu_params
+from controller.plausibility import plausibility_reset, plausibility_step
 from controller.phases import (
     ENGAGED,
     GEAR_NONE,
@@ -51,6 +53,7 @@ from controller.phases import (
     phase_update,
 )
 from controller.safe import inputs_plausible, law_safe, safe_enter
+from controller.precision import lit
 from controller.saturation import clamp
 from controller.status import (
     FLT_GEAR_MISMATCH,
@@ -92,6 +95,8 @@ TCU_Y = np.dtype([
     ("T_c_ref_nm", F),       # clutch torque reference (C2 output; Tc_hat outside closing)
     ("shift_count", I),      # completed lock-ups since reset
     ("loop_info", F, (3, 4)),  # controller.laws.LOOPS x (P, I, FF, limit): what each loop did this tick
+    ("detectors", I),        # blocks.detectors DET_TCU_* bits active this tick
+    ("gear", I),             # gear the TCU believes engaged (0 neutral)
 ])
 
 TCU_DW = np.dtype([
@@ -119,7 +124,9 @@ TCU_DW = np.dtype([
     ("kiss_sample_mm", F), ("kiss_buf", F, (KISS_BUF,)), ("kiss_n", I), ("kiss_head", I),
     # input faults and SAFE
     ("bad_count", I), ("good_count", I), ("safe_mode", I), ("k_safe", I), ("pedal_last", F),
-    ("fault_latched", I),
+    ("fault_latched", I), ("detectors", I),
+    # plausibility (controller.plausibility): last valid speeds and bearing, ticks since, debounces
+    ("pl_prev", F, (4,)), ("pl_age", I), ("pl_ratio_n", I), ("pl_lock_n", I),
 ])
 
 
@@ -171,7 +178,8 @@ def tcu_reset(p, dw, y, gear):
     dw["i4"] = 0.0
     dw["i5"] = 0.0
     dw["T_e_ref_nm"] = 0.0
-    dw["x_c_ref_mm"] = p["x_full_mm"] if g > 0 else 0.0
+    zero = lit(p["x_full_mm"], 0.0)
+    dw["x_c_ref_mm"] = p["x_full_mm"] if g > 0 else zero
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = 0.0
     dw["w_e_ref_rad_s"] = 0.0
@@ -184,8 +192,10 @@ def tcu_reset(p, dw, y, gear):
     dw["k_safe"] = 0
     dw["pedal_last"] = 0.0
     dw["fault_latched"] = 0
+    dw["detectors"] = 0
+    plausibility_reset(dw)
     kiss_reset(p, dw, p["x_kiss_init_mm"])
-    estimator_reset(p, dw, 0.0, 0.0, 0.0, dw["x_c_ref_mm"], 0.0)
+    estimator_reset(p, dw, zero, zero, zero, dw["x_c_ref_mm"], zero)
     _outputs(p, dw, y, 0, 0)
 
 
@@ -194,7 +204,7 @@ def _first_tick(p, dw, u):
     """Filters and commands start from the measurements: nothing jumps on the first tick."""
     estimator_reset(p, dw, u["w_e_meas_rad_s"], u["w_c_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
     dw["T_e_ref_nm"] = clamp(u["T_e_est_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
-    dw["x_c_ref_mm"] = clamp(u["x_c_meas_mm"], 0.0, p["x_full_mm"])
+    dw["x_c_ref_mm"] = clamp(u["x_c_meas_mm"], lit(p["x_full_mm"], 0.0), p["x_full_mm"])
     dw["w_e_ref_rad_s"] = u["w_e_meas_rad_s"]
     dw["w_c_ref_rad_s"] = u["w_c_meas_rad_s"]
     dw["pedal_last"] = u["pedal"]
@@ -226,8 +236,9 @@ def _run_law(p, dw, u):
 def _outputs(p, dw, y, status, faults):
     """Copy the commands out, each within its bounds (the last line of defence)."""
     y["T_e_ref_nm"] = clamp(dw["T_e_ref_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
-    y["x_c_ref_mm"] = clamp(dw["x_c_ref_mm"], 0.0, p["x_full_mm"])
-    y["T_s_ref_nm"] = clamp(dw["T_s_ref_nm"], 0.0, p["T_s_max_nm"])
+    zero = lit(p["x_full_mm"], 0.0)
+    y["x_c_ref_mm"] = clamp(dw["x_c_ref_mm"], zero, p["x_full_mm"])
+    y["T_s_ref_nm"] = clamp(dw["T_s_ref_nm"], zero, p["T_s_max_nm"])
     g = dw["gear_cmd"]
     y["gear_cmd"] = g if 0 <= g <= N_GEARS else 0
     y["phase"] = dw["phase"]
@@ -244,6 +255,8 @@ def _outputs(p, dw, y, status, faults):
             dw["loop_info"][r, c] = 0.0  # a loop that does not run next tick reads zero
     y["status"] = status
     y["fault_flags"] = faults
+    y["detectors"] = dw["detectors"]
+    y["gear"] = dw["gear"]
 
 
 @njit
@@ -254,7 +267,14 @@ def tcu_step(p, dw, u, y):
     good = u["inputs_valid"] != 0
     if not good:
         faults |= FLT_INPUT_INVALID
+    dw["detectors"] = 0
     if inputs_plausible(u) == 0:
+        faults |= FLT_INPUT_IMPLAUSIBLE
+        dw["detectors"] |= DET_TCU_RANGE
+        good = False
+    implausible = plausibility_step(p, dw, u)
+    if implausible != 0:
+        dw["detectors"] |= implausible
         faults |= FLT_INPUT_IMPLAUSIBLE
         good = False
 
@@ -294,6 +314,7 @@ def tcu_step(p, dw, u, y):
     st |= _run_law(p, dw, u)
     if dw["phase"] == ENGAGED and u["gear_meas"] != dw["gear"]:
         faults |= FLT_GEAR_MISMATCH
+        dw["detectors"] |= DET_TCU_GEAR
     _outputs(p, dw, y, st, faults)
     return st
 

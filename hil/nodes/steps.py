@@ -26,25 +26,40 @@ from __future__ import annotations
 import numpy as np
 
 from blocks.codes import SAFE, TICK_MS
+from blocks.detectors import DET_TCU_GEAR, E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_INVALID, E2E_LENGTH, E2E_LOST, E2E_TIMEOUT
 from blocks.jit import njit
 from controller.tcu import tcu_step
-from hil.can.e2e import FAULT_SAFE_MODE
+from controller.status import (
+    FLT_GEAR_MISMATCH,
+    FLT_INPUT_IMPLAUSIBLE,
+    FLT_SAFE_LATCHED,
+    ST_REFUSED_BUSY,
+    ST_REFUSED_GEAR,
+    ST_REFUSED_SPEED,
+)
+from hil.can.e2e import FAULT_GEAR_MISMATCH, FAULT_IMPLAUSIBLE, FAULT_SAFE_MODE, STATUS_REFUSED
 from hil.can.framecodec import (
     FRAME_TAB,
     RX_STATE,
+    ST_BADLENGTH,
     ST_INITIAL,
     ST_OK,
     ST_OKSOMELOST,
+    ST_REPEATED,
+    ST_WRONGCRC,
+    ST_WRONGSEQUENCE,
     TX_STATE,
     frame_table,
     rx_check,
     rx_fault_flags,
-    rx_poll,
     rx_state,
+    rx_tick,
     rx_valid,
+    sm_usable,
     tx_frame,
     tx_state,
 )
+from hil.can.e2esm import SM_INVALID
 from hil.can.interface import INTERFACE
 from hil.sim.cosim import DRIVER_PERIOD_TICKS, record_plant, run_ticks
 from hil.sim.rig import build_rig
@@ -84,6 +99,7 @@ PLANT_NODE_DTYPE = np.dtype([
     ("k", np.int64), ("n_ticks", np.int64), ("cmd_index", np.int64), ("last_counter", np.int64),
     ("n_bad_since_good", np.int64), ("n_late", np.int64), ("n_safe_ticks", np.int64),
     ("tx_period", np.int64, (len(PLANT_TX),)),
+    ("det_events", np.int64),  # E2E detector events (blocks.detectors) since the last logged tick
     # sensor faults (hil.nodes.inject.SensorFaults writes them per tick while one acts), per
     # sensor in hil.sim.faults.SENSORS order: mode SF_NONE, SF_VALUE (reading := sf_value; NaN:
     # latch the first reading) or SF_AFFINE (reading := sf_gain * reading + sf_offset)
@@ -95,10 +111,15 @@ SF_NONE, SF_VALUE, SF_AFFINE = 0, 1, 2
 LOG_DTYPE = np.dtype([("phase", np.int64), ("target_gear", np.int64), ("w_e_ref", np.float64),
                       ("w_c_ref", np.float64), ("T_c_hat", np.float64), ("x_kiss_est", np.float64),
                       ("tcu_status", np.int64), ("inputs_valid", np.int64), ("fault_flags", np.int64),
-                      ("loop_info", np.float64, (3, 4))])  # TCU_Y's: what each loop did, for signals.csv
+                      ("loop_info", np.float64, (3, 4)),  # TCU_Y's: what each loop did, for signals.csv
+                      ("detectors", np.uint32)])  # blocks.detectors bits active on this step
 TCU_NODE_DTYPE = np.dtype([
     ("j", np.int64), ("n_invalid_steps", np.int64), ("shift_count", np.int64), ("last_target", np.int64),
     ("tx_period", np.int64, (len(TCU_TX),)),
+    ("fault_latch", np.int64), ("status_latch", np.int64),  # TCU_Status bits since its last frame
+
+    ("det_events", np.int64),  # E2E detector events (blocks.detectors) since the last step
+
 ])
 
 
@@ -198,6 +219,34 @@ def _usable(status):
 
 
 @njit
+def _e2e_event(port, status):
+    """The detector bit (blocks.detectors) of a frame check's status at receive port `port`."""
+    base = port * E2E_BLOCK
+    if status == ST_WRONGCRC:
+        return 1 << (base + E2E_CRC)
+    if status == ST_REPEATED or status == ST_WRONGSEQUENCE:
+        return 1 << (base + E2E_COUNTER)
+    if status == ST_OKSOMELOST:
+        return 1 << (base + E2E_LOST)
+    if status == ST_BADLENGTH:
+        return 1 << (base + E2E_LENGTH)
+    return 0
+
+
+@njit
+def _e2e_states(s, n_ports):
+    """The state detector bits of every receive port: timed out, state machine INVALID (after
+    rx_tick)."""
+    d = 0
+    for i in range(n_ports):
+        if s["rx"][i]["timed_out"] == 1:
+            d |= 1 << (i * E2E_BLOCK + E2E_TIMEOUT)
+        if s["rx"][i]["sm_state"] == SM_INVALID:
+            d |= 1 << (i * E2E_BLOCK + E2E_INVALID)
+    return d
+
+
+@njit
 def _plant_rx(s, n_rx, k):
     """Check the buffered frames received during tick k; count the TCU's replies."""
     buf = s["rxbuf"]
@@ -205,6 +254,7 @@ def _plant_rx(s, n_rx, k):
     for f in range(n_rx):
         slot = buf[f, 0]
         status = rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], k)
+        node["det_events"] |= _e2e_event(slot, status)
         if slot == P_COMMAND:
             if _usable(status):
                 # the alive counter says which TCU step this command came from, across lost frames
@@ -304,11 +354,13 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
         if no_reply == 0:
             return 0
         node["n_late"] += 1
+    for i in range(len(PLANT_RX)):
+        rx_tick(s["rx_tab"][i], s["rx"][i], k)
     pu = s["pu"]
     cmd = s["cmd"]
     crx = s["rx"][P_COMMAND]
     ctab = s["rx_tab"][P_COMMAND]
-    if crx["n_fresh"] > 0:
+    if crx["n_fresh"] > 0 and sm_usable(crx):
         crx["n_fresh"] = 0
         v = crx["values"]
         cmd["T_e_ref_nm"] = v[0]
@@ -321,14 +373,14 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
         pu["T_s_ref_nm"] = cmd["T_s_ref_nm"]
         pu["gear_cmd"] = cmd["gear_cmd"]
     elif not rx_valid(ctab, crx, k) and k > ctab["timeout_ms"]:
-        # TCU_Command timed out: the engine ECU drops the torque request, the synchronizer
-        # lets go; actuator and gearbox hold (docs/hil.md)
+        # TCU_Command not valid (E2E state machine INVALID or timed out): the engine ECU drops
+        # the torque request, the synchronizer lets go; actuator and gearbox hold (docs/hil.md)
         node["n_safe_ticks"] += 1
         pu["T_e_ref_nm"] = 0.0
         pu["T_s_ref_nm"] = 0.0
-    for i in range(len(PLANT_RX)):
-        rx_poll(s["rx_tab"][i], s["rx"][i], k)
     row = sig[k]
+    row["detectors_plant"] = node["det_events"] | _e2e_states(s, len(PLANT_RX))
+    node["det_events"] = 0
     row["phase"] = cmd["phase"]
     cmd_step[k] = node["cmd_index"]
     record_plant(row, k, s["py"], pu, s["dy"])
@@ -343,11 +395,27 @@ def plant_node_tick(st, n_rx, k, no_reply, sig, cmd_step):
 
 
 @njit
+def _status_faults(e2e_flags, ty):
+    """TCU_Status.FaultFlags of one step (hil.can.e2e FAULT_*, the one table): the receivers'
+    E2E bits and the controller's faults, each on its own bit."""
+    f = e2e_flags
+    if ty["phase"] == SAFE or ty["fault_flags"] & FLT_SAFE_LATCHED:
+        f |= FAULT_SAFE_MODE
+    if ty["fault_flags"] & FLT_INPUT_IMPLAUSIBLE or ty["detectors"] & ~DET_TCU_GEAR != 0:
+        f |= FAULT_IMPLAUSIBLE
+    if ty["fault_flags"] & FLT_GEAR_MISMATCH:
+        f |= FAULT_GEAR_MISMATCH
+    return f
+
+
+@njit
 def _tcu_rx(s, n_rx, j):
     buf = s["rxbuf"]
+    node = s["node"]
     for f in range(n_rx):
         slot = buf[f, 0]
-        rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], j)
+        status = rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], j)
+        node["det_events"] |= _e2e_event(slot, status)
 
 
 @njit
@@ -369,6 +437,7 @@ def tcu_node_tick(st, n_rx, log):
     valid = 1
     faults = 0
     for i in range(len(TCU_RX)):
+        rx_tick(tabs[i], rx[i], j)
         if rx_valid(tabs[i], rx[i], j):
             v = rx[i]["values"]
             if i == T_SPEEDS:
@@ -390,23 +459,24 @@ def tcu_node_tick(st, n_rx, log):
     if valid == 0:
         node["n_invalid_steps"] += 1
     status = tcu_step(s["tp"], s["tdw"], tu, ty)
-    if ty["target_gear"] != node["last_target"]:
-        if node["last_target"] >= 0:
-            node["shift_count"] = (node["shift_count"] + 1) & 0xFF
-        node["last_target"] = ty["target_gear"]
-    fault_flags = (faults | ty["fault_flags"]) & 0xFF
-    if ty["phase"] == SAFE:
-        fault_flags |= FAULT_SAFE_MODE
+    node["shift_count"] = ty["shift_count"] & 0xFF  # completed lock-ups
+    fault_flags = _status_faults(faults, ty)
+    node["fault_latch"] |= fault_flags
+    if status & (ST_REFUSED_SPEED | ST_REFUSED_BUSY | ST_REFUSED_GEAR):
+        node["status_latch"] |= STATUS_REFUSED
     due = 0
     if j % node["tx_period"][T_STATUS] == 0:
+        # what happened on any step since the last frame goes out, not only this step's
         v = s["tx"][T_STATUS]["values"]
-        v[0] = tu["gear_meas"]
+        v[0] = ty["gear"]
         v[1] = ty["phase"]
         v[2] = ty["target_gear"]
         v[3] = ty["x_kiss_est_mm"]
-        v[4] = fault_flags
+        v[4] = node["fault_latch"]
         v[5] = node["shift_count"]
-        v[6] = status & 0xFF
+        v[6] = node["status_latch"]
+        node["fault_latch"] = 0
+        node["status_latch"] = 0
         tx_frame(s["tx_tab"][T_STATUS], s["tx"][T_STATUS])
         due |= 1 << T_STATUS
     if j % node["tx_period"][T_COMMAND] == 0:
@@ -430,17 +500,19 @@ def tcu_node_tick(st, n_rx, log):
         row["inputs_valid"] = valid
         row["fault_flags"] = fault_flags
         row["loop_info"][:, :] = ty["loop_info"]
+        row["detectors"] = node["det_events"] | _e2e_states(s, len(TCU_RX)) | ty["detectors"]
+    node["det_events"] = 0
     node["j"] = j + 1
     return due << TX_SHIFT
 
 
-def compile_all(scenario_name: str = "upshift-2-3") -> None:
+def compile_all(scenario_name: str = "upshift-2-3", tcu_variant: str = "float64") -> None:
     """Compile (or load from the cache) every jitted function the sim and the HIL nodes use,
-    by running a few ticks of each path; for a cache to be warm before a slow machine (the vcan
-    VM) or a real-time run needs it."""
+    by running a few ticks of each path, with the TCU in `tcu_variant`; for a cache to be warm
+    before a slow machine (the vcan VM) or a real-time run needs it."""
     from hil.can.dbc import load_dbc
 
-    rig = build_rig(load_scenario(scenario_name))
+    rig = build_rig(load_scenario(scenario_name), tcu_variant=tcu_variant)
     ps, ts = rig.plant, rig.tcu
     sig = np.zeros(20, SIGNALS_DTYPE)
     run_ticks(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
@@ -453,3 +525,8 @@ def compile_all(scenario_name: str = "upshift-2-3") -> None:
     tst = tcu_node_state(matrix, ts)
     tcu_node_rx(tst, 0)
     tcu_node_tick(tst, 0, np.zeros(1, LOG_DTYPE))
+
+
+def compile_float32() -> None:
+    """`compile_all` with the float32 TCU (the vcan VM's warm-up target for its runs)."""
+    compile_all(tcu_variant="float32")
