@@ -94,7 +94,7 @@ def cmd_run(args) -> int:
         print(format_fault_table(report))
     h = result.hil
     print(f"hil: {h['bus']} {h['mode']}, {h['ticks']} ticks, late replies {h['late_replies']}, "
-          f"round trip p50 {h['round_trip_ms']['p50']:.3f} ms, CRC errors {h['crc_errors']}, "
+          f"round trip p50 {_ms(h['round_trip_ms']['p50'])}, CRC errors {h['crc_errors']}, "
           f"counter errors {h['counter_errors']}, timeouts {h['timeouts']}, worst-case bus load {h['bus_load_worst_case_pct']} %")
     if h.get("trace_frames_missing"):
         print(f"amt-hil: warning: the trace misses {h['trace_frames_missing']} of the frames the nodes sent "
@@ -104,6 +104,10 @@ def cmd_run(args) -> int:
         files.append(str(trace.relative_to(args.out)) if _inside(trace, args.out) else f"trace {trace}")
     print_written(args.out, files)
     return 0
+
+
+def _ms(x) -> str:
+    return "-" if x is None else f"{x:.3f} ms"  # none measured: a plant killed by a fault
 
 
 def _inside(path, folder) -> bool:

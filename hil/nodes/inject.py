@@ -22,6 +22,8 @@ seen in its window, those affected, and the first and last tick it acted on.
 from __future__ import annotations
 
 import math
+import os
+import signal
 
 import can
 import numpy as np
@@ -59,7 +61,7 @@ def fault_table(n_faults: int) -> np.ndarray:
 def table_results(table) -> list[dict]:
     """The rows of a fault table that saw something, as dicts with their entry's index."""
     return [{"index": i, **{c: int(v) for c, v in zip(BOOK_COLUMNS, row)}}
-            for i, row in enumerate(table[:-1]) if row[0] or row[1]]
+            for i, row in enumerate(table[:-1]) if row[0] or row[1] or row[2] >= 0]
 
 
 def withheld(table) -> int:
@@ -284,7 +286,9 @@ def _where_text(f) -> str:
 class Injector:
     """The fault-aware send of one node (`node`: "plant" or "tcu") over its `ports`."""
 
-    def __init__(self, faults, matrix, node: str, ports, n_ticks: int, table=None):
+    def __init__(self, faults, matrix, node: str, ports, n_ticks: int, table=None, own_process: bool = False):
+        """`own_process`: the node runs in a process of its own, and its pause and kill faults
+        are its own SIGSTOP and SIGKILL at their first tick (the supervisor sends SIGCONT)."""
         self.ports = ports
         self.table = fault_table(len(faults)) if table is None else table
         self.books = []
@@ -314,6 +318,13 @@ class Injector:
                 msg = can.Message(arbitration_id=f.params["flood_id"], data=bytearray(8), is_extended_id=False)
                 self.floods.append((a, b, f.params["frames_per_tick"], msg, book))
                 lo, hi = min(lo, a), max(hi, b)
+        self.events = []  # (tick, signal, fault) of this process's own pause and kill, in time order
+        if own_process:
+            for f in node_faults(faults, node):
+                a, b = window_ticks(f, n_ticks, TICK_S)
+                self.events.append((a, signal.SIGKILL if f.kind == "kill" else signal.SIGSTOP, f, b))
+                self.books.append(_Book(f, self.table))
+            self.events.sort(key=lambda e: e[0])
         self.lo, self.hi = lo, hi
         self.later: list = []  # (due tick, message name, frame) of delayed frames
         self._msg = {n: can.Message(arbitration_id=p.frame_id, data=bytearray(p.stop - p.start), is_extended_id=False)
@@ -327,6 +338,8 @@ class Injector:
     def send(self, bus, mask: int, order, k: int) -> None:
         """`Ports.send` of tick k, through the faults that act at k."""
         ports = self.ports
+        if self.events and k >= self.events[0][0]:
+            self._signal_self(k)
         if not self.later and not self.lo <= k < self.hi:
             ports.send(bus, mask, order)
             return
@@ -368,6 +381,17 @@ class Injector:
                 for _ in range(n):
                     bus.send(msg)
 
+    def _signal_self(self, k):
+        """This node's own pause or kill, due at tick k: its fault-table row first (the table is a
+        mapped file, so a killed node's row is kept), then the signal."""
+        a, sig, f, b = self.events.pop(0)
+        row = self.table[f.index]
+        row[2] = k
+        if sig == signal.SIGKILL:
+            row[0] = row[1] = b - k
+            row[3] = b - 1
+        os.kill(os.getpid(), sig)
+
     def _send_bytes(self, bus, name, data):
         self.table[-1, 0] -= 1
         msg = self._msg[name]
@@ -390,11 +414,14 @@ class SensorFaults:
             self.items.append((f, SENSORS.index(f.target[0]), a, b, _Draws(f, a, b, 1), _Book(f, self.table)))
             lo, hi = min(lo, a), max(hi, b + 1)
         self.lo, self.hi = lo, hi
+        self.k = -1
 
     def update(self, node, k: int) -> None:
-        """Set the fault state of tick k's readings in `node` (the plant node's `node` record)."""
-        if not self.lo <= k < self.hi:
+        """Set the fault state of tick k's readings in `node` (the plant node's `node` record);
+        once per tick, however often the node's call for it is made."""
+        if not self.lo <= k < self.hi or k == self.k:
             return
+        self.k = k
         for f, i, a, b, draws, book in self.items:
             if not a <= k < b:
                 if k == b:

@@ -139,13 +139,13 @@ class PlantNode:
             self._tick(k, 1)
         self.k = k + 1
 
-    def install_faults(self, faults, matrix, table=None) -> None:
+    def install_faults(self, faults, matrix, table=None, own_process: bool = False) -> None:
         """Inject `faults` (hil.sim.faults) that act on this node's frames and sensors; what
         they did goes into `table` (hil.nodes.inject.fault_table)."""
         from hil.nodes.inject import Injector, SensorFaults, fault_table
 
         self.fault_table = fault_table(len(faults)) if table is None else table
-        inj = Injector(faults, matrix, "plant", self.ports, self.n_ticks, self.fault_table)
+        inj = Injector(faults, matrix, "plant", self.ports, self.n_ticks, self.fault_table, own_process)
         self.injector = inj if inj.active else None
         sf = SensorFaults(faults, self.n_ticks, self.fault_table)
         self.sensor_faults = sf if sf.items else None

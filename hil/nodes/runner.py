@@ -310,7 +310,8 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
         tcu = TcuNode(matrix, bus, build_tcu_side(scenario, variant=tcu_variant), n + 16)
         tcu.step_warm = None
         # the log and the fault table are files mapped in memory: what a killed node did is kept
-        tcu.install_faults(scenario.faults, matrix, n, _mapped(Path(workdir) / "tcu_faults.npy", fault_table(len(scenario.faults))))
+        tcu.install_faults(scenario.faults, matrix, n, _mapped(Path(workdir) / "tcu_faults.npy", fault_table(len(scenario.faults))),
+                           own_process=True)
         tcu.log = _mapped(Path(workdir) / "tcu_log.npy", tcu.log)
         ready.set()
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
@@ -338,7 +339,8 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode, tc
         plant = PlantNode(matrix, bus, build_plant_side(scenario), n)
         w = Path(workdir)
         # signals, command steps and the fault table in files mapped in memory: what a killed node made is kept
-        plant.install_faults(scenario.faults, matrix, _mapped(w / "plant_faults.npy", fault_table(len(scenario.faults))))
+        plant.install_faults(scenario.faults, matrix, _mapped(w / "plant_faults.npy", fault_table(len(scenario.faults))),
+                             own_process=True)
         plant.sig = _mapped(w / "plant_sig.npy", plant.sig)
         plant.cmd_step = _mapped(w / "plant_cmd_step.npy", plant.cmd_step)
         ready.set()
@@ -366,8 +368,10 @@ def _stop(proc, grace_s=3.0):
 
 
 class _Supervised:
-    """Pause (SIGSTOP, then SIGCONT after the window's length in wall time) and kill (SIGKILL)
-    of a node process, at the tick the trace has reached (its count of PLANT_Speeds frames)."""
+    """The supervisor's part of pause and kill in two processes: a node stops (SIGSTOP) or
+    kills (SIGKILL) itself at the fault's first tick (hil.nodes.inject: exact, whatever the
+    supervisor's view of the time); the supervisor sees it stopped and sends SIGCONT after the
+    window's length in wall time, and takes the death of a node with a kill fault as planned."""
 
     def __init__(self, scenario, n, procs, tcu_gone=None):
         from hil.nodes.inject import node_faults
@@ -388,29 +392,28 @@ class _Supervised:
     def act(self, k: int) -> None:
         now = time.monotonic()
         for it in self.items:
-            if it["done"] or it["proc"].pid is None or it["proc"].name in self.killed:
+            proc = it["proc"]
+            if it["done"] or proc.pid is None:
                 continue
-            f = it["f"]
-            if it["t_stop"] is None and k >= it["a"]:
-                os.kill(it["proc"].pid, signal.SIGKILL if f.kind == "kill" else signal.SIGSTOP)
-                it["t_stop"] = now
-                it["r"]["first_tick"] = k
-                if f.kind == "kill":
-                    self.killed.add(it["proc"].name)
-                    if f.target[0] == "tcu" and self.tcu_gone is not None:
-                        self.tcu_gone.set()
+            if it["f"].kind == "kill":
+                if not proc.is_alive() and proc.exitcode == -signal.SIGKILL:
+                    self.killed.add(proc.name)
                     it["done"] = True
-                    it["r"]["seen"] = it["r"]["affected"] = max(0, it["b"] - k)
-                    it["r"]["last_tick"] = it["b"] - 1
-            elif it["t_stop"] is not None and now - it["t_stop"] >= (it["b"] - it["a"]) * TICK_S:
+                    if it["f"].target[0] == "tcu" and self.tcu_gone is not None:
+                        self.tcu_gone.set()
+            elif it["t_stop"] is None:
+                if _stopped(proc.pid):
+                    it["t_stop"], it["k_stop"] = now, k
+            elif now - it["t_stop"] >= (it["b"] - it["a"]) * TICK_S:
                 self.resume(it, k)
 
     def resume(self, it, k) -> None:
         os.kill(it["proc"].pid, signal.SIGCONT)
         it["done"] = True
-        it["r"]["seen"] = it["r"]["affected"] = max(0, k - it["r"]["first_tick"])
-        it["r"]["last_tick"] = k - 1
-        it["r"]["wall_s"] = time.monotonic() - it["t_stop"]
+        # the ticks the trace advanced while the node was stopped (a lock-step plant waits)
+        it["r"]["seen"] = it["r"]["affected"] = max(0, k - it["k_stop"])
+        it["r"]["last_tick"] = it["a"] + max(0, k - it["k_stop"]) - 1
+        it["r"]["wall_s"] = round(time.monotonic() - it["t_stop"], 6)
 
     def release(self, k) -> None:
         """SIGCONT to every node still paused (before it is stopped for good)."""
@@ -420,6 +423,15 @@ class _Supervised:
 
     def results(self):
         return [it["r"] for it in self.items]
+
+
+def _stopped(pid: int) -> bool:
+    """The process is stopped (SIGSTOP): state T in /proc/PID/stat."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] in ("T", "t")
+    except OSError:
+        return False
 
 
 def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):

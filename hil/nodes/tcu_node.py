@@ -180,13 +180,13 @@ class TcuNode:
             if steps and 0 <= until_step <= self.j:
                 return "step"
 
-    def install_faults(self, faults, matrix, n_ticks: int, table=None) -> None:
+    def install_faults(self, faults, matrix, n_ticks: int, table=None, own_process: bool = False) -> None:
         """Inject `faults` (hil.sim.faults) that act on this node's frames; what they did goes
         into `table` (hil.nodes.inject.fault_table)."""
         from hil.nodes.inject import Injector, fault_table
 
         self.fault_table = fault_table(len(faults)) if table is None else table
-        inj = Injector(faults, matrix, "tcu", self.ports, n_ticks, self.fault_table)
+        inj = Injector(faults, matrix, "tcu", self.ports, n_ticks, self.fault_table, own_process)
         self.injector = inj if inj.active else None
 
     def fault_results(self) -> list[dict]:
