@@ -42,12 +42,11 @@ def add_run(sub) -> None:
 def cmd_run(args) -> int:
     from pathlib import Path
 
+    from controller.variants import check_variant
     from hil.can.bus import parse_bus
     from hil.can.recorder import check_trace_path
     from hil.runs.outputs import RUN_FILES, RunFolder, format_table
     from hil.sim.scenario import load_scenario
-
-    from controller.variants import check_variant
 
     scenario = load_scenario(args.scenario)
     check_variant(args.tcu, "--tcu: ")

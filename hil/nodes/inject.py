@@ -384,7 +384,7 @@ class Injector:
     def _signal_self(self, k):
         """This node's own pause or kill, due at tick k: its fault-table row first (the table is a
         mapped file, so a killed node's row is kept), then the signal."""
-        a, sig, f, b = self.events.pop(0)
+        _, sig, f, b = self.events.pop(0)
         row = self.table[f.index]
         row[2] = k
         if sig == signal.SIGKILL:

@@ -265,9 +265,9 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
         # the TCU's own clock: one own tick per plant tick (a step if no frame came)
         if scenario.faults:
             gate = _NodeGate(scenario, n)
-            between = lambda: (gate.runs(plant.k) and (tcu.poll(0.0), tcu.own_tick()), recorder.drain())  # noqa: E731
+            between = lambda: (gate.runs(plant.k) and (tcu.poll(0.0), tcu.own_tick()), recorder.drain())
         else:
-            gate, between = None, lambda: (tcu.poll(0.0), tcu.own_tick(), recorder.drain())  # noqa: E731
+            gate, between = None, lambda: (tcu.poll(0.0), tcu.own_tick(), recorder.drain())
         _plant_loop(plant, n, mode, timing, 0.0, between=between)
         wall = time.perf_counter() - t0
         recorder.drain()
@@ -453,7 +453,7 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
     plant = ctx.Process(target=_plant_main, name="plant-node",
                         args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode, tcu_gone))
     sup = _Supervised(scenario, n, {"tcu": tcu, "plant": plant}, tcu_gone)
-    ticks = lambda: recorder.by_id.get(recorder.tick_frame_id, 0)  # noqa: E731
+    ticks = lambda: recorder.by_id.get(recorder.tick_frame_id, 0)
     try:
         tcu.start()
         plant.start()

@@ -42,7 +42,7 @@ import numpy as np
 from blocks.codes import TICK_S
 from blocks.detectors import DETECTORS
 from controller.status import ST_SAFE
-from hil.sim.faults import NODE, SENSOR, SIGNAL, window_ticks
+from hil.sim.faults import NODE, SENSOR, SIGNAL
 
 ATTRIBUTION_SLACK_S = 0.1
 PLAUSIBILITY_BOUND_S = 0.05  # the TCU's plausibility debounce where its parameters do not say
@@ -204,7 +204,6 @@ def fault_report(scenario, sig, injected, matrix, tcu_p) -> dict:
             t_rec = (busy[-1] + 1) * TICK_S if busy.size else 0.0
             if busy.size and k1 + 1 + busy[-1] == n - 1:
                 t_rec = None
-        a, e = window_ticks(f, n, TICK_S)
         entries.append({
             "target": f.target_text, "kind": f.kind, "class": f.target_class,
             "t_start": f.t_start_s, "t_end": f.t_end_s,
@@ -221,7 +220,6 @@ def fault_report(scenario, sig, injected, matrix, tcu_p) -> dict:
             "false_alarms": 0,
             **({k: v for k, v in inj.items() if k == "wall_s"}),
         })
-        del a, e
     # false alarms: firings outside every window, charged to the entry whose injection follows
     alarms = [(k, nm) for k, nm in fire if not any(w is not None and w[0] <= k <= w[1] for w in windows)]
     starts = [w[0] if w is not None else None for w in windows]

@@ -10,7 +10,7 @@ AMT = [sys.executable, "-m", "hil.cli"]
 
 
 def run(*args, timeout=300):
-    return subprocess.run(AMT + list(args), capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(AMT + list(args), capture_output=True, text=True, timeout=timeout, check=False)
 
 
 def test_run_prints_the_faults_table_and_the_resolved_scenario_reruns_the_same_faults(tmp_path):

@@ -5,7 +5,6 @@ and the trace stays complete. The vcan variant is tests/vcan/test_vcan_faults.py
 import json
 
 import can
-import pytest
 
 from tests.nodes.test_hil_processes import AMT, GROUP, _run, pytestmark  # noqa: F401  (root + unshare)
 

@@ -1,5 +1,7 @@
 """Every fault kind of [[faults]] on the virtual bus: what went on the bus (read back from the
 trace and checked with cantools and the E2E CRC), what the receivers counted, and seeds."""
+import itertools
+
 import can
 import cantools
 import numpy as np
@@ -82,7 +84,7 @@ def test_cycle_change_sends_one_frame_per_new_cycle_with_a_continuous_counter(tm
     st = _of(frames, "TCU_Status")
     assert len(st) == 60 - 30 + 6  # 10 ms frames, 300 ms of them at 50 ms
     counters = [d[1] & 0x0F for d in st[10:16]]
-    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:]))
+    assert all((b - a) % 16 == 1 for a, b in itertools.pairwise(counters))
     assert all(_crc_ok("TCU_Status", d) for d in st)
     assert r.injected[0]["affected"] == 24
 

@@ -88,7 +88,7 @@ def test_a_resolved_scenario_keeps_its_faults(tmp_path):
     rig = build_rig(s)
     (tmp_path / "again.toml").write_text(resolved_scenario_toml(s, rig.plant.plant_p, rig.tcu.tcu_p))
     again = load_scenario("again.toml")
-    strip = lambda fs: [(x.target, x.kind, x.t_start_s, x.t_end_s, x.probability, x.seed, x.count, x.params) for x in fs]  # noqa: E731
+    strip = lambda fs: [(x.target, x.kind, x.t_start_s, x.t_end_s, x.probability, x.seed, x.count, x.params) for x in fs]
     assert strip(again.faults) == strip(s.faults)
 
 
