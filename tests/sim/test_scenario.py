@@ -46,7 +46,9 @@ def error_of(path) -> str:
 
 
 def test_builtins_are_the_papers_figures_and_all_load():
-    assert builtin_names() == ["downshift-5-4", "launch", "robust-downshift", "robust-estimate", "robust-kiss",
+    assert builtin_names() == ["downshift-5-4", "fault-crc-burst", "fault-frozen-counter", "fault-masquerade",
+                               "fault-random-loss", "fault-speeds-lost", "fault-stuck-clutch-speed", "fault-tcu-kill",
+                               "fault-tcu-pause", "launch", "robust-downshift", "robust-estimate", "robust-kiss",
                                "robust-lag-noise", "robust-launch-hill", "upshift-2-3", "upshift-2-3-high-wear",
                                "upshifts"]
     for name in builtin_names():
@@ -194,7 +196,7 @@ def test_missing_file_and_unknown_name(tmp_path):
     missing = tmp_path / "nope.toml"
     assert error_of(missing) == f"{missing}: no such file"
     msg = error_of("upshift")
-    assert msg.startswith("upshift: no such file, and not a built-in scenario (downshift-5-4, launch,")
+    assert msg.startswith("upshift: no such file, and not a built-in scenario (downshift-5-4, fault-crc-burst,")
 
 
 def test_directory_and_non_utf8_file_are_refused(tmp_path):
