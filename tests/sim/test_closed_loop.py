@@ -98,7 +98,7 @@ def test_every_builtin_scenario_completes_its_shifts_within_bounds(name):
     assert sig["gear"][-1] == requested[-1] and sig["phase"][-1] == ENGAGED and sig["locked"][-1] == 1
 
 
-@pytest.mark.parametrize("name", builtin_names())
+@pytest.mark.parametrize("name", [n for n in builtin_names() if not load_scenario(n).faults])
 def test_no_detector_fires_in_a_fault_free_builtin_scenario(name):
     # the plausibility thresholds (controller.plausibility) against the nominal built-ins and
     # the robust-* corners (sensor noise and lag, torque estimate bias, wear, hill): no false alarm
