@@ -135,7 +135,7 @@ TCU = ParamTable(
         P("x_kiss_min_mm", 1.0, "mm", 0.0, 9.0, "lowest kiss estimate"),
         P("x_kiss_max_mm", 7.0, "mm", 0.0, 9.0, "highest kiss estimate"),
         # SAFE fallback
-        P("n_fault_debounce", 3, "ticks", 1, 1000, "invalid input ticks in a row before SAFE (outputs held meanwhile)", dtype=I64),
+        P("n_fault_debounce", 10, "ticks", 1, 1000, "invalid input ticks in a row before SAFE (outputs held meanwhile; 10 ms rides out the 3-6 frames in a row a 10 % lossy bus loses a few times a run)", dtype=I64),
         P("n_recover", 50, "ticks", 1, 100000, "valid input ticks in a row before leaving SAFE", dtype=I64),
         P("T_safe_max_nm", 60.0, "N m", 0.0, 1000.0, "limp-home torque request limit in SAFE while in gear"),
         P("T_safe_open_nm", 0.0, "N m", -50.0, 50.0, "torque request in SAFE with the clutch open (the ECU's idle governor takes over)"),

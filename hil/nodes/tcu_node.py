@@ -58,6 +58,7 @@ class TcuNode:
         self.speeds_id = matrix.messages[TCU_RX[T_SPEEDS]].frame_id
         assert TCU_RX[T_ACTUATION] == TRIGGER
         self._tick_open = False  # a tick's first sensor frame came, its trigger not yet
+        self._init_tick_counters(matrix)
         self._frames = 0  # frames handled since the last own_tick
         self.n_own_steps = 0  # steps made by the TCU's own clock (no frame came)
         self.last_frame_step = -1  # the last step made on a plant frame
@@ -83,6 +84,8 @@ class TcuNode:
         """One controller step on the latest good inputs; sends TCU_Status (at its period)
         and TCU_Command."""
         ports = self.ports
+        if self._ctr_next >= 0:
+            self._ctr_next = (self._ctr_next + 1) % self._ctr_mod
         mask = tcu_node_tick(self.st, ports.n_rx, self.log)
         ports.n_rx = 0
         self._tick_open = False
@@ -101,6 +104,8 @@ class TcuNode:
             return 0
         self._frames += 1
         steps = 0
+        if self._ctr is not None and slot in (T_SPEEDS, T_ACTUATION):
+            steps += self._catch_up(slot, msg.data)
         if slot == T_SPEEDS:
             if self._tick_open:  # the last tick's trigger was lost: step for that tick first
                 self.step()
@@ -113,6 +118,46 @@ class TcuNode:
         if steps:
             self.last_frame_step = self.j - 1
         return steps
+
+    def _init_tick_counters(self, matrix) -> None:
+        """Which plant tick a sensor frame belongs to, from its alive counter: PLANT_Speeds and
+        PLANT_Actuation are sent every tick, so their counters count the plant's ticks (modulo
+        their profile's). Used only when both messages are 1-tick messages of one modulus."""
+        specs = [matrix.messages[TCU_RX[i]] for i in (T_SPEEDS, T_ACTUATION)]
+        e2e = [sp.e2e for sp in specs]
+        self._ctr = None
+        if all(sp.cycle_ms == 1 for sp in specs) and len({(c.counter_modulo, c.max_delta_counter) for c in e2e}) == 1:
+            self._ctr = {T_SPEEDS: (e2e[0].counter_bit // 8, e2e[0].counter_bit % 8),
+                         T_ACTUATION: (e2e[1].counter_bit // 8, e2e[1].counter_bit % 8)}
+            self._ctr_mod = e2e[0].counter_modulo
+            self._ctr_max_delta = e2e[0].max_delta_counter
+        self._last_ctr = {T_SPEEDS: -1, T_ACTUATION: -1}
+        self._ctr_next = -1  # the counter of the tick of the next step (-1: no frame yet)
+
+    def _catch_up(self, slot, data) -> int:
+        """Steps for the ticks whose every sensor frame was lost, before a frame of a later tick
+        is handled: without them a lost trigger followed by a lost PLANT_Speeds would leave the
+        TCU a step behind the plant for good. A counter is trusted only when it advanced by
+        1..E2EMaxDeltaCounter since the same message's last frame (not a frozen, jumping or
+        corrupted one; the E2E check still judges the frame). Returns the steps made."""
+        byte, shift = self._ctr[slot]
+        if len(data) <= byte:
+            return 0
+        c = (data[byte] >> shift) & 0x0F
+        last, self._last_ctr[slot] = self._last_ctr[slot], c
+        m = self._ctr_mod
+        if self._ctr_next < 0:
+            self._ctr_next = c
+            return 0
+        if last < 0 or not 1 <= (c - last) % m <= self._ctr_max_delta:
+            return 0
+        ahead = (c - self._ctr_next) % m
+        if not 1 <= ahead <= self._ctr_max_delta:
+            return 0
+        for _ in range(ahead):
+            self.step()
+        self._tick_open = False
+        return ahead
 
     def own_tick(self) -> int:
         """The TCU's own clock, one tick of it (the one-process path calls it once per plant

@@ -85,4 +85,4 @@ t_start = 0.3
     assert set(fired(int(np.bitwise_or.reduce(det)), "tcu")) == {
         f"{m}.{k}" for m in ("PLANT_Speeds", "PLANT_Actuation", "DRIVER") for k in ("invalid", "timeout")}
     assert r.hil["tcu_steps_with_invalid_inputs"] == n - 302
-    assert (phase[310:] == SAFE).all()  # the commands the plant got: SAFE, n_fault_debounce steps on
+    assert (phase[302 + 12:] == SAFE).all()  # the commands the plant got: SAFE, n_fault_debounce (10) steps on
