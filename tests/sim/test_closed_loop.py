@@ -213,3 +213,22 @@ def test_lost_inputs_during_a_shift_abort_to_neutral_without_stalling():
     assert out["w_e"].min() >= W_E_MIN
     # a new request from neutral while rolling engages 2nd through sync and slipping-closing
     assert out["phase"][-1] == ENGAGED and out["gear"][-1] == 2 and out["locked"][-1] == 1
+
+
+COMFORT_JERK_M_S3 = 10.0  # the issue's comfort limit
+
+
+@pytest.mark.parametrize("name", ["upshift-2-3", "downshift-5-4", "launch", "robust-estimate"])
+def test_the_comfort_calibration_trades_time_for_a_lower_jerk(name):
+    """`calibration = "comfort"` (controller.calibrations): every shift still completes, with a
+    lower jerk peak than the standard calibration's, at the cost of time; within the comfort
+    limit in the upshifts where it holds (measured 8.5 and 8.0 m/s^3; docs/controller.md
+    section 8 has where it does not: 10.0 in downshift-5-4, 15.4 in the launch)."""
+    std = compute_metrics(_run(name))
+    comfort = compute_metrics(simulate(dataclasses.replace(load_scenario(name), calibration="comfort")).signals)
+    assert comfort["all_shifts_completed"] and comfort["w_e_min_rad_s"] >= W_E_MIN
+    for s, c in zip(std["shifts"], comfort["shifts"], strict=True):
+        assert c["jerk_peak_m_s3"] < 0.7 * s["jerk_peak_m_s3"], (s, c)
+        assert c["duration_s"] > s["duration_s"]
+        if name in ("upshift-2-3", "robust-estimate"):
+            assert c["jerk_peak_m_s3"] <= COMFORT_JERK_M_S3, c
