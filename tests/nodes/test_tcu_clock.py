@@ -86,3 +86,27 @@ t_start = 0.3
         f"{m}.{k}" for m in ("PLANT_Speeds", "PLANT_Actuation", "DRIVER") for k in ("invalid", "timeout")}
     assert r.hil["tcu_steps_with_invalid_inputs"] == n - 302
     assert (phase[302 + 12:] == SAFE).all()  # the commands the plant got: SAFE, n_fault_debounce (10) steps on
+
+
+def test_a_lost_trigger_then_a_lost_speeds_frame_does_not_leave_the_tcu_a_step_behind(tmp_path):
+    from hil.nodes.runner import run_hil
+    from tests.nodes.faultcase import faulted
+
+    # tick 300 loses its PLANT_Actuation (the TCU's trigger), tick 301 its PLANT_Speeds: without
+    # the alive counters the TCU would step once for both ticks and answer late ever after
+    sc = faulted(tmp_path, """
+[[faults]]
+target = "PLANT_Actuation"
+kind = "drop"
+t_start = 0.3
+t_end = 0.301
+[[faults]]
+target = "PLANT_Speeds"
+kind = "drop"
+t_start = 0.301
+t_end = 0.302
+""", replace={"duration_s = 2.5": "duration_s = 0.5"})
+    r = run_hil(sc, BusSpec("virtual", "amt-hil-clock-catch-up"), "lockstep")
+    assert [x["affected"] for x in r.injected] == [1, 1]
+    assert r.hil["late_replies"] == 1  # tick 300's reply comes in tick 301, with 301's
+    assert r.hil["frames"]["TCU_Command"]["sent"] == r.hil["ticks"]
