@@ -160,6 +160,6 @@ def test_detection_bounds_follow_the_dbc_and_the_tcu_parameters():
     assert detect_bound_ms(m, p, "PLANT_Speeds.invalid", "error") == 2  # MaxErrorStateValid 1
     assert detect_bound_ms(m, p, "DRIVER.invalid") == 30
     assert detect_bound_ms(m, p, "tcu.ratio") == 50 and detect_bound_ms(m, p, "tcu.lock") == 20
-    assert safe_bound_ms(p) == 3
+    assert safe_bound_ms(p) == 10
     with pytest.raises(KeyError):
         detect_bound_ms(m, p, "PLANT_Speeds.nothing")
