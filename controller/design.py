@@ -93,6 +93,7 @@ def tcu_design(p):
     p["w_e_dn_step"] = p["a_e_dn_rad_s2"] * dt
     p["w_e_jerk_step"] = p["j_e_ref_rad_s3"] * dt * dt
     p["k_track"] = dt / p["tau_track_s"]
+    p["k_T_smooth"] = 10.0 * dt / p["t_T_smooth_s"]
 
     p["n_sync"] = _ticks(p["t_sync_s"], dt)
     p["inv_n_sync"] = 1.0 / p["n_sync"]

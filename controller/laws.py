@@ -186,7 +186,7 @@ def torque_ramp(p, dw, T_goal, g):
     """One tick of the engine torque request toward T_goal: slope at most the jerk-sized clutch
     torque rate of gear g, changing smoothly (within t_T_smooth), so the driveline sees an
     S-shaped torque change and never a step."""
-    T, v = track(dw["T_e_ref_nm"], dw["T_slope"], T_goal, lit(T_goal, 10.0) * p["dt_s"] / p["t_T_smooth_s"],
+    T, v = track(dw["T_e_ref_nm"], dw["T_slope"], T_goal, p["k_T_smooth"],
                  p["T_rate_nm_s"][g] * p["dt_s"], p["T_rate_nm_s"][g] * p["dt_s"], p["T_slope_step"][g])
     dw["T_slope"] = v
     dw["T_e_ref_nm"] = clamp(T, p["T_e_min_nm"], p["T_e_max_nm"])

@@ -187,6 +187,7 @@ TCU = ParamTable(
         ("w_e_dn_step", np.float64, ()),
         ("w_e_jerk_step", np.float64, ()),          # rad/s per tick per tick
         ("k_track", np.float64, ()),
+        ("k_T_smooth", np.float64, ()),         # torque ramps: approach rate 10 dt / t_T_smooth
         ("n_sync", np.int64, ()),
         ("inv_n_sync", np.float64, ()),
         ("inv_t_sync", np.float64, ()),

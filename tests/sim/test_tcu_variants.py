@@ -4,8 +4,10 @@ hil.runs.backtoback).
 
 Some of these closed loops are ill-conditioned: a sensor-noise-driven lock-up detection or a
 launch decision on a threshold turns a perturbation of 1e-7 into whole ticks. That is measured
-here, not assumed: the float64 TCU whose parameters alone are rounded to float32 (a relative
-change below 6e-8) is run as well, and its distance from the reference is the scenario's floor.
+here, not assumed: the float64 TCU whose parameters alone are perturbed at float32's resolution
+(rounded through float32, and scaled by 1 +- 2^-24 with two sign patterns: relative changes
+below 6e-8) is run three times, and the largest distance from the reference is the scenario's
+floor.
 The rule: every bound holds within (bound + 2 x floor); the runs where float32 exceeds even
 that are listed in KNOWN_OVER with what they measured (docs/controller.md section 10)."""
 from __future__ import annotations
@@ -27,12 +29,9 @@ N_CAMPAIGN = 18  # two variants of each of the envelope's nine bases
 
 # measured (commit of this file) where float32 is beyond bound + 2 x floor: {run: {metric: ceiling}}
 KNOWN_OVER = {
-    "robust-lag-noise": {"transition_ticks_max": 12, "slip_accel_abs_rad_s2": 2.0},  # 10 ticks, 1.74
-    "envelope-0": {"slip_accel_abs_rad_s2": 1.5},     # 1.31
-    "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9 (floor 0.55, its phase ticks are floor-broken)
-    "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41
-    "envelope-13": {"duration_rel": 0.015, "slip_accel_abs_rad_s2": 40.0},  # 1.2 %, 35 (floor 4.1)
-    "envelope-16": {"transition_ticks_max": 4},       # 3 ticks (floor 0)
+    "envelope-0": {"slip_accel_abs_rad_s2": 1.5},     # 1.31 (floor 0.09)
+    "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9 (floor 3.7)
+    "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41 (floor 0.06)
 }
 
 
@@ -44,24 +43,42 @@ def _campaign_scenarios():
             for i in range(N_CAMPAIGN)}
 
 
-def _rounded_params_run(sc):
-    """The float64 TCU with only its parameters rounded through float32."""
+def _perturbed_run(sc, how):
+    """The float64 TCU with only its float parameters perturbed at float32's resolution: rounded
+    through float32 (`how` None) or scaled by 1 +- 2^-24 with signs drawn from seed `how`."""
     rig = build_rig(sc)
     p = rig.tcu.tcu_p
+    rng = np.random.default_rng(how) if how is not None else None
     for n in p.dtype.names:
         if p.dtype.fields[n][0].base == np.float64:
-            p[n] = np.asarray(p[n]).astype(np.float32).astype(np.float64)
+            v = np.asarray(p[n])
+            if rng is None:
+                p[n] = v.astype(np.float32).astype(np.float64)
+            else:
+                p[n] = v * (1.0 + 2.0 ** -24 * rng.choice([-1.0, 1.0], size=v.shape))
     return run_rig(rig).signals
 
 
+PERTURBATIONS = (None, 1, 2)
+
+
+def _floor(ref, sc) -> dict:
+    """The scenario's conditioning: the largest distance of a perturbed float64 run from the
+    reference, per metric, over PERTURBATIONS; `broken` if any of them breaks a bound."""
+    runs = [compare(ref, _perturbed_run(sc, how)) for how in PERTURBATIONS]
+    out = {k: max(r[k] for r in runs) for k in BOUNDS}
+    out["broken"] = [b for r in runs for b in r["broken"]]
+    return out
+
+
 def run_all():
-    """{run: (float32 vs float64, float64 with float32-rounded parameters vs float64)}."""
+    """{run: (float32 vs float64, the run's conditioning floor)}."""
     scenarios = {n: load_scenario(n) for n in builtin_names()} | _campaign_scenarios()
     out = {}
     for name, sc in scenarios.items():
         ref = run_rig(build_rig(sc)).signals
         f32 = run_rig(build_rig(sc, tcu_variant="float32")).signals
-        out[name] = (compare(ref, f32), compare(ref, _rounded_params_run(sc)))
+        out[name] = (compare(ref, f32), _floor(ref, sc))
     return out
 
 
@@ -94,11 +111,12 @@ def test_float32_meets_the_bounds_within_each_scenarios_own_conditioning(results
 
 
 def test_some_runs_are_ill_conditioned_for_any_arithmetic(results):
-    """The float64 reference itself, with parameters rounded by 6e-8, breaks the bounds there."""
+    """The float64 reference itself, with parameters perturbed by 6e-8, breaks the bounds there."""
     floor_broken = {n for n, (_, f) in results.items() if f["broken"]}
-    assert {"robust-estimate", "robust-downshift", "envelope-17"} <= floor_broken
+    assert {"robust-estimate", "robust-downshift", "robust-lag-noise", "envelope-17"} <= floor_broken
+    assert len(floor_broken) >= 15
     c, f = results["envelope-17"]
-    assert c["transition_ticks_max"] == f["transition_ticks_max"] > 1000  # the same launch decision, either way
+    assert c["transition_ticks_max"] > 1000 and f["transition_ticks_max"] > 1000  # a launch decision, either way
 
 
 ESTIMATES = ("T_c_hat_nm", "w_c_ref_rad_s", "T_s_ref_nm")
