@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from blocks.detectors import DET_TCU_GEAR, DET_TCU_RANGE
 from blocks.jit import njit
 from blocks.params import state_record
 from controller.design import tcu_design
@@ -38,6 +39,7 @@ from controller.laws import (
     law_synchronization,
 )
 from controller.params import KISS_BUF, N_GEARS, check_tcu_params
+from controller.plausibility import plausibility_reset, plausibility_step
 from controller.phases import (
     ENGAGED,
     GEAR_NONE,
@@ -93,6 +95,8 @@ TCU_Y = np.dtype([
     ("T_c_ref_nm", F),       # clutch torque reference (C2 output; Tc_hat outside closing)
     ("shift_count", I),      # completed lock-ups since reset
     ("loop_info", F, (3, 4)),  # controller.laws.LOOPS x (P, I, FF, limit): what each loop did this tick
+    ("detectors", I),        # blocks.detectors DET_TCU_* bits active this tick
+    ("gear", I),             # gear the TCU believes engaged (0 neutral)
 ])
 
 TCU_DW = np.dtype([
@@ -120,7 +124,9 @@ TCU_DW = np.dtype([
     ("kiss_sample_mm", F), ("kiss_buf", F, (KISS_BUF,)), ("kiss_n", I), ("kiss_head", I),
     # input faults and SAFE
     ("bad_count", I), ("good_count", I), ("safe_mode", I), ("k_safe", I), ("pedal_last", F),
-    ("fault_latched", I),
+    ("fault_latched", I), ("detectors", I),
+    # plausibility (controller.plausibility): last valid speeds and bearing, ticks since, debounces
+    ("pl_prev", F, (4,)), ("pl_age", I), ("pl_ratio_n", I), ("pl_lock_n", I),
 ])
 
 
@@ -186,6 +192,8 @@ def tcu_reset(p, dw, y, gear):
     dw["k_safe"] = 0
     dw["pedal_last"] = 0.0
     dw["fault_latched"] = 0
+    dw["detectors"] = 0
+    plausibility_reset(dw)
     kiss_reset(p, dw, p["x_kiss_init_mm"])
     estimator_reset(p, dw, zero, zero, zero, dw["x_c_ref_mm"], zero)
     _outputs(p, dw, y, 0, 0)
@@ -247,6 +255,8 @@ def _outputs(p, dw, y, status, faults):
             dw["loop_info"][r, c] = 0.0  # a loop that does not run next tick reads zero
     y["status"] = status
     y["fault_flags"] = faults
+    y["detectors"] = dw["detectors"]
+    y["gear"] = dw["gear"]
 
 
 @njit
@@ -257,7 +267,14 @@ def tcu_step(p, dw, u, y):
     good = u["inputs_valid"] != 0
     if not good:
         faults |= FLT_INPUT_INVALID
+    dw["detectors"] = 0
     if inputs_plausible(u) == 0:
+        faults |= FLT_INPUT_IMPLAUSIBLE
+        dw["detectors"] |= DET_TCU_RANGE
+        good = False
+    implausible = plausibility_step(p, dw, u)
+    if implausible != 0:
+        dw["detectors"] |= implausible
         faults |= FLT_INPUT_IMPLAUSIBLE
         good = False
 
@@ -297,6 +314,7 @@ def tcu_step(p, dw, u, y):
     st |= _run_law(p, dw, u)
     if dw["phase"] == ENGAGED and u["gear_meas"] != dw["gear"]:
         faults |= FLT_GEAR_MISMATCH
+        dw["detectors"] |= DET_TCU_GEAR
     _outputs(p, dw, y, st, faults)
     return st
 

@@ -159,6 +159,10 @@ def _merge(plant, tcu_log):
     for name, r, c in LOOP_COLUMNS:
         sig[name][ok] = li[idx[ok], r, c]
         sig[name][~ok] = 0
+    # by TCU step, not by command: a step whose command was lost still shows what it detected
+    m = min(len(sig), len(tcu_log))
+    sig["detectors_tcu"][:m] = tcu_log["detectors"][:m]
+    sig["detectors_tcu"][m:] = 0
     return sig
 
 
@@ -258,11 +262,12 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
         tcu.install_faults(scenario.faults, matrix, n)
         timing = _Timing(n)
         t0 = time.perf_counter()
+        # the TCU's own clock: one own tick per plant tick (a step if no frame came)
         if scenario.faults:
             gate = _NodeGate(scenario, n)
-            between = lambda: (gate.runs(plant.k) and tcu.poll(0.0), recorder.drain())  # noqa: E731
+            between = lambda: (gate.runs(plant.k) and (tcu.poll(0.0), tcu.own_tick()), recorder.drain())  # noqa: E731
         else:
-            gate, between = None, lambda: (tcu.poll(0.0), recorder.drain())  # noqa: E731
+            gate, between = None, lambda: (tcu.poll(0.0), tcu.own_tick(), recorder.drain())  # noqa: E731
         _plant_loop(plant, n, mode, timing, 0.0, between=between)
         wall = time.perf_counter() - t0
         recorder.drain()
@@ -310,7 +315,8 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
         ready.set()
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
         with _FrozenHeap():
-            served = tcu.serve(stop.is_set, 0.01, die_at) if not 0 <= die_at <= tcu.j else "step"
+            own = TICK_S if mode == "realtime" else 0.0  # lock-step: the plant's frames are the clock
+            served = tcu.serve(stop.is_set, 0.01, die_at, own) if not 0 <= die_at <= tcu.j else "step"
         if served == "step":
             os._exit(3)
         tcu.poll(0.0)

@@ -152,12 +152,15 @@ t_end = 0.341
     assert h["late_replies"] == 41
     # 41 frames gone: the counter jumps by 42 = 10 (mod 16) > E2EMaxDeltaCounter, a sequence error
     assert f["PLANT_Actuation"]["wrong_sequence"] == 1
-    # PLANT_Actuation timed out (E2ETimeoutTime 5 ms) during the gap: the TCU ran on invalid
-    # inputs (its SAFE fallback) for the rest of the gap, and only then
-    timeout_ms = load_dbc(DEFAULT_DBC).messages["PLANT_Actuation"].e2e.timeout_ms
+    # PLANT_Actuation timed out (E2ETimeoutTime 5 ms) during the gap
     assert f["PLANT_Actuation"]["timeouts"] == 1
-    assert 41 - timeout_ms - 1 <= h["tcu_steps_with_invalid_inputs"] <= 41 + 2
-    # three stale speeds within the timeout are held, not flagged: the CRC errors stay counted
+    # the E2E state machines (window 3, MaxErrorStateValid 1, MinOkStateInvalid 2) made the
+    # inputs invalid: PLANT_Speeds from its second CRC error (101) until two good frames fill
+    # the window without an error (105): 4 steps; PLANT_Actuation from its third tick without a
+    # frame (302) until the second good frame after the sequence error at 341 (343): 41 steps
+    assert f["PLANT_Speeds"]["invalid"] == 1 and f["PLANT_Actuation"]["invalid"] == 1
+    assert h["tcu_steps_with_invalid_inputs"] == 4 + 41
+    # three stale speeds are within the timeout: the state machine, not the timeout, caught them
     assert f["PLANT_Speeds"]["timeouts"] == 0
 
 
@@ -181,6 +184,23 @@ t_end = 0.161
     assert [x["affected"] for x in r.injected] == [2, 1]
     assert f["PLANT_Speeds"]["bad_length"] == 2 and f["TCU_Command"]["bad_length"] == 1
     assert f["PLANT_Speeds"]["ok"] == r.hil["ticks"] - 2
-    # the TCU held the last good speeds (within the timeout): nothing flagged invalid
-    assert r.hil["tcu_steps_with_invalid_inputs"] == 0 and r.hil["timeouts"] == 0
+    # two bad frames in the E2E state machine's window of 3 (MaxErrorStateValid 1): PLANT_Speeds
+    # INVALID from 151 until the window is clear of errors again (154): 3 steps, no timeout
+    assert r.hil["tcu_steps_with_invalid_inputs"] == 3 and r.hil["timeouts"] == 0
     assert compute_metrics(r.signals)["all_shifts_completed"]
+
+
+def test_a_profile_p01_tcu_command_keeps_lock_step_across_its_counter_wrap_at_15(upshift, hil_run, tmp_path):
+    # Profile 1 counters run 0..14: the plant's command index must step by the counter modulo
+    # of the E2E configuration (15), not by 16, or it loses lock-step at the first wrap
+    text = DEFAULT_DBC.read_text().replace('BA_ "E2EProfile" BO_ 176 2;', 'BA_ "E2EProfile" BO_ 176 1;\nBA_ "E2EDataID" BO_ 176 4660;')
+    dbc = tmp_path / "p01.dbc"
+    dbc.write_text(text)
+    assert load_dbc(dbc).messages["TCU_Command"].e2e.counter_modulo == 15
+    r = run_hil(upshift, VIRTUAL, "lockstep", dbc_path=dbc)
+    h = r.hil
+    assert h["frames"]["TCU_Command"]["ok"] == h["ticks"] and h["late_replies"] == 0
+    assert h["counter_errors"] == h["crc_errors"] == h["tcu_steps_with_invalid_inputs"] == 0
+    # the same run as with Profile 2: the protection changes no data
+    for name in ("w_e", "x_c", "T_e_ref", "phase", "gear"):
+        np.testing.assert_array_equal(r.signals[name], hil_run.signals[name], err_msg=name)
