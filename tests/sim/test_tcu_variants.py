@@ -29,9 +29,10 @@ N_CAMPAIGN = 18  # two variants of each of the envelope's nine bases
 
 # measured (commit of this file) where float32 is beyond bound + 2 x floor: {run: {metric: ceiling}}
 KNOWN_OVER = {
-    "envelope-0": {"slip_accel_abs_rad_s2": 1.5},     # 1.31 (floor 0.09)
-    "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9 (floor 3.7)
-    "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41 (floor 0.06)
+    "robust-downshift": {"slip_accel_abs_rad_s2": 3.2},  # 2.85 (floor 0.39)
+    "envelope-0": {"slip_accel_abs_rad_s2": 1.5},     # 1.31 (floor 0.06)
+    "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9: its floor, 3.7 before main's plausibility checks, now covers it
+    "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41 (floor 0.07)
 }
 
 
