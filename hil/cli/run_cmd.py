@@ -42,12 +42,11 @@ def add_run(sub) -> None:
 def cmd_run(args) -> int:
     from pathlib import Path
 
+    from controller.variants import check_variant
     from hil.can.bus import parse_bus
     from hil.can.recorder import check_trace_path
     from hil.runs.outputs import RUN_FILES, RunFolder, format_table
     from hil.sim.scenario import load_scenario
-
-    from controller.variants import check_variant
 
     scenario = load_scenario(args.scenario)
     check_variant(args.tcu, "--tcu: ")
@@ -85,11 +84,16 @@ def cmd_run(args) -> int:
             if kept is None:
                 raise
             raise RunError(f"{reason}; kept {kept}/ with the complete trace so far and incomplete.json") from None
-        metrics = folder.commit(scenario, result.signals, result.sim_wall_s, {**record, "hil": result.hil}, toml)
+        from hil.runs.faultreport import fault_report, format_fault_table
+
+        report = fault_report(scenario, result.signals, result.injected, matrix, rig.tcu.tcu_p)
+        metrics = folder.commit(scenario, result.signals, result.sim_wall_s, {**record, "hil": result.hil, **report}, toml)
     print(format_table(metrics))
+    if scenario.faults or report["false_alarms"]["count"]:
+        print(format_fault_table(report))
     h = result.hil
     print(f"hil: {h['bus']} {h['mode']}, {h['ticks']} ticks, late replies {h['late_replies']}, "
-          f"round trip p50 {h['round_trip_ms']['p50']:.3f} ms, CRC errors {h['crc_errors']}, "
+          f"round trip p50 {_ms(h['round_trip_ms']['p50'])}, CRC errors {h['crc_errors']}, "
           f"counter errors {h['counter_errors']}, timeouts {h['timeouts']}, worst-case bus load {h['bus_load_worst_case_pct']} %")
     if h.get("trace_frames_missing"):
         print(f"amt-hil: warning: the trace misses {h['trace_frames_missing']} of the frames the nodes sent "
@@ -99,6 +103,10 @@ def cmd_run(args) -> int:
         files.append(str(trace.relative_to(args.out)) if _inside(trace, args.out) else f"trace {trace}")
     print_written(args.out, files)
     return 0
+
+
+def _ms(x) -> str:
+    return "-" if x is None else f"{x:.3f} ms"  # none measured: a plant killed by a fault
 
 
 def _inside(path, folder) -> bool:
