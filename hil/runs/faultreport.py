@@ -21,9 +21,8 @@ entry: frames or ticks seen in the window, affected, first and last tick), the C
 - hazards after the first injected tick: the clutch locking up in a gear that is neither the one
   the car was last locked in (an aborted shift goes back there) nor the driver's request
   (`wrong_gear`), the engine below the TCU's w_e_min (`engine_below_w_e_min`), the drive
-  lost (neutral, or the clutch carrying under 1 N m with the pedal pressed) longer than the sum
-  of the TCU's shift-phase bounds while neither node was in its announced safe state
-  (`lost_drive`).
+  lost (neutral, or the clutch carrying under 1 N m with the pedal pressed and a gear asked for)
+  longer than the sum of the TCU's shift-phase bounds, safe state or not (`lost_drive`).
 - `outcome`: `detected_safe` (detected within the bound, no hazard), `detected_late` (detected
   after the bound, or a hazard followed all the same), `undetected_harmless`,
   `undetected_hazard`.
@@ -131,7 +130,8 @@ def hazards(sig, k0: int, tcu_p) -> list[dict]:
     before = np.flatnonzero((sig["locked"][:k0] != 0) & (sig["gear"][:k0] > 0))
     last = int(sig["gear"][before[-1]]) if before.size else -1
     locked = (s["locked"] != 0) & (s["gear"] > 0)
-    prev = np.concatenate(([bool(sig["locked"][k0 - 1]) and sig["gear"][k0 - 1] > 0] if k0 > 0 else [False], locked[:-1]))
+    # a lock-up is a tick locked after one that was not (the run's first tick is no lock-up)
+    prev = np.concatenate(([bool(sig["locked"][k0 - 1]) and sig["gear"][k0 - 1] > 0] if k0 > 0 else locked[:1], locked[:-1]))
     for k in np.flatnonzero(locked):
         g = int(s["gear"][k])
         if not prev[k] and g != last and g != int(s["gear_request"][k]):
@@ -145,8 +145,8 @@ def hazards(sig, k0: int, tcu_p) -> list[dict]:
         out.append({"kind": "engine_below_w_e_min", "t_s": round(float(s["t"][low[0]]), 6),
                     "w_e_rad_s": round(float(s["w_e"][low].min()), 3), "w_e_min_rad_s": w_min})
     bound = float(sum(float(tcu_p[b]) for b in _PHASE_BOUNDS))
+    # a safe state does not excuse it: a car left in neutral at full pedal has lost its drive
     lost = ((s["gear"] == 0) | (np.abs(s["T_c"]) < LOST_DRIVE_T_C_NM)) & (s["pedal"] > 0) & (s["gear_request"] != 0)
-    lost &= ~_safe(sig)[k0:]
     run = _longest_run(lost)
     if run[1] * TICK_S > bound:
         out.append({"kind": "lost_drive", "t_s": round(float(s["t"][run[0]]), 6),

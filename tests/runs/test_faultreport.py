@@ -111,7 +111,9 @@ def test_hazards_wrong_gear_stalling_engine_and_lost_drive():
     bound = sum(float(TCU_P[k]) for k in ("t_open_max_s", "t_pull_max_s", "t_sync_max_s", "t_gts_max_s", "t_sc_max_s"))
     (h,) = hazards(s, 100, TCU_P)
     assert h["kind"] == "lost_drive" and h["duration_s"] == pytest.approx(5.5) and h["bound_s"] == pytest.approx(bound)
-    s["tcu_status"][:] = 1 << 6  # the same with the TCU in SAFE: announced, no hazard
+    s["tcu_status"][:] = 1 << 6  # the same with the TCU in SAFE: still a car without drive
+    assert [h["kind"] for h in hazards(s, 100, TCU_P)] == ["lost_drive"]
+    s["gear_request"][:] = 0  # the driver asked for neutral
     assert hazards(s, 100, TCU_P) == []
 
 
