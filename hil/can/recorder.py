@@ -7,9 +7,10 @@ node cannot leave a half-written trace: the runner closes it on exit, on Ctrl-C 
 dies. The SQLite writer (.db) is refused (DESIGN.md section 2: it dropped frames in bursts).
 
 Time stamps: in lock-step the wall clock says nothing about simulated time, so each frame is
-stamped with the simulated time of its tick (tick k starts with PLANT_Speeds at k ms) plus its
-real offset within the tick (capped below 1 ms), so the trace shows the 1 ms schedule an ECU
-team expects. In real time the stamps are the bus's own, relative to the start of the run.
+stamped with the simulated time of its tick (a tick starts with PLANT_Speeds, or, when a fault
+kept that off the bus, with the next of the plant's other per-tick frames that follows one of
+them without a PLANT_Speeds between: PLANT_Actuation) plus its real offset within the tick
+(capped below 1 ms), so the trace shows the 1 ms schedule an ECU team expects. In real time the stamps are the bus's own, relative to the start of the run.
 """
 from __future__ import annotations
 
@@ -47,8 +48,12 @@ def check_trace_path(path: str | Path, must_exist_folder: bool = True) -> Path:
 
 
 class Recorder:
-    def __init__(self, bus, path: str | Path | None, tick_frame_id: int, lockstep: bool):
+    def __init__(self, bus, path: str | Path | None, tick_frame_id: int, lockstep: bool, also_tick_ids=()):
+        """`tick_frame_id`: the plant's first frame of a tick; `also_tick_ids`: its other
+        once-per-tick frames, which start a tick when the first is missing."""
         self.bus = bus
+        self.also_tick_ids = tuple(also_tick_ids)
+        self._last_tick_id = None
         self.path = Path(path) if path else None
         self.writer = can.Logger(str(self.path)) if self.path else None
         self.tick_frame_id = tick_frame_id
@@ -63,9 +68,12 @@ class Recorder:
         if self._t0 is None:
             self._t0 = msg.timestamp
         if self.lockstep:
-            if msg.arbitration_id == self.tick_frame_id:
+            i = msg.arbitration_id
+            if i == self.tick_frame_id or (i in self.also_tick_ids and self._last_tick_id == i):
                 self._k += 1
                 self._t_tick = msg.timestamp
+            if i == self.tick_frame_id or i in self.also_tick_ids:
+                self._last_tick_id = i
             offset = min(max(msg.timestamp - self._t_tick, 0.0), 0.9 * TICK_S)
             msg.timestamp = max(self._k, 0) * TICK_S + offset
         else:

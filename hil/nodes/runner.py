@@ -254,7 +254,8 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
     channel = f"{spec.channel}-{os.getpid()}-{time.monotonic_ns()}"  # private to this run
     vspec = BusSpec("virtual", channel)
     buses = [open_bus(vspec) for _ in range(3)]
-    recorder = Recorder(buses[2], trace, matrix.messages["PLANT_Speeds"].frame_id, mode == "lockstep")
+    recorder = Recorder(buses[2], trace, matrix.messages["PLANT_Speeds"].frame_id, mode == "lockstep",
+                        (matrix.messages["PLANT_Actuation"].frame_id,))
     try:
         plant = PlantNode(matrix, buses[0], build_plant_side(scenario), n)
         tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario, variant=tcu_variant), n)
@@ -443,7 +444,8 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
     # the recorder shares the cores with both nodes: its socket must hold what arrives while
     # it is not scheduled, or the trace misses frames the nodes did send
     enlarge_receive_buffer(rec_bus)
-    recorder = Recorder(rec_bus, trace, matrix.messages["PLANT_Speeds"].frame_id, mode == "lockstep")
+    recorder = Recorder(rec_bus, trace, matrix.messages["PLANT_Speeds"].frame_id, mode == "lockstep",
+                        (matrix.messages["PLANT_Actuation"].frame_id,))
     workdir = tempfile.mkdtemp(prefix="amt-hil-")
     tcu_ready, plant_ready, stop = ctx.Event(), ctx.Event(), ctx.Event()
     kills_tcu = any(f.kind == "kill" and f.target == ("tcu",) for f in scenario.faults)

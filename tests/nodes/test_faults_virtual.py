@@ -59,6 +59,9 @@ def test_stop_removes_the_frames_and_the_receiver_times_out(tmp_path, clean):
     assert len(_of(frames, "PLANT_Speeds")) == len(_of(clean[1], "PLANT_Speeds")) - 50
     f = r.hil["frames"]["PLANT_Speeds"]
     assert f["timeouts"] == 1 and f["received"] == 550
+    # the lock-step trace keeps the 1 ms schedule without the frames that start a tick
+    t = [m.timestamp for m in frames if m.arbitration_id == ID["PLANT_Actuation"]]
+    assert len(t) == 600 and all(k * 1e-3 - 1e-6 <= x < (k + 0.95) * 1e-3 for k, x in enumerate(t))  # .asc: us
 
 
 def test_drop_by_count_and_by_probability_with_seeds(tmp_path):
