@@ -5,7 +5,8 @@
   float64 by `tcu_init`, then stored in float32, as a calibration tool would flash them),
   states, inputs and outputs; integer fields stay as they are. numba compiles `tcu_step` once
   per record dtype, so the logic is the float64 TCU's, written once (controller.precision).
-- ``fixed``: the integer TCU (controller.fixed); `make_variant_records` names what is there.
+- ``fixed``: the integer TCU: its arithmetic (controller.fixedpoint) and Q formats
+  (controller.qformats) exist, its step does not; `check_variant` refuses it with that reason.
 
 Which variant ran is a run's `tcu_variant` (metrics.json, `amt-hil sim/run --tcu`).
 """
@@ -27,7 +28,7 @@ def check_variant(variant: str, where: str = "") -> str:
         raise ParamError(f"{where}tcu variant {variant!r}: use one of {', '.join(VARIANTS)}")
     if variant not in FLOAT_TYPES:
         raise ParamError(f"{where}tcu variant {variant!r} is not built yet: the fixed-point TCU has its "
-                         "arithmetic, Q formats and range data (controller.fixed) but no step; use float64 or float32")
+                         "arithmetic (controller.fixedpoint) and Q formats (controller.qformats) but no step; use float64 or float32")
     return variant
 
 
