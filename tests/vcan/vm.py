@@ -47,7 +47,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_TIMEOUT_S = 900.0     # hard cap; the VM part of CI measured ~6.5 min (budget ~10)
+DEFAULT_TIMEOUT_S = 1500.0    # hard cap; the VM part measured 5-7 min idle, 13.5 min with three test suites beside it
 DEFAULT_CPUS = 2
 DEFAULT_MEMORY = "2G"
 POLL_S = 0.5                  # how often the runner looks at the guest while it waits
@@ -317,7 +317,7 @@ def run_in_vm(command, *, workdir: Path | None = None, rwdirs=(), warm=(), cwd: 
 
     `workdir` (default: a new temporary folder) holds the guest script and logs and is writable
     in the guest, as are the numba cache and `rwdirs`. `timeout_s` (default $AMT_VM_TIMEOUT_S or
-    900) bounds the whole boot + run; on expiry the VM's process group is killed.
+    1500) bounds the whole boot + run; on expiry the VM's process group is killed.
     """
     if timeout_s is None:
         raw = os.environ.get(TIMEOUT_ENV, str(DEFAULT_TIMEOUT_S))
