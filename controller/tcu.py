@@ -324,8 +324,11 @@ def _leave_safe(p, dw, u):
     dw["fault_latched"] = 0
     g = u["gear_meas"]
     locked = abs(u["w_e_meas_rad_s"] - u["w_c_meas_rad_s"]) < p["w_lock_tol_rad_s"]
-    # the request that is pending now was made before or during the fault: not acted on
-    dw["req_last"] = u["gear_request"]
+    # the driver's request is a standing wish, and n_recover good ticks make it trustworthy
+    # again: the next tick acts on it as on a new one (ENGAGED in that gear: nothing to do;
+    # NEUTRAL while rolling: the gear is engaged, if its engine speed is in range), so a fault
+    # mid-shift does not leave the car in neutral with the driver asking for a gear
+    dw["req_last"] = GEAR_NONE
     if g > 0 and locked and u["x_c_meas_mm"] > dw["x_kiss_est_mm"]:
         dw["target_gear"] = g
         enter_phase(p, dw, u, ENGAGED)

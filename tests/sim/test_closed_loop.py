@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controller.phases import ENGAGED, NEUTRAL, SAFE
+from controller.phases import ENGAGED, NEUTRAL, SAFE, SYNCHRONIZATION
 from controller.status import (
     ST_GTS_TIMEOUT,
     ST_LOCKUP_TIMEOUT,
@@ -201,18 +201,19 @@ def test_lost_inputs_while_engaged_hold_the_gear_and_limit_the_torque():
     assert out["w_e"].min() >= W_E_MIN
 
 
-def test_lost_inputs_during_a_shift_abort_to_neutral_without_stalling():
-    ev = (Event(0.0, 0.5, None), Event(0.5, None, 3), Event(1.6, None, 2))
+def test_lost_inputs_during_a_shift_abort_to_neutral_then_serve_the_standing_request():
+    ev = (Event(0.0, 0.5, None), Event(0.5, None, 3))
     out = _run_with_fault(_upshift_2_3(events=ev, duration_s=3.0), 0.70, 1.0)
     during = (np.arange(len(out["phase"])) * 1e-3 >= 0.85) & (out["phase"] == SAFE)
     assert during.any()
     kiss_true = WEAR_CURVES["b"]["x_kiss_mm"]
     assert np.all(out["x_c"][during] < kiss_true) and np.all(out["gear"][during] == 0)
-    k_rec = np.flatnonzero((out["phase"][1:] == NEUTRAL) & (out["phase"][:-1] == SAFE))
-    assert len(k_rec) == 1  # recovered into neutral (no gear in, clutch open)
     assert out["w_e"].min() >= W_E_MIN
-    # a new request from neutral while rolling engages 2nd through sync and slipping-closing
-    assert out["phase"][-1] == ENGAGED and out["gear"][-1] == 2 and out["locked"][-1] == 1
+    # recovered with no gear in: the driver still asks for 3rd, so the TCU engages it while
+    # rolling (through synchronization and slipping-closing) instead of leaving the car in neutral
+    k_rec = np.flatnonzero((out["phase"][1:] != SAFE) & (out["phase"][:-1] == SAFE)) + 1
+    assert len(k_rec) == 1 and out["phase"][k_rec[0]] in (NEUTRAL, SYNCHRONIZATION)
+    assert out["phase"][-1] == ENGAGED and out["gear"][-1] == 3 and out["locked"][-1] == 1
 
 
 COMFORT_JERK_M_S3 = 10.0  # the comfort limit
