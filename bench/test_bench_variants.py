@@ -15,42 +15,21 @@ Run: .venv/bin/python -m pytest bench/test_bench_variants.py --benchmark-only \
 from __future__ import annotations
 
 import numba
-import numpy as np
 import pytest
 
 from blocks.jit import JIT_OPTIONS
-from controller.tcu import TCU_U, tcu_reset, tcu_step
+from controller.tcu import tcu_reset, tcu_step
 from controller.variants import make_variant_records
-from hil.sim.cosim import DRIVER_PERIOD_TICKS, sensors_to_tcu, tcu_to_plant
-from hil.sim.rig import build_rig, build_tcu_side
+from hil.runs.ranges import run_logged
+from hil.sim.rig import build_tcu_side
 from hil.sim.scenario import load_scenario
-from plant.driver import driver_step
-from plant.plant import plant_step
 
 N_TICKS = 1400
 BUILT = ("float64", "float32")
 
 
-def _record_inputs(n):
-    rig = build_rig(load_scenario("upshift-2-3"))
-    ps, ts = rig.plant, rig.tcu
-    us = np.zeros(n, TCU_U)
-    for k in range(n):
-        if k > 0:
-            driver_step(ps.drv_p, ps.drv_dw, ps.drv_y)
-        if k % DRIVER_PERIOD_TICKS == 0:
-            ts.tcu_u["pedal"] = ps.drv_y["pedal"]
-            ts.tcu_u["gear_request"] = ps.drv_y["gear_request"]
-        sensors_to_tcu(ps.plant_y, ts.tcu_u)
-        ts.tcu_u["inputs_valid"] = 1
-        us[k] = ts.tcu_u
-        tcu_step(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y)
-        tcu_to_plant(ts.tcu_y, ps.plant_u)
-        plant_step(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y)
-    return us
-
-
-US = _record_inputs(N_TICKS)
+# the float64 TCU's inputs of a closed-loop upshift-2-3, the same for every variant
+US = run_logged(load_scenario("upshift-2-3"))[1][:N_TICKS]
 
 
 @numba.njit(**{**JIT_OPTIONS, "cache": False})

@@ -86,10 +86,10 @@ def replay_open_loop(scenario, variant: str) -> dict:
     from controller.qformats import FORMATS
     from controller.tcu import tcu_reset, tcu_step
     from controller.variants import make_variant_records
-    from hil.runs.ranges import _run_logged
+    from hil.runs.ranges import run_logged
     from hil.sim.rig import tcu_overrides_of
 
-    _, us, _, ys = _run_logged(scenario)
+    _, us, _, ys = run_logged(scenario)
     p, dw, u, y = make_variant_records(variant, tcu_overrides_of(scenario))
     tcu_reset(p, dw, y, scenario.initial_gear)
     uv = us.astype(u.dtype)

@@ -88,7 +88,7 @@ def _intermediates(p, u, dw):
     }
 
 
-def _run_logged(scenario):
+def run_logged(scenario):
     """(p, u log, dw log, y log) of one closed-loop run of the float64 TCU."""
     from hil.sim.cosim import DRIVER_PERIOD_TICKS, run_ticks
     from hil.sim.rig import build_rig
@@ -138,7 +138,7 @@ def measure(scenarios) -> dict:
         hi[name] = max(hi.get(name, b), b)
 
     for sc in scenarios.values():
-        p, u, dw, y = _run_logged(sc)
+        p, u, dw, y = run_logged(sc)
         logs = {"u": u, "dw": dw, "y": y}
         for rec, (name, field, idx) in cols:
             fold(name, _col(logs[rec], field, idx))
