@@ -32,11 +32,18 @@ BUILT = ("float64", "float32")
 US = run_logged(load_scenario("upshift-2-3"))[1][:N_TICKS]
 
 
+# The records go in as the one-element arrays behind them (`record.base`), as the nodes pass
+# them, and the fresh states are copied and reset inside: from Python, numba types a record
+# argument field by field on every call and numpy copies a structured record field by field,
+# about 20 us each for the TCU's records, four of them a round (80 us, 57 ns a tick, more than
+# the steps themselves); an array argument costs well under 1 us. So a round times the steps.
 @numba.njit(**{**JIT_OPTIONS, "cache": False})
-def _jitted_loop(p, dw, us, y):
+def _jitted_loop(p, dw0, dw, us, y):
+    dw[0] = dw0[0]
+    tcu_reset(p[0], dw[0], y[0], 2)
     acc = 0
     for k in range(us.shape[0]):
-        acc |= tcu_step(p, dw, us[k], y)
+        acc |= tcu_step(p[0], dw[0], us[k], y[0])
     return acc
 
 
@@ -45,12 +52,11 @@ def test_tcu_step_in_a_jitted_loop(benchmark, variant):
     benchmark.group = f"TCU step by variant: {N_TICKS} ticks in a jitted loop (upshift-2-3 inputs)"
     p, dw0, u, y0 = make_variant_records(variant)
     us = US.astype(u.dtype)
+    dw, y = dw0.base.copy(), y0.base.copy()
 
     def run():
-        dw, y = dw0.copy(), y0.copy()
-        tcu_reset(p, dw, y, 2)
-        _jitted_loop(p, dw, us, y)
-        return y
+        _jitted_loop(p.base, dw0.base, dw, us, y)
+        return y[0]
 
     run()  # compile outside the timing
     y = benchmark(run)
