@@ -35,6 +35,17 @@ def njit(fn):
     return numba.njit(**JIT_OPTIONS)(fn)
 
 
+def njit_inline(fn):
+    """`njit`, and inlined by numba into the jitted code that calls it (``inline="always"``).
+
+    For the stages a step calls once a tick: LLVM does not inline them (too large), and a call
+    costs a spill of the records' pointers and a reload of every field the caller reads after
+    it; inlined, the TCU step's three stages save about 4 of its 36 ns. The function stays
+    callable on its own (from Python and tests); each caller compiles its own copy, so this is
+    for functions with one caller."""
+    return numba.njit(inline="always", **JIT_OPTIONS)(fn)
+
+
 # every file of these packages counts, jitted or not: compiled code freezes the module constants
 # it reads (controller.params.N_INV_TAB in controller.clutch_model), and numba keys a cache
 # on the reading function's file only

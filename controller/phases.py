@@ -27,7 +27,7 @@ from blocks.codes import (  # noqa: F401  (re-exported: the phase codes belong t
     SLIPPING_OPENING,
     SYNCHRONIZATION,
 )
-from blocks.jit import njit
+from blocks.jit import njit, njit_inline
 from controller.kiss import kiss_arm, kiss_learn
 from controller.precision import lit
 from controller.laws import creep_end_mm, engine_goal_rad_s
@@ -117,7 +117,7 @@ def _accept(p, dw, u, r):
     return ST_SHIFT_STARTED
 
 
-@njit
+@njit_inline
 def phase_update(p, dw, u):
     """Evaluate this tick's transitions (requests and measured events); returns status bits."""
     st = 0

@@ -31,7 +31,7 @@ from blocks.detectors import (
     DET_TCU_RATE_X_C,
     DET_TCU_RATIO,
 )
-from blocks.jit import njit
+from blocks.jit import njit, njit_inline
 from controller.precision import lit
 
 
@@ -47,7 +47,7 @@ def _jump(v, prev, rate_max, span_s):
     return abs(v - prev) > rate_max * span_s
 
 
-@njit
+@njit_inline
 def plausibility_step(p, dw, u):
     """The DET_TCU_* bits of the rate, ratio and lock checks on the inputs `u` of this tick."""
     if u["inputs_valid"] == 0:

@@ -14,7 +14,6 @@ plant's zero-order hold would do the same with a lost frame). After that it ente
 SAFE is left after n_recover good ticks in a row: to ENGAGED if a gear is in and the clutch is
 locked by measurement (abs(w_e - w_c) < w_lock_tol), otherwise to NEUTRAL.
 """
-import math
 
 from blocks.codes import N_GEARS
 from blocks.jit import njit
@@ -36,7 +35,9 @@ PEDAL_HI = 1.05
 
 @njit
 def _in(v, lo, hi):
-    return math.isfinite(v) and lit(v, lo) <= v <= lit(v, hi)
+    # NaN fails every comparison and the bounds are finite (so +-inf fall outside): no
+    # isfinite needed, which is a test of its own on every input every tick
+    return lit(v, lo) <= v <= lit(v, hi)
 
 
 @njit

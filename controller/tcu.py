@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from blocks.detectors import DET_TCU_GEAR, DET_TCU_RANGE
-from blocks.jit import njit
+from blocks.jit import njit, njit_inline
 from blocks.params import state_record
 from controller.design import tcu_design
 from controller.estimator import estimator_reset, estimator_step
@@ -211,7 +211,7 @@ def _first_tick(p, dw, u):
     dw["first"] = 0
 
 
-@njit
+@njit_inline
 def _run_law(p, dw, u):
     ph = dw["phase"]
     entry = dw["entry"] != 0
