@@ -62,12 +62,16 @@ def _fresh(reset=tcu_reset, records=new_tcu_records):
     return dw, y
 
 
-# not cached: numba's cache would keep an old tcu_step inside it after controller/*.py changes
+# not cached: numba's cache would keep an old tcu_step inside it after controller/*.py changes.
+# The records go in as the arrays behind them and the reset is inside (as in
+# bench/test_bench_variants.py): numba types a record argument from Python field by field,
+# ~20 us for the TCU's, which would be ~30 ns of every tick here; so a round times the steps.
 @numba.njit(**{**JIT_OPTIONS, "cache": False})
 def _jitted_loop(p, dw, us, y):
+    tcu_reset(p[0], dw[0], y[0], 2)
     acc = 0
     for k in range(us.shape[0]):
-        acc |= tcu_step(p, dw, us[k], y)
+        acc |= tcu_step(p[0], dw[0], us[k], y[0])
     return acc
 
 
@@ -75,8 +79,8 @@ def test_tcu_step_in_a_jitted_loop(benchmark):
     benchmark.group = GROUP
 
     def run():
-        dw, y = _fresh()
-        _jitted_loop(P, dw, US, y)
+        dw, _, y = new_tcu_records()
+        _jitted_loop(P.base, dw.base, US, y.base)
         return y
 
     run()  # compile outside the timing

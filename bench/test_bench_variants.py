@@ -1,7 +1,8 @@
 """Cost of the TCU's step in each number format (controller.variants), side by side:
 
-- in a compiled loop: `tcu_step` over the same 1400 recorded input ticks of `upshift-2-3` as
-  bench/test_bench_controller.py (the inputs cast to each variant's input record);
+- in a compiled loop: `tcu_reset`, then `tcu_step` over the same 1400 recorded input ticks of
+  `upshift-2-3` as bench/test_bench_controller.py (the inputs cast to each variant's input
+  record), one compiled call a round;
 - through the TCU node: the PLANT frames of a recorded lock-step HIL run of `upshift-2-3`
   (2500 ticks) fed to a real `TcuNode` (ports, E2E checks, decode, step, encode, as
   `amt-hil replay` does), one round = the whole trace.
