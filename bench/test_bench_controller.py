@@ -63,11 +63,12 @@ def _fresh(reset=tcu_reset, records=new_tcu_records):
 
 
 # not cached: numba's cache would keep an old tcu_step inside it after controller/*.py changes.
-# The records go in as the arrays behind them and the reset is inside (as in
+# The records go in as the arrays behind them, fresh states copied and reset inside (as in
 # bench/test_bench_variants.py): numba types a record argument from Python field by field,
 # ~20 us for the TCU's, which would be ~30 ns of every tick here; so a round times the steps.
 @numba.njit(**{**JIT_OPTIONS, "cache": False})
-def _jitted_loop(p, dw, us, y):
+def _jitted_loop(p, dw0, dw, us, y):
+    dw[0] = dw0[0]
     tcu_reset(p[0], dw[0], y[0], 2)
     acc = 0
     for k in range(us.shape[0]):
@@ -77,11 +78,12 @@ def _jitted_loop(p, dw, us, y):
 
 def test_tcu_step_in_a_jitted_loop(benchmark):
     benchmark.group = GROUP
+    dw0, _, y = (r.base for r in new_tcu_records())
+    dw = dw0.copy()
 
     def run():
-        dw, _, y = new_tcu_records()
-        _jitted_loop(P.base, dw.base, US, y.base)
-        return y
+        _jitted_loop(P.base, dw0, dw, US, y)
+        return y[0]
 
     run()  # compile outside the timing
     y = benchmark(run)
