@@ -1,7 +1,7 @@
 """The one numba configuration of the project.
 
-Every jitted function in `controller/`, `plant/` and `hil/` is decorated with `njit` from here,
-so the compile options are set once:
+Every jitted function in `controller/`, `plant/` and `hil/` is decorated with `njit` from here
+(or `njit_inline`: the same, inlined into its one caller), so the compile options are set once:
 
 - ``cache=True``: compiled code is written next to the source (or to ``NUMBA_CACHE_DIR``), so a
   second process (the TCU node, the VM) loads it instead of compiling again.
