@@ -185,6 +185,15 @@ PLANT = ParamTable(
         ("ex_gz", np.float64, (N_GEARS + 1, 2, 2, 3)),
         ("ex_dec", np.float64, (2, 2)),  # exp(-lambda h) per path (rise, cut) and step
         ("ex_x_dec", np.float64, (2,)),  # exp(-h / tau_x) per step
+        # the exact unlocked tick (plant.exact_slip): per gear (0 = neutral) and step
+        # (steps: the tick, half of it, the outer Gauss-Legendre nodes; rows w_c, w_w, theta
+        # and the angles phi_c, phi_w turned in the step)
+        ("xs_phi", np.float64, (N_GEARS + 1, 4, 5, 3)),
+        ("xs_gc", np.float64, (N_GEARS + 1, 4, 5, 5)),  # clutch-shaft torque basis 1, t, t^2, E1, E2
+        ("xs_gw", np.float64, (N_GEARS + 1, 4, 3, 5)),  # car torque basis 1, t, t^2
+        ("xs_ie", np.float64, (4, 7)),  # engine: integrals of the basis and the lag paths / J_e
+        ("xs_e1_dec", np.float64, (4,)),  # exp(-t / tau_x) at the end of each step
+        ("xs_e2_dec", np.float64, (4,)),  # exp(-2 t / tau_x)
     ],
     fixed=TICK_FIXED,
 )

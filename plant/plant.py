@@ -41,7 +41,24 @@ from blocks.jit import njit
 from blocks.params import state_record
 from plant.actuator import E_I, E_P, N_EH, eh_deriv, eh_equilibrium, eh_stops, fo_rate
 from plant.clutch import clutch_capacity_nm
-from plant.exact import exact_init, fo_exact, holding_ok, propagate
+from plant.exact import W_MARGIN_RAD_S, exact_init, fo_exact, holding_ok, propagate
+from plant.exact_slip import (
+    GL_NODE,
+    GL_W_MIDDLE,
+    GL_W_OUTER,
+    N_CB,
+    N_ROWS,
+    SLIP_MARGIN_RAD_S,
+    W_SYNC_MARGIN_RAD_S,
+    basis_rate,
+    basis_value,
+    capacity_basis,
+    capacity_region,
+    engine_speed,
+    exact_slip_init,
+    propagate_open,
+    quad_min,
+)
 from plant.params import N_GEARS, check_plant_params
 from plant.sensors import gaussian, quantise, tooth_edges, tooth_reset, tooth_speed
 
@@ -113,6 +130,7 @@ PLANT_DW = np.dtype([
     ("aux_T_s_nm", np.float64), ("aux_dw_w", np.float64), ("aux_T_drag_nm", np.float64),
     # event counters
     ("n_lockups", np.int64), ("n_engagements", np.int64), ("n_bad_inputs", np.int64),
+    ("n_exact_ticks", np.int64),  # ticks done in one exact step (plant.exact, plant.exact_slip)
 ])
 
 
@@ -212,6 +230,7 @@ def plant_init(p):
     # the exact locked tick (plant.exact): with the default models only, else RK4 throughout
     p["ex_on"] = 1 if (p["integrator"] == 0 and p["actuator_model"] != EH and p["tw_on"] == 0 and p["drag_on"] == 0) else 0
     exact_init(p, N_GEARS)
+    exact_slip_init(p, N_GEARS)
 
 
 @njit
@@ -727,6 +746,7 @@ def plant_reset(p, dw, y, gear, w_e_rad_s, w_c_rad_s, w_w_rad_s, x_c_mm, T_e_nm)
     dw["E_event_J"] = 0.0
     dw["n_lockups"] = 0
     dw["n_engagements"] = 0
+    dw["n_exact_ticks"] = 0
     dw["n_bad_inputs"] = 0
     dw["rng"] = p["noise_seed"]
     if gear > 0:
@@ -805,6 +825,154 @@ def _locked_tick_exact(p, dw):
 
 
 @njit
+def _unlocked_tick_exact(p, dw):
+    """The whole tick of an unlocked clutch (slipping or open, in a gear or in neutral) in one
+    exact step (plant.exact_slip); False, with nothing changed, where something happens inside
+    the tick (RK4 does that tick)."""
+    s = dw["s"]
+    g = dw["gear"]
+    h = p["dt_s"]
+    # the bearing on one branch of its model and in one region of the characteristic
+    x0 = s[S_XC]
+    x_ref = dw["x_ref_mm"]
+    e = x_ref - x0
+    band = p["x_rate_max_mm_s"] * p["tau_x_s"]
+    ramp = abs(e) > band
+    r = 0.0
+    if ramp:
+        if abs(e) - band < p["x_rate_max_mm_s"] * h:
+            return False  # the rate limit ends inside the tick
+        r = p["x_rate_max_mm_s"] if e > 0.0 else -p["x_rate_max_mm_s"]
+        x1 = x0 + h * r
+    else:
+        x1 = x_ref - e * p["ex_x_dec"][0]
+    region = capacity_region(p, x0)
+    if capacity_region(p, x1) != region:
+        return False
+    cb = dw["k4"]  # scratch: the RK4 stage records are free between substeps
+    end = dw["k1"]
+    mid = dw["k2"]
+    node = dw["k3"]  # phi_c at the outer Gauss-Legendre nodes (rows 3)
+    capacity_basis(p, region, ramp, x0, x_ref, r, cb)
+    sd = 1.0 if dw["slip_dir"] > 0 else -1.0
+    for j in range(N_CB):
+        cb[j] *= sd  # the clutch torque on the clutch shaft
+    # the synchronizer, toward the target gear, with the sign of the speed difference
+    tg = dw["gear_target"]
+    syncing = g == 0 and tg > 0
+    T_s = 0.0
+    i_t = 0.0
+    dv0 = 0.0
+    if syncing:
+        i_t = p["i_tot"][tg]
+        dv0 = i_t * s[S_WW] - s[S_WC]
+        if dw["T_s_cmd_nm"] > 0.0:
+            if dv0 > 0.0:
+                T_s = dw["T_s_cmd_nm"]
+            elif dv0 < 0.0:
+                T_s = -dw["T_s_cmd_nm"]
+    T_sw = -i_t * T_s
+    # the engine: its own integrator, T_e(t) = cmd + z0 exp(-lambda t) less the clutch
+    cmd = dw["T_e_cmd_nm"]
+    z0 = dw["T_e_nm"] - cmd
+    path = 1 if (dw["T_e_inv_tau"] == p["inv_tau_cut"] and p["inv_tau_cut"] != p["inv_tau_rise"]) else 0
+    we0 = s[S_WE]
+    wc0 = s[S_WC]
+    ww0 = s[S_WW]
+    th0 = s[S_TH]
+    wem = engine_speed(p, 1, we0, cmd, z0, path, cb)
+    we1 = engine_speed(p, 0, we0, cmd, z0, path, cb)
+    if min(we0, wem, we1) < W_MARGIN_RAD_S:
+        return False
+    # the clutch shaft, the car and the halfshaft: predictor with the load held, then the
+    # load's parabola through its start, middle and end values
+    cb[0] += T_s
+    l0 = T_sw - load_torque_nm(p, ww0)
+    propagate_open(p, g, 0, 0, 2, wc0, ww0, th0, cb, l0, 0.0, 0.0, end)
+    propagate_open(p, g, 1, 0, 2, wc0, ww0, th0, cb, l0, 0.0, 0.0, mid)
+    tl0 = T_sw - l0
+    tlm = load_torque_nm(p, mid[1])
+    tl1 = load_torque_nm(p, end[1])
+    a1 = (4.0 * tlm - tl1 - 3.0 * tl0) / h
+    a2 = 2.0 * (tl1 - 2.0 * tlm + tl0) / (h * h)
+    propagate_open(p, g, 0, 0, N_ROWS, wc0, ww0, th0, cb, l0, -a1, -a2, end)
+    propagate_open(p, g, 1, 0, N_ROWS, wc0, ww0, th0, cb, l0, -a1, -a2, mid)
+    cb[0] -= T_s
+    # nothing may happen inside the tick: no lock-up (the slip keeps its sign), no engagement
+    sl0 = we0 - wc0
+    slm = wem - mid[0]
+    sl1 = we1 - end[0]
+    if quad_min(sd * sl0, sd * slm, sd * sl1) < SLIP_MARGIN_RAD_S:
+        return False
+    if syncing:
+        sv = 1.0 if dv0 > 0.0 else -1.0
+        dvm = i_t * mid[1] - mid[0]
+        dv1 = i_t * end[1] - end[0]
+        if quad_min(sv * dv0, sv * dvm, sv * dv1) < p["w_sync_tol_rad_s"] + W_SYNC_MARGIN_RAD_S:
+            return False
+    # the energies (plant.exact_slip): the clutch's work on the engine and on its shaft by the
+    # 3-point Gauss-Legendre rule (exact for the degree-5 products of a bearing ramp through the
+    # toe), the latter by parts over the angle phi_c the shaft turns (exact), since the shaft's
+    # speed carries the halfshaft damping's fast mode; the synchronizer's from the angles; the
+    # load's by Simpson's rule (a smooth integrand); the damping's from the shaft side's energy
+    # change; the engine's work from the whole state change
+    cb[0] += T_s
+    propagate_open(p, g, 2, 3, 4, wc0, ww0, th0, cb, l0, -a1, -a2, node)
+    ph_a = node[3]
+    propagate_open(p, g, 3, 3, 4, wc0, ww0, th0, cb, l0, -a1, -a2, node)
+    ph_b = node[3]
+    cb[0] -= T_s
+    ta = GL_NODE * h
+    tb = h - ta
+    hm = 0.5 * h
+    we_a = engine_speed(p, 2, we0, cmd, z0, path, cb)
+    we_b = engine_speed(p, 3, we0, cmd, z0, path, cb)
+    I_e = h * (GL_W_OUTER * (basis_value(p, cb, 2, ta) * we_a + basis_value(p, cb, 3, tb) * we_b)
+               + GL_W_MIDDLE * basis_value(p, cb, 1, hm) * wem)
+    phc1 = end[3]
+    I_c = basis_value(p, cb, 0, h) * phc1 - h * (
+        GL_W_OUTER * (basis_rate(p, cb, 2, ta) * ph_a + basis_rate(p, cb, 3, tb) * ph_b)
+        + GL_W_MIDDLE * basis_rate(p, cb, 1, hm) * mid[3])
+    d_cl = I_e - I_c
+    d_sync = T_s * (i_t * end[4] - phc1)
+    c6 = h * (1.0 / 6.0)
+    d_load = c6 * (tl0 * ww0 + 4.0 * (tl0 + hm * a1 + hm * hm * a2) * mid[1] + (tl0 + h * a1 + h * h * a2) * end[1])
+    dE_e = 0.5 * p["J_e"] * (we1 - we0) * (we1 + we0)
+    dE_sub = 0.5 * (p["J_c"] * (end[0] - wc0) * (end[0] + wc0) + p["J_v"] * (end[1] - ww0) * (end[1] + ww0)
+                    + p["k_tw"] * (end[2] - th0) * (end[2] + th0))
+    d_damp = 0.0
+    if g > 0:
+        d_damp = I_c - d_load - dE_sub
+    s[S_EENG] += dE_e + dE_sub + d_cl + d_sync + d_damp + d_load
+    s[S_ECL] += d_cl
+    s[S_ESYNC] += d_sync
+    s[S_EDAMP] += d_damp
+    s[S_ELOAD] += d_load
+    s[S_WE] = we1
+    s[S_WC] = end[0]
+    s[S_WW] = end[1]
+    s[S_TH] = end[2]
+    s[S_XC] = x1
+    dw["T_e_nm"] = cmd + z0 * p["ex_dec"][path, 0]
+    return True
+
+
+@njit
+def _exact_tick(p, dw):
+    """The whole tick in one exact step where the models allow it (`ex_on`) and nothing
+    happens inside it; False, with nothing changed, otherwise (RK4 substeps do the tick)."""
+    if p["ex_on"] == 0:
+        return False
+    if dw["locked"] == 1:
+        done = dw["gear"] > 0 and _locked_tick_exact(p, dw)
+    else:
+        done = _unlocked_tick_exact(p, dw)
+    if done:
+        dw["n_exact_ticks"] += 1
+    return done
+
+
+@njit
 def plant_step(p, dw, u, y):
     """Advance one tick under commands `u` (held for the whole tick); fill outputs `y`.
     Returns status bits (ST_*)."""
@@ -821,7 +989,7 @@ def plant_step(p, dw, u, y):
                 dw["w_sub0"][j] = s[j]
             status |= _substep(p, dw, h)
             tooth_edges(p, dw, s, t0 + k * h, h)
-    elif not (p["ex_on"] == 1 and dw["locked"] == 1 and dw["gear"] > 0 and _locked_tick_exact(p, dw)):
+    elif not _exact_tick(p, dw):
         for _ in range(p["n_substeps"]):
             status |= _substep(p, dw, h)
     dw["tick"] += 1

@@ -269,7 +269,7 @@ def test_rk4_substeps_are_stable_exactly_where_h_lambda_is_inside_rk4s_stability
     n_min = p["dt_s"] * abs(lam.real) / RK4_REAL_LIMIT
     def run(n_sub):
         # make_plant_params refuses unstable substeps; build the record around that check
-        q = PLANT.record({"n_substeps": n_sub})
+        q = PLANT.record({"n_substeps": n_sub, "integrator": 1})  # RK4 for every tick
         plant_init(q)
         x = position_for_capacity_mm(q, 30.0)
         i5 = ratio(q, 5)

@@ -6,17 +6,22 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from plant.exact import expm_into
 from plant.plant import make_plant_params
 from tests.plant.test_plant_support import (
+    ST_CLUTCH_LOCKED,
     ST_CLUTCH_UNLOCKED,
+    ST_GEAR_ENGAGED,
     energy_residual_j,
     energy_throughput_j,
     first_tick_with,
+    make_rhs,
     position_for_capacity_mm,
     ratio,
     simulate,
+    state_of,
 )
 
 ENERGIES = ("E_engine_J", "E_clutch_J", "E_sync_J", "E_damp_J", "E_load_J", "E_event_J", "E_kin_J")
@@ -119,14 +124,84 @@ def first_order_bearing(p, x0, x_ref_of, t_end):
     return np.array(out)
 
 
-def test_neutral_slipping_and_lock_up_are_rk4_with_either_setting():
-    over = {}
+def exact_share(run):
+    """The share of a run's ticks done in one exact step."""
+    y0, out, dw = run
+    return int(dw["n_exact_ticks"]) / len(out)
+
+
+# RK4 at 0.1 ms is off by up to 2.2e-5 rad/s (1.1e-7 relative, measured) on the clutch shaft
+# in the ticks after a step while slipping (the reset, whose halfshaft twist is the locked car's,
+# a bearing or torque step): the halfshaft damping's pole through the light clutch shaft
+# (-6000 1/s, h lambda = 0.6) is excited, and RK4's error of it is 6e-4 a substep; the exact
+# tick has none (`test_after_a_step_the_exact_unlocked_tick_is_nearer_radau_than_rk4`)
+RTOL_SLIP_VS_RK4 = 2e-7
+
+
+@pytest.mark.parametrize("gear", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("bearing", ["linear", "toe", "ramp"])
+def test_slipping_in_every_gear_the_exact_tick_is_the_rk4_trajectory(gear, bearing):
+    # the clutch slipping in gear under torque steps (both lag paths), the bearing moving in the
+    # linear part, in the toe, or at its rate limit across both to full travel (where the clutch
+    # locks up, and in most gears breaks loose when the bearing comes back)
+    over = {"grade_pct": 3.0, "tau_e_s": 0.05, "tau_e_cut_s": 0.005}
+    p = make_plant_params(overrides=over)
+    i = ratio(p, gear)
+    k0, toe = p["x_kiss_mm"], p["x_toe_mm"]
+    w_c = 1200.0 / i  # the car at 6-22 m/s
+    x_a, x_b = {"linear": (k0 + toe + 0.3, k0 + toe + 0.9), "toe": (k0 + 0.2 * toe, k0 + 0.7 * toe),
+                "ramp": (k0 + 0.2 * toe, p["x_full_mm"] - 0.2)}[bearing]
+    init = (gear, w_c + 120.0, w_c, w_c / i, x_a, 40.0)
+    T_e = lambda t: 40.0 if t < 0.05 else (90.0 if t < 0.2 else 30.0)
+    x_c = lambda t: x_a if t < 0.1 else (x_b if t < 0.25 else x_a)
+    a, b = both(over, init, 300, T_e=T_e, x_c=x_c)
+    locks = np.diff(a[1]["locked"])
+    assert locks.max() == (1 if bearing == "ramp" else 0) and a[1]["locked"][0] == 0
+    assert exact_share(a) > 0.9 and exact_share(b) == 0.0
+    assert_same_run(a, b, rtol_speed=RTOL_SLIP_VS_RK4, atol_x_mm=2e-6, rtol_energy=1e-8)
+
+
+def test_a_lock_up_happens_at_the_same_tick_as_with_rk4():
     p = make_plant_params()
     i3 = ratio(p, 3)
     init = (3, 320.0, 250.0, 250.0 / i3, p["x_kiss_mm"] + 1.0, 60.0)  # slipping in 3rd, then it locks
-    a, b = both(over, init, 400, T_e=60.0, x_c=lambda t: p["x_kiss_mm"] + 1.0 if t < 0.1 else 9.0)
-    assert a[1]["locked"][0] == 0 and a[1]["locked"][-1] == 1
-    assert_same_run(a, b)
+    a, b = both({}, init, 400, T_e=60.0, x_c=lambda t: p["x_kiss_mm"] + 1.0 if t < 0.1 else 9.0)
+    k = first_tick_with(b[1], ST_CLUTCH_LOCKED)
+    assert k is not None and first_tick_with(a[1], ST_CLUTCH_LOCKED) == k
+    assert a[1]["locked"][-1] == 1 and exact_share(a) > 0.95
+    assert_same_run(a, b, rtol_speed=RTOL_SLIP_VS_RK4)
+
+
+def test_after_a_step_the_exact_unlocked_tick_is_nearer_radau_than_rk4():
+    p = make_plant_params()
+    i3 = ratio(p, 3)
+    x = p["x_kiss_mm"] + 1.0
+    init = (3, 320.0, 250.0, 250.0 / i3, x, 60.0)  # the reset's twist is the locked car's: a step
+    a, b = both({}, init, 20, T_e=60.0, x_c=x)
+    rhs = make_rhs(p, gear=3, locked=False, slip_dir=1, T_e_cmd=60.0, x_ref=x)
+    t = (np.arange(20) + 1) * p["dt_s"]
+    sol = solve_ivp(rhs, (0.0, t[-1]), state_of(a[0]), method="Radau", t_eval=t, rtol=1e-13, atol=1e-13)
+    err_exact = np.abs(a[1]["w_c_rad_s"] - sol.y[1]).max()
+    err_rk4 = np.abs(b[1]["w_c_rad_s"] - sol.y[1]).max()
+    assert err_exact < 1e-9 < 1e-6 < err_rk4  # measured 1.2e-10 and 6.9e-6 rad/s
+
+
+def test_synchronizing_in_neutral_the_gear_goes_in_at_the_same_tick_as_with_rk4():
+    # neutral, clutch open, 3rd requested: the synchronizer pulls the clutch shaft down to 3rd's
+    # speed; then the clutch closes (the kiss point and the toe's end crossed) to a lock-up
+    over = {"grade_pct": -2.0}
+    p = make_plant_params(overrides=over)
+    i3 = ratio(p, 3)
+    w_w = 180.0 / i3
+    init = (0, 300.0, 260.0, w_w, p["x_kiss_mm"] - 0.5, 30.0)
+    a, b = both(over, init, 600, T_e=30.0, x_c=lambda t: p["x_kiss_mm"] - 0.5 if t < 0.3 else 8.0,
+                T_s=lambda t: 12.0 if t < 0.3 else 0.0, gear=3)
+    k = first_tick_with(b[1], ST_GEAR_ENGAGED)
+    assert k is not None and first_tick_with(a[1], ST_GEAR_ENGAGED) == k
+    k_lock = first_tick_with(b[1], ST_CLUTCH_LOCKED)
+    assert k_lock is not None and first_tick_with(a[1], ST_CLUTCH_LOCKED) == k_lock
+    assert exact_share(a) > 0.9
+    assert_same_run(a, b, rtol_speed=RTOL_SLIP_VS_RK4, atol_x_mm=2e-6, rtol_energy=1e-8)
 
 
 @pytest.mark.parametrize("model", [{"actuator_model": 1}, {"teeth_e": 60, "gap_teeth_e": 2},
