@@ -35,8 +35,8 @@ plant_step integrates the tick with its RK4 substeps, which locate the event as 
 
 Used when plant parameter `integrator` is 0 (the default) with the default models: the
 first-order actuator, ideal speed sensors and no engine drag (`ex_on`); the electrohydraulic
-actuator, toothed wheels or the drag fall back to RK4 for every tick, as does everything but
-a locked clutch in a gear (slipping, neutral, synchronizing, lock-up).
+actuator, toothed wheels or the drag fall back to RK4 for every tick. The unlocked ticks
+(slipping, neutral, synchronizing) have their own exact step, plant.exact_slip.
 """
 import math
 

@@ -36,7 +36,7 @@ PLANT = ParamTable(
     "plant",
     [
         P("n_substeps", 10, "-", 1, 200, "fixed RK4 substeps per tick (0.1 ms at 1 kHz: stable in every gear)", dtype=np.int64),
-        P("integrator", 0, "-", 0, 1, "0 = a tick with the clutch locked in a gear is one exact step (the linear driveline's matrix exponential; the default models only, else RK4), the rest RK4; 1 = RK4 substeps for every tick", dtype=np.int64),
+        P("integrator", 0, "-", 0, 1, "0 = a tick in which nothing happens (no lock-up, breakaway, engagement, corner of the clutch curve) is one exact step (the linear driveline's matrix exponential, locked or not; the default models only, else RK4), the rest RK4; 1 = RK4 substeps for every tick", dtype=np.int64),
         # driveline, eqs. (1)-(4)
         P("J_e", 0.2, "kg m^2", 0.01, 2.0, "engine + flywheel inertia", "paper"),
         P("J_c", 0.004, "kg m^2", 1e-4, 0.1, "clutch disk + mainshaft + reflected gearbox inertia (Jc + Jeq)", "paper"),

@@ -1,8 +1,10 @@
 """The plant block: engine, dry clutch with stick-slip, clutch actuator, gearbox with
 synchronizer, flexible driveline (eqs. 1-4 of Glielmo et al. 2006), vehicle load and sensors.
 
-One call of `plant_step` advances one tick (blocks.codes.TICK_S, 1 ms) with `n_substeps` fixed RK4
-substeps. The engine torque follows its command (held over the tick) through a first-order lag,
+One call of `plant_step` advances one tick (blocks.codes.TICK_S, 1 ms): in one exact step where
+nothing happens inside the tick (plant parameter integrator 0 with the default models:
+plant.exact for a clutch locked in a gear, plant.exact_slip for one not locked), else with
+`n_substeps` fixed RK4 substeps. The engine torque follows its command (held over the tick) through a first-order lag,
 rising with tau_e_s (air path) and falling with tau_e_cut_s (ignition), integrated exactly: an
 exponential evaluated at each RK4 stage, not an RK4 state, so a lag of any length is stable. The discrete configuration (clutch locked or slipping, gear in or neutral) is constant
 within a substep; a slip zero crossing is located inside the substep and the remainder is
