@@ -135,6 +135,28 @@ def test_plant_step_in_a_long_jitted_loop(benchmark, models):
     benchmark.pedantic(_jitted_loop, setup=setup, rounds=300, warmup_rounds=5)
 
 
+GROUP_SLIP = f"plant: {LONG} ticks per call, slipping in 5th (the exact unlocked tick against RK4)"
+
+
+@pytest.mark.parametrize("integrator", [0, 1], ids=["exact (integrator 0)", "RK4 (integrator 1)"])
+def test_slipping_tick_in_a_long_jitted_loop(benchmark, integrator):
+    # the state of the other slipping rows, default models: the exact step of plant.exact_slip
+    # against the ten RK4 substeps it replaces
+    benchmark.group = GROUP_SLIP
+    p = make_plant_params({"integrator": integrator})
+
+    def setup():
+        dw, u, y = new_plant_records()
+        plant_reset(p, dw, y, *INIT)
+        u["T_e_ref_nm"], u["x_c_ref_mm"], u["T_s_ref_nm"], u["gear_cmd"] = T_C, X_C, 0.0, GEAR
+        return (p, dw, u, y, LONG), {}
+
+    args = setup()[0]
+    _jitted_loop(*args)
+    assert args[1]["locked"] == 0 and args[1]["n_exact_ticks"] == (LONG if integrator == 0 else 0)
+    benchmark.pedantic(_jitted_loop, setup=setup, rounds=300, warmup_rounds=5)
+
+
 GROUP_LOCKED = f"plant: {LONG} ticks per call, clutch locked in 3rd (the exact tick against RK4)"
 LOCKED_INIT_W = 250.0
 
