@@ -197,12 +197,12 @@ def propagate(p, g, step, path, w, ww, th, c, tl0, a1, a2, z0, out):
 
 
 @njit
-def holding_ok(p, i, w, ww, th, T_e, x):
-    """The locked pair's holding torque well within the capacity, the engine well above 0."""
+def holding_ok(p, inv_i, w, ww, th, T_e, x):
+    """The locked pair's holding torque well within the capacity, the engine well above 0
+    (inv_i: 1 / the gear's total ratio)."""
     if w < W_MARGIN_RAD_S:
         return False
-    T_sh_c = (p["k_tw"] * th + p["beta_tw"] * (w / i - ww)) / i
-    J_ec = p["J_e"] + p["J_c"]
-    T_hold = (T_e * p["J_c"] + p["J_e"] * T_sh_c) / J_ec
+    T_sh_c = (p["k_tw"] * th + p["beta_tw"] * (w * inv_i - ww)) * inv_i
+    T_hold = (T_e * p["J_c"] + p["J_e"] * T_sh_c) * p["inv_J_ec"]
     cap = clutch_capacity_nm(p, x)
     return abs(T_hold) <= cap * (1.0 - CAP_MARGIN_REL) - CAP_MARGIN_NM

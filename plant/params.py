@@ -131,6 +131,8 @@ PLANT = ParamTable(
     derived=[
         TICK_FIELD,
         ("h_s", np.float64, ()),
+        ("inv_dt", np.float64, ()),  # 1 / dt_s and its square, 1/s and 1/s^2 (the exact ticks' load parabola)
+        ("inv_dt2", np.float64, ()),
         ("inv_J_e", np.float64, ()),
         ("inv_J_c", np.float64, ()),
         ("inv_J_ec", np.float64, ()),

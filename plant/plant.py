@@ -170,6 +170,8 @@ def plant_init(p):
     """Fill the derived constants of parameter record `p` (divisions happen here, once)."""
     p["dt_s"] = TICK_S
     p["h_s"] = TICK_S / p["n_substeps"]
+    p["inv_dt"] = 1.0 / TICK_S
+    p["inv_dt2"] = p["inv_dt"] * p["inv_dt"]
     p["inv_J_e"] = 1.0 / p["J_e"]
     p["inv_J_c"] = 1.0 / p["J_c"]
     p["inv_J_ec"] = 1.0 / (p["J_e"] + p["J_c"])
@@ -774,7 +776,7 @@ def _locked_tick_exact(p, dw):
     with nothing changed, near a breakaway or a stopping engine (RK4 does that tick)."""
     s = dw["s"]
     g = dw["gear"]
-    i = p["i_tot"][g]
+    inv_i = p["inv_i_tot"][g]
     h = p["dt_s"]
     w0 = s[S_WE]
     ww0 = s[S_WW]
@@ -790,8 +792,8 @@ def _locked_tick_exact(p, dw):
     propagate(p, g, 1, path, w0, ww0, th0, cmd, tl0, 0.0, 0.0, z0, mid)
     tlm = load_torque_nm(p, mid[1])
     tl1 = load_torque_nm(p, end[1])
-    a1 = (4.0 * tlm - tl1 - 3.0 * tl0) / h
-    a2 = 2.0 * (tl1 - 2.0 * tlm + tl0) / (h * h)
+    a1 = (4.0 * tlm - tl1 - 3.0 * tl0) * p["inv_dt"]
+    a2 = 2.0 * (tl1 - 2.0 * tlm + tl0) * p["inv_dt2"]
     propagate(p, g, 0, path, w0, ww0, th0, cmd, tl0, a1, a2, z0, end)
     propagate(p, g, 1, path, w0, ww0, th0, cmd, tl0, a1, a2, z0, mid)
     x_ref = dw["x_ref_mm"]
@@ -801,15 +803,15 @@ def _locked_tick_exact(p, dw):
     T0 = cmd + z0
     Tm = cmd + z0 * p["ex_dec"][path, 1]  # the engine torque (the holding torque's checks)
     T1 = cmd + z0 * p["ex_dec"][path, 0]
-    if not (holding_ok(p, i, w0, ww0, th0, T0, x0) and holding_ok(p, i, mid[0], mid[1], mid[2], Tm, xm)
-            and holding_ok(p, i, end[0], end[1], end[2], T1, x1)):
+    if not (holding_ok(p, inv_i, w0, ww0, th0, T0, x0) and holding_ok(p, inv_i, mid[0], mid[1], mid[2], Tm, xm)
+            and holding_ok(p, inv_i, end[0], end[1], end[2], T1, x1)):
         return False
     # damping and load by Simpson's rule over the exact trajectory (the load as the dynamics
     # took it); the engine's work from the state change (plant.exact)
     c6 = h * (1.0 / 6.0)
-    rel0 = w0 / i - ww0
-    relm = mid[0] / i - mid[1]
-    rel1 = end[0] / i - end[1]
+    rel0 = w0 * inv_i - ww0
+    relm = mid[0] * inv_i - mid[1]
+    rel1 = end[0] * inv_i - end[1]
     d_damp = c6 * p["beta_tw"] * (rel0 * rel0 + 4.0 * relm * relm + rel1 * rel1)
     d_load = c6 * (tl0 * ww0 + 4.0 * (tl0 + 0.5 * h * a1 + 0.25 * h * h * a2) * mid[1] + (tl0 + h * a1 + h * h * a2) * end[1])
     d_kin = 0.5 * ((p["J_e"] + p["J_c"]) * (end[0] - w0) * (end[0] + w0) + p["J_v"] * (end[1] - ww0) * (end[1] + ww0)
@@ -895,8 +897,8 @@ def _unlocked_tick_exact(p, dw):
     tl0 = T_sw - l0
     tlm = load_torque_nm(p, mid[1])
     tl1 = load_torque_nm(p, end[1])
-    a1 = (4.0 * tlm - tl1 - 3.0 * tl0) / h
-    a2 = 2.0 * (tl1 - 2.0 * tlm + tl0) / (h * h)
+    a1 = (4.0 * tlm - tl1 - 3.0 * tl0) * p["inv_dt"]
+    a2 = 2.0 * (tl1 - 2.0 * tlm + tl0) * p["inv_dt2"]
     propagate_open(p, g, 0, 0, N_ROWS, wc0, ww0, th0, cb, l0, -a1, -a2, end)
     propagate_open(p, g, 1, 0, N_ROWS, wc0, ww0, th0, cb, l0, -a1, -a2, mid)
     cb[0] -= T_s
