@@ -36,7 +36,7 @@ PLANT = ParamTable(
     "plant",
     [
         P("n_substeps", 10, "-", 1, 200, "fixed RK4 substeps per tick (0.1 ms at 1 kHz: stable in every gear)", dtype=np.int64),
-        P("integrator", 0, "-", 0, 1, "0 = a tick with the clutch locked in a gear is one exact step (the linear driveline's matrix exponential; the default models only, else RK4), the rest RK4; 1 = RK4 substeps for every tick", dtype=np.int64),
+        P("integrator", 0, "-", 0, 1, "0 = a tick in which nothing happens (no lock-up, breakaway, engagement, corner of the clutch curve) is one exact step (the linear driveline's matrix exponential, locked or not; the default models only, else RK4), the rest RK4; 1 = RK4 substeps for every tick", dtype=np.int64),
         # driveline, eqs. (1)-(4)
         P("J_e", 0.2, "kg m^2", 0.01, 2.0, "engine + flywheel inertia", "paper"),
         P("J_c", 0.004, "kg m^2", 1e-4, 0.1, "clutch disk + mainshaft + reflected gearbox inertia (Jc + Jeq)", "paper"),
@@ -131,6 +131,8 @@ PLANT = ParamTable(
     derived=[
         TICK_FIELD,
         ("h_s", np.float64, ()),
+        ("inv_dt", np.float64, ()),  # 1 / dt_s and its square, 1/s and 1/s^2 (the exact ticks' load parabola)
+        ("inv_dt2", np.float64, ()),
         ("inv_J_e", np.float64, ()),
         ("inv_J_c", np.float64, ()),
         ("inv_J_ec", np.float64, ()),
@@ -185,6 +187,15 @@ PLANT = ParamTable(
         ("ex_gz", np.float64, (N_GEARS + 1, 2, 2, 3)),
         ("ex_dec", np.float64, (2, 2)),  # exp(-lambda h) per path (rise, cut) and step
         ("ex_x_dec", np.float64, (2,)),  # exp(-h / tau_x) per step
+        # the exact unlocked tick (plant.exact_slip): per gear (0 = neutral) and step
+        # (steps: the tick, half of it, the outer Gauss-Legendre nodes; rows w_c, w_w, theta
+        # and the angles phi_c, phi_w turned in the step)
+        ("xs_phi", np.float64, (N_GEARS + 1, 4, 5, 3)),
+        ("xs_gc", np.float64, (N_GEARS + 1, 4, 5, 5)),  # clutch-shaft torque basis 1, t, t^2, E1, E2
+        ("xs_gw", np.float64, (N_GEARS + 1, 4, 3, 5)),  # car torque basis 1, t, t^2
+        ("xs_ie", np.float64, (4, 7)),  # engine: integrals of the basis and the lag paths / J_e
+        ("xs_e1_dec", np.float64, (4,)),  # exp(-t / tau_x) at the end of each step
+        ("xs_e2_dec", np.float64, (4,)),  # exp(-2 t / tau_x)
     ],
     fixed=TICK_FIXED,
 )
