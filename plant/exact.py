@@ -29,9 +29,11 @@ exactly (`fo_exact`: rate-limited ramp, then the exponential).
 
 Events: a locked clutch can only break loose or be dragged below zero engine speed inside a
 tick (pull-out and the engine's limits happen at the tick's start). The exact tick
-(plant.plant._locked_tick_exact, with `propagate`, `fo_exact`, `holding_ok` from here) checks the holding torque against the capacity, and the engine speed, at the start, middle and
-end of the tick with a margin; near either event it changes nothing and returns False, and
-plant_step integrates the tick with its RK4 substeps, which locate the event as before.
+(plant.plant._locked_tick_exact, with `propagate`, `fo_exact`, `holding_nm`, `quad_min` from
+here) checks the holding torque against the capacity, and the engine speed, on the quadratics
+through their start, middle and end values with a margin, the bearing within one region of the
+clutch curve; near either event it changes nothing and returns False, and plant_step
+integrates the tick with its RK4 substeps, which locate the event as before.
 
 Used when plant parameter `integrator` is 0 (the default) with the default models: the
 first-order actuator, ideal speed sensors and no engine drag (`ex_on`); the electrohydraulic
@@ -48,8 +50,9 @@ from plant.clutch import clutch_capacity_nm
 N_AUG = 12  # augmented: w, w_w, theta; T_e const, T_L(0), load slope a1 and a1 t, lag terms (rise, cut), a2, a2 t, a2 t^2
 TAYLOR_TERMS = 18
 W_MARGIN_RAD_S = 1.0  # the engine speed the exact tick keeps away from (RK4 clamps it at 0)
-CAP_MARGIN_REL = 0.02  # ... and the holding torque from the capacity: 2 % of it plus 1 N m
-CAP_MARGIN_NM = 1.0
+# ... and the holding torque from the capacity, on the quadratic through the start, middle and
+# end values within one region of the clutch curve (smooth there: its error is ~1e-6 N m)
+CAP_MARGIN_NM = 0.05
 
 
 @njit
@@ -197,12 +200,21 @@ def propagate(p, g, step, path, w, ww, th, c, tl0, a1, a2, z0, out):
 
 
 @njit
-def holding_ok(p, inv_i, w, ww, th, T_e, x):
-    """The locked pair's holding torque well within the capacity, the engine well above 0
-    (inv_i: 1 / the gear's total ratio)."""
-    if w < W_MARGIN_RAD_S:
-        return False
+def quad_min(v0, vm, v1):
+    """The minimum over the tick of the quadratic through the start, middle and end values."""
+    c = 2.0 * (v0 - 2.0 * vm + v1)
+    b = v1 - v0 - c
+    lo = min(v0, v1)
+    if c > 0.0:
+        u = -b / (2.0 * c)
+        if 0.0 < u < 1.0:
+            return min(lo, v0 + b * u + c * u * u)
+    return lo
+
+
+@njit
+def holding_nm(p, inv_i, w, ww, th, T_e):
+    """The torque (N m) the locked clutch transmits to hold w_e = w_c (inv_i: 1 / the gear's
+    total ratio)."""
     T_sh_c = (p["k_tw"] * th + p["beta_tw"] * (w * inv_i - ww)) * inv_i
-    T_hold = (T_e * p["J_c"] + p["J_e"] * T_sh_c) * p["inv_J_ec"]
-    cap = clutch_capacity_nm(p, x)
-    return abs(T_hold) <= cap * (1.0 - CAP_MARGIN_REL) - CAP_MARGIN_NM
+    return (T_e * p["J_c"] + p["J_e"] * T_sh_c) * p["inv_J_ec"]

@@ -35,14 +35,14 @@ substeps, which locate the event as before): the bearing stays in one region of 
 characteristic and on one branch of its model (rate limit or exponential), the slip keeps its
 sign by SLIP_MARGIN_RAD_S, a synchronizing speed difference its sign and stays W_SYNC_MARGIN
 beyond the engagement tolerance, and the engine stays above plant.exact.W_MARGIN_RAD_S, each
-checked on the quadratic through the start, middle and end values (`quad_min`).
+checked on the quadratic through the start, middle and end values (plant.exact.quad_min).
 """
 import math
 
+import numpy as np
+
 from blocks.jit import njit
 from plant.exact import expm_into
-
-import numpy as np
 
 N_ROWS = 5  # w_c, w_w, theta, and the angles phi_c, phi_w the clutch shaft and the wheels turn in the tick
 N_CB = 5  # clutch-shaft basis: 1, t, t^2, E1, E2
@@ -229,19 +229,6 @@ def engine_speed(p, step, we0, cmd, z0, path, cb):
     ie = p["xs_ie"][step]
     return (we0 + ie[0] * (cmd - cb[0]) - ie[1] * cb[1] - ie[2] * cb[2] - ie[3] * cb[3] - ie[4] * cb[4]
             + ie[5 + path] * z0)
-
-
-@njit
-def quad_min(v0, vm, v1):
-    """The minimum over the tick of the quadratic through the start, middle and end values."""
-    c = 2.0 * (v0 - 2.0 * vm + v1)
-    b = v1 - v0 - c
-    lo = min(v0, v1)
-    if c > 0.0:
-        u = -b / (2.0 * c)
-        if 0.0 < u < 1.0:
-            return min(lo, v0 + b * u + c * u * u)
-    return lo
 
 
 @njit

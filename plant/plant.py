@@ -43,7 +43,7 @@ from blocks.jit import njit
 from blocks.params import state_record
 from plant.actuator import E_I, E_P, N_EH, eh_deriv, eh_equilibrium, eh_stops, fo_rate
 from plant.clutch import clutch_capacity_nm
-from plant.exact import W_MARGIN_RAD_S, exact_init, fo_exact, holding_ok, propagate
+from plant.exact import CAP_MARGIN_NM, W_MARGIN_RAD_S, exact_init, fo_exact, holding_nm, propagate, quad_min
 from plant.exact_slip import (
     GL_NODE,
     GL_W_MIDDLE,
@@ -59,7 +59,6 @@ from plant.exact_slip import (
     engine_speed,
     exact_slip_init,
     propagate_open,
-    quad_min,
 )
 from plant.params import N_GEARS, check_plant_params
 from plant.sensors import gaussian, quantise, tooth_edges, tooth_reset, tooth_speed
@@ -803,8 +802,15 @@ def _locked_tick_exact(p, dw):
     T0 = cmd + z0
     Tm = cmd + z0 * p["ex_dec"][path, 1]  # the engine torque (the holding torque's checks)
     T1 = cmd + z0 * p["ex_dec"][path, 0]
-    if not (holding_ok(p, inv_i, w0, ww0, th0, T0, x0) and holding_ok(p, inv_i, mid[0], mid[1], mid[2], Tm, xm)
-            and holding_ok(p, inv_i, end[0], end[1], end[2], T1, x1)):
+    if min(w0, mid[0], end[0]) < W_MARGIN_RAD_S or capacity_region(p, x0) != capacity_region(p, x1):
+        return False
+    H0 = holding_nm(p, inv_i, w0, ww0, th0, T0)
+    Hm = holding_nm(p, inv_i, mid[0], mid[1], mid[2], Tm)
+    H1 = holding_nm(p, inv_i, end[0], end[1], end[2], T1)
+    c0 = clutch_capacity_nm(p, x0)
+    cm = clutch_capacity_nm(p, xm)
+    c1 = clutch_capacity_nm(p, x1)
+    if quad_min(c0 - H0, cm - Hm, c1 - H1) < CAP_MARGIN_NM or quad_min(c0 + H0, cm + Hm, c1 + H1) < CAP_MARGIN_NM:
         return False
     # damping and load by Simpson's rule over the exact trajectory (the load as the dynamics
     # took it); the engine's work from the state change (plant.exact)
