@@ -1,4 +1,5 @@
-"""Test plumbing shared by the whole suite: numba cache settings and the `vcan` marker.
+"""Test plumbing shared by the whole suite: numba cache settings, the hypothesis profile and the
+`vcan` marker.
 
 numba: every test process (and every process a test starts) compiles with
 `NUMBA_CPU_NAME=generic` into one `NUMBA_CACHE_DIR` (default `.numba_cache/` in the checkout),
@@ -24,6 +25,7 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
 VCAN_CHANNEL = "vcan0"
@@ -31,6 +33,13 @@ VM_SKIP_REASON = "runs inside the VM (tests/vcan/test_vcan_vm.py)"
 
 os.environ.setdefault("NUMBA_CPU_NAME", "generic")
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
+
+# property tests draw the same examples on every run and machine, so that a failure CI saw is
+# the one a developer reproduces (and CI is not failed by a draw no one changed anything for);
+# HYPOTHESIS_PROFILE=explore draws afresh each run
+settings.register_profile("derandomized", derandomize=True, database=None)
+settings.register_profile("explore")
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "derandomized"))
 
 
 def vcan_present(channel: str = VCAN_CHANNEL) -> bool:
