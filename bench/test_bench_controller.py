@@ -148,3 +148,18 @@ def test_closed_loop_scenario(benchmark, name, integrator):
     benchmark.extra_info["sim_s"] = sc.n_ticks * 1e-3
     benchmark.extra_info["realtime_factor"] = res.realtime_factor
     benchmark.extra_info["per_tick_ns"] = res.sim_wall_s / sc.n_ticks * 1e9
+
+
+@pytest.mark.parametrize("name", ["upshift-2-3", "launch"])
+def test_closed_loop_electrohydraulic_actuator(benchmark, name):
+    """The closed loop with the electrohydraulic clutch actuator (plant parameter actuator_model
+    1): a nonlinear model, RK4 for every tick (docs/plant.md section 5), its own row beside the
+    default models' (`test_closed_loop_scenario`)."""
+    benchmark.group = f"closed loop: {name}, in-process (hil.sim.cosim)"
+    sc = load_scenario(name)
+    sc = dataclasses.replace(sc, plant_overrides={**sc.plant_overrides, "actuator_model": 1})
+    run_rig(build_rig(sc))
+    res = benchmark.pedantic(run_rig, setup=lambda: ((build_rig(sc),), {}), rounds=5, iterations=1)
+    benchmark.extra_info["sim_s"] = sc.n_ticks * 1e-3
+    benchmark.extra_info["realtime_factor"] = res.realtime_factor
+    benchmark.extra_info["per_tick_ns"] = res.sim_wall_s / sc.n_ticks * 1e9
