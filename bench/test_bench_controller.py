@@ -23,7 +23,7 @@ import pytest
 
 from blocks.jit import JIT_OPTIONS
 from controller.tcu import TCU_U, make_tcu_params, new_tcu_records, tcu_reset, tcu_step
-from hil.sim.cosim import DRIVER_PERIOD_TICKS, run_rig, sensors_to_tcu, tcu_to_plant
+from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_rig, run_ticks, sensors_to_tcu, tcu_to_plant
 from hil.sim.rig import build_rig
 from hil.sim.scenario import builtin_names, load_scenario
 from plant.driver import driver_step
@@ -140,20 +140,30 @@ def test_tcu_step_pure_python(benchmark):
 
 # ------------------------------------------------------------------ closed-loop real-time factor
 
+def _stepping_loop(args, n):
+    run_ticks(*args, 0, n, DRIVER_PERIOD_TICKS)
+
+
+def _bench_closed_loop(benchmark, sc):
+    """One round = the stepping loop of one whole in-process run (`hil.sim.cosim.run_ticks`, the
+    loop `run_rig` times), its records and pre-faulted signals made outside the timing."""
+    run_rig(build_rig(sc))  # compile / load from cache outside the timing
+    benchmark.pedantic(_stepping_loop, setup=lambda: ((loop_args(build_rig(sc)), sc.n_ticks), {}),
+                       rounds=5, iterations=1)
+    benchmark.extra_info["sim_s"] = sc.n_ticks * 1e-3
+    benchmark.extra_info["realtime_factor_median"] = sc.n_ticks * 1e-3 / benchmark.stats.stats.median
+    benchmark.extra_info["per_tick_ns_median"] = benchmark.stats.stats.median / sc.n_ticks * 1e9
+
+
 @pytest.mark.parametrize("integrator", [0, 1], ids=["exact", "rk4"])
 @pytest.mark.parametrize("name", builtin_names())
 def test_closed_loop_scenario(benchmark, name, integrator):
-    """One round = one whole in-process run (compiled loop); extra_info has the real-time factor
-    (simulated time over the stepping loop's wall time). `rk4`: the plant's integrator 1 (RK4
-    for every tick, what the closed loop ran before the exact locked tick), side by side."""
+    """The real-time factor is the simulated time over a round's time. `rk4`: the plant's
+    integrator 1 (RK4 for every tick, what the closed loop ran before the exact ticks), side
+    by side."""
     benchmark.group = f"closed loop: {name}, in-process (hil.sim.cosim)"
     sc = load_scenario(name)
-    sc = dataclasses.replace(sc, plant_overrides={**sc.plant_overrides, "integrator": integrator})
-    run_rig(build_rig(sc))  # compile / load from cache outside the timing
-    res = benchmark.pedantic(run_rig, setup=lambda: ((build_rig(sc),), {}), rounds=5, iterations=1)
-    benchmark.extra_info["sim_s"] = sc.n_ticks * 1e-3
-    benchmark.extra_info["realtime_factor"] = res.realtime_factor
-    benchmark.extra_info["per_tick_ns"] = res.sim_wall_s / sc.n_ticks * 1e9
+    _bench_closed_loop(benchmark, dataclasses.replace(sc, plant_overrides={**sc.plant_overrides, "integrator": integrator}))
 
 
 @pytest.mark.parametrize("name", ["upshift-2-3", "launch"])
@@ -163,9 +173,4 @@ def test_closed_loop_electrohydraulic_actuator(benchmark, name):
     default models' (`test_closed_loop_scenario`)."""
     benchmark.group = f"closed loop: {name}, in-process (hil.sim.cosim)"
     sc = load_scenario(name)
-    sc = dataclasses.replace(sc, plant_overrides={**sc.plant_overrides, "actuator_model": 1})
-    run_rig(build_rig(sc))
-    res = benchmark.pedantic(run_rig, setup=lambda: ((build_rig(sc),), {}), rounds=5, iterations=1)
-    benchmark.extra_info["sim_s"] = sc.n_ticks * 1e-3
-    benchmark.extra_info["realtime_factor"] = res.realtime_factor
-    benchmark.extra_info["per_tick_ns"] = res.sim_wall_s / sc.n_ticks * 1e9
+    _bench_closed_loop(benchmark, dataclasses.replace(sc, plant_overrides={**sc.plant_overrides, "actuator_model": 1}))

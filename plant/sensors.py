@@ -13,9 +13,22 @@ _M = 2147483647  # 2^31 - 1: Park-Miller "minimal standard" generator, exact in 
 
 
 @njit
+def park_miller_next(x):
+    """48271 x mod (2^31 - 1) for 0 < x < 2^31 - 1, without a division: 2^31 = 1 (mod M), so the
+    product's high bits fold onto its low ones, and one subtraction finishes (the same value
+    as `%`, which compiles to a multiply-shift sequence and made the 16 draws of a noisy tick,
+    one chain, cost ~40 ns)."""
+    y = 48271 * x
+    y = (y & _M) + (y >> 31)
+    if y >= _M:
+        y -= _M
+    return y
+
+
+@njit
 def _uniform(dw):
     """Uniform sample in (0, 1); advances the generator state `dw["rng"]`."""
-    dw["rng"] = (48271 * dw["rng"]) % _M
+    dw["rng"] = park_miller_next(dw["rng"])
     return dw["rng"] * (1.0 / _M)
 
 

@@ -137,20 +137,25 @@ def run_ticks(pp, pdw, pu, py, dp, ddw, dy, tp, tdw, tu, ty, sig, k0, n, driver_
         plant_step(pp, pdw, pu, py)
 
 
-def run_rig(rig: Rig) -> SimResult:
+def loop_args(rig: Rig) -> tuple:
+    """`run_ticks`' records for `rig` and a fresh signal buffer (the last element)."""
     sig = np.zeros(rig.n_ticks, SIGNALS_DTYPE)
     # touch every page of the signals before the timing, as a real-time program pre-faults its
     # memory: np.zeros maps them lazily, and the kernel's first-touch faults inside the loop
     # were 100-130 ns a tick of an 11 s run (4 MB of signals), more than the plant's tick
     sig.view(np.uint8).fill(0)
     ps, ts = rig.plant, rig.tcu
-    args = (ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
+    return (ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
             ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y, sig)
+
+
+def run_rig(rig: Rig) -> SimResult:
+    args = loop_args(rig)
     run_ticks(*args, 0, 0, DRIVER_PERIOD_TICKS)  # compile (or load from cache) outside the timing
     t0 = time.perf_counter()
     run_ticks(*args, 0, rig.n_ticks, DRIVER_PERIOD_TICKS)
     wall = time.perf_counter() - t0
-    return SimResult(rig.scenario, sig, wall)
+    return SimResult(rig.scenario, args[-1], wall)
 
 
 def simulate(scenario) -> SimResult:

@@ -215,3 +215,24 @@ def test_sensors_are_quantised_at_their_resolution_and_noise_has_the_set_deviati
         T_est = 0.9 * out["T_e_nm"] + 2.0
         assert np.all(np.abs(out["T_e_est_nm"] - T_est) <= 0.5 * p["res_T_e_nm"] * (1 + 1e-9))
         assert np.all(out["gear_meas"] == out["gear"])
+
+
+def test_the_noise_generator_is_park_miller_exactly():
+    # the division-free reduction against Python's exact integers: the first states from a seed,
+    # the corners of the state space and a spread of states in between
+    from plant.sensors import park_miller_next
+
+    M = 2 ** 31 - 1
+    states = [1, 2, 48271, M - 2, M - 1, 2 ** 30, 2 ** 30 + 1, 44488, 44489, 3399, 16807]
+    states += [int(s) for s in np.random.default_rng(7).integers(1, M, 2000)]
+    x = 12345
+    for _ in range(1000):
+        states.append(x)
+        x = 48271 * x % M
+    for s in states:
+        assert park_miller_next(s) == 48271 * s % M, s
+    # the minimal standard's check value (Park & Miller 1993, with a = 48271): x_10000 from x_0 = 1
+    x = 1
+    for _ in range(10000):
+        x = park_miller_next(x)
+    assert x == 399268537
