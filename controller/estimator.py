@@ -66,8 +66,8 @@ def _learn_bias(p, dw, T, d):
     squares with forgetting (tau_bias): an ECU's error has a gain and an offset part, and the
     engine's torque swings through a wide range in every synchronization (cut, blip), which
     tells them apart. With too little spread in T only the offset moves. One division per
-    tick while open (the fit's determinant): a fixed-point port would update it with a
-    recursive least-squares step instead."""
+    tick while open (the fit's determinant): a fixed-point port divides without a divide
+    (controller.fixedpoint.q_div)."""
     acc = dw["bias_acc"]
     f = p["bias_forget"]
     acc[0] = f * acc[0] + lit(f, 1.0)

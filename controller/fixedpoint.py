@@ -17,7 +17,11 @@ without them an increment below half an LSB rounds to nothing, and a low-pass or
 stops short of its input by up to (1 - a)^-1 / 2 LSB (a dead band; the test shows it).
 
 No division at run time: a table's index comes from a multiply by the precomputed reciprocal
-of its spacing, and its interpolation from precomputed slopes (`table_lookup`).
+of its spacing, and its interpolation from precomputed slopes (`table_lookup`); a quotient of
+two run-time values (the bias fit's b1 = cov / var) comes from a Newton-Raphson reciprocal and
+an exact correction (`q_div`), a square root (the slip landing's) from the bit-by-bit integer
+square root (`q_sqrt`): shifts, multiplies, adds and compares only, as an ECU without a
+divider runs them, and each result correctly rounded (tested against Python's integers).
 
 CMSIS-DSP's q31 functions wrap on overflow and have no anti-windup; these saturate, count, and
 the PI (`pi_step_q`) integrates conditionally as `controller.pi` does.
@@ -134,3 +138,94 @@ def to_q(v: float, frac: int) -> int:
     import math
 
     return int(math.floor(v * (1 << frac) + 0.5)) if frac >= 0 else int(math.floor(v / (1 << -frac) + 0.5))
+
+
+# the Newton-Raphson reciprocal's first guess 48/17 - 32/17 d for d in [1/2, 1) (relative error
+# at most 1/17), in Q30; three iterations square the error each time (1/17^8 < 2^-32)
+_NR_C1 = 3031741621  # round(48/17 2^30)
+_NR_C2 = 2021161081  # round(32/17 2^30)
+_TWO61 = 1 << 61
+
+
+@njit
+def bit_length(x):
+    """The number of bits of x >= 0 (0 for 0), by a binary search of six shifts."""
+    n = 0
+    for s in (32, 16, 8, 4, 2, 1):
+        if x >= (1 << s):
+            x >>= s
+            n += s
+    return n + (1 if x > 0 else 0)
+
+
+@njit
+def _shr(x, s):
+    """x >> s for x >= 0 and any s >= 0 (a shift of 64 or more is undefined in LLVM)."""
+    return x >> s if s < 63 else 0
+
+
+@njit
+def q_div(n, d):
+    """n / d rounded to nearest, ties toward +inf, for |n| <= 2^61 and 1 <= d <= 2^61, without a
+    division; the caller puts n in the format it wants the quotient in (n = a << shift). A
+    quotient beyond int32 comes out as INT32_MAX + 1 or INT32_MIN - 1 (for sat32 to count).
+
+    The reciprocal of d normalised to [1/2, 1) by Newton-Raphson in Q30, the quotient estimate
+    from two partial products (int64 throughout), then the floor quotient made exact by
+    comparing q d with |n| (a few steps: the estimate is within 8 of it), then the rounding
+    from the remainder."""
+    a = n if n >= 0 else -n
+    L = bit_length(d)
+    dn = d << (31 - L) if L <= 31 else d >> (L - 31)  # in [2^30, 2^31): d / 2^L in Q31
+    y = _NR_C1 - ((_NR_C2 * dn) >> 31)  # ~ 2^61 / dn, Q30
+    for _ in range(3):
+        e = _TWO61 - dn * y  # the residual 1 - dn y in Q61
+        y += (y * (e >> 31)) >> 30
+    # a / d ~ a y / 2^(30 + L) (y ~ 2^(30 + L) / d), with a = ah 2^30 + al
+    ah = a >> 30
+    al = a - (ah << 30)
+    q = _shr(ah * y, L) + _shr(al * y, 30 + L)
+    if q > INT32_MAX + 2:
+        q = INT32_MAX + 2  # past int32 either way: no need to be exact
+    else:
+        while q * d > a:
+            q -= 1
+        while (q + 1) * d <= a:
+            q += 1
+    r2 = 2 * (a - q * d)  # twice the remainder, 0 <= r2 < 2 d
+    if n >= 0:
+        q += 1 if r2 >= d else 0
+        return q if q <= INT32_MAX else INT32_MAX + 1
+    q += 1 if r2 > d else 0
+    return -q if q <= INT32_MAX + 1 else INT32_MIN - 1
+
+
+@njit
+def isqrt_floor(x):
+    """floor(sqrt(x)) for 0 <= x < 2^62, bit by bit (the restoring method: shifts, adds and
+    compares only)."""
+    r = 0
+    bit = 1 << 60
+    while bit > x:
+        bit >>= 2
+    while bit != 0:
+        if x >= r + bit:
+            x -= r + bit
+            r = (r >> 1) + bit
+        else:
+            r >>= 1
+        bit >>= 2
+    return r
+
+
+@njit
+def q_sqrt(x, fx, fr):
+    """sqrt(x) for x >= 0 with fx fraction bits, in the format with fr fraction bits, rounded to
+    nearest (x is first brought to 2 fr fraction bits: exact when 2 fr >= fx, else rounded
+    once by round_shift); x < 0 gives 0. The brought-up x must stay below 2^62."""
+    if x <= 0:
+        return 0
+    v = round_shift(x, fx - 2 * fr) if fx > 2 * fr else x << (2 * fr - fx)
+    q = isqrt_floor(v)
+    # round half up: sqrt(v) >= q + 1/2 exactly when v - q^2 > q (integers)
+    return q + 1 if v - q * q > q else q

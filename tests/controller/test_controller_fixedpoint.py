@@ -167,3 +167,96 @@ def test_division_free_table_matches_the_tcus_inverse_clutch_map(mode):
         assert x == want, T
         worst = max(worst, abs(x / 2**f_x - offset_mm(p, T)))
     assert worst < 2e-5  # mm: the index's 32 bits and the torque's 1/4096 N m
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_bit_length_is_pythons(mode):
+    bl = fn("bit_length", mode)
+    for x in [0, 1, 2, 3, 2**31 - 1, 2**31, 2**62, 2**63 - 1] + [int(v) for v in RNG.integers(0, 2**62, 2000)]:
+        assert bl(x) == x.bit_length(), x
+
+
+def div_oracle(n: int, d: int) -> int:
+    """n / d to nearest, ties toward +inf, one past int32 when beyond it."""
+    return max(fx.INT32_MIN - 1, min(fx.INT32_MAX + 1, nearest_up(Fraction(n, d))))
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_q_div_is_the_exact_quotient_rounded_once_without_a_division(mode):
+    div = fn("q_div", mode)
+    big = 2**61
+    cases = [(0, 1), (1, 1), (-1, 1), (1, 2), (-1, 2), (3, 2), (-3, 2), (5, 2), (-5, 2), (1, 3), (-1, 3),
+             (2, 3), (-2, 3), (big, big), (-big, big), (big, 1), (-big, 1), (1, big), (big - 1, big),
+             (fx.INT32_MAX, 1), (fx.INT32_MIN, 1), (2 * fx.INT32_MAX + 1, 2), (2 * fx.INT32_MIN - 1, 2),
+             (fx.INT32_MAX * 3 + 1, 3), (7 * (2**40) + 2**39, 2**40), (-(7 * (2**40) + 2**39), 2**40)]
+    for _ in range(4000):
+        d = int(RNG.integers(1, 2 ** int(RNG.integers(1, 62)), endpoint=True))
+        n = int(RNG.integers(-big, big, endpoint=True)) >> int(RNG.integers(0, 62))
+        cases.append((n, d))
+        # exact quotients and ties (q + 1/2) of either sign, at every int32 magnitude
+        q = int(RNG.integers(fx.INT32_MIN, fx.INT32_MAX, endpoint=True))
+        d2 = 2 * int(RNG.integers(1, 2**28))
+        cases += [(q * d2, d2), ((2 * q + 1) * (d2 // 2), d2)]
+    for n, d in cases:
+        if abs(n) <= big:
+            assert div(n, d) == div_oracle(n, d), (n, d)
+
+
+def test_q_div_and_q_sqrt_compile_to_code_without_a_divide_instruction(tmp_path):
+    # compiled afresh in a child process (a cached load carries no IR), callees included
+    import json
+    import os
+    import re
+    import subprocess
+    import sys
+    import textwrap
+    from pathlib import Path
+
+    code = textwrap.dedent("""
+        import json
+        import numba
+        from controller import fixedpoint as fx
+
+        @numba.njit  # not blocks.jit's: a function of a -c script has no file to cache into
+        def plain(n, d):
+            return n // d
+
+        out = {}
+        for name, f, args in (("q_div", fx.q_div, (7, 3)), ("q_sqrt", fx.q_sqrt, (40, 4, 2)), ("plain", plain, (7, 2))):
+            f(*args)
+            out[name] = f.inspect_llvm(f.signatures[0])
+        print(json.dumps(out))
+    """)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    res = subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[2], env=env,
+                         capture_output=True, text=True, timeout=600)
+    ir = json.loads(res.stdout)
+    divide = re.compile(r"\b(sdiv|udiv|srem|urem|fdiv|frem)\b")
+    for name in ("q_div", "q_sqrt"):
+        assert len(ir[name]) > 1000 and re.search(r"\bmul\b", ir[name]) and not divide.search(ir[name]), name
+    assert "bit_length" in ir["q_div"] and "isqrt_floor" in ir["q_sqrt"]  # the callees are in the text
+    assert divide.search(ir["plain"])  # and the scan finds a divide where there is one
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_q_sqrt_is_the_exact_root_rounded_once(mode):
+    from math import isqrt
+
+    sq = fn("q_sqrt", mode)
+    isq = fn("isqrt_floor", mode)
+    for x in [0, 1, 2, 3, 4, 5, 2**61, 2**62 - 1] + [int(v) >> int(s) for v, s in zip(RNG.integers(0, 2**62, 3000), RNG.integers(0, 62, 3000))]:
+        assert isq(x) == isqrt(x), x
+    # in formats: x with fx fraction bits, the root with fr; the oracle from exact integers
+    for i in range(3000):
+        fx_, fr = int(RNG.integers(0, 40)), int(RNG.integers(0, 24))
+        x = int(RNG.integers(0, 2**31))
+        v = x << (2 * fr - fx_) if 2 * fr >= fx_ else ref_shift(x, fx_ - 2 * fr)
+        if v >= 2**62:
+            continue
+        r = isqrt(v)
+        assert sq(x, fx_, fr) == (r + 1 if v - r * r > r else r), (x, fx_, fr)
+    # ties cannot happen (sqrt of an integer is never k + 1/2); the rounding boundary, spelled out:
+    # v = q^2 + q rounds down, q^2 + q + 1 up
+    assert [sq(v, 0, 0) for v in (12, 13, 20, 21)] == [3, 4, 4, 5]
+    assert sq(-5, 0, 0) == 0
