@@ -104,6 +104,26 @@ def expm_into(M, n, out):
 
 
 @njit
+def driveline_matrix(p, g, J_shaft, M):
+    """The rows of (w, w_w, theta) of the driveline in gear g into M[:3, :3], w the speed of the
+    clutch side of the halfshaft, whose inertia is J_shaft (J_e + J_c locked, J_c slipping):
+    J_shaft dw/dt = -T_sh / i, J_v dw_w/dt = T_sh, dtheta/dt = w / i - w_w, T_sh = k_tw theta +
+    beta_tw (w / i - w_w) (init only)."""
+    i = p["i_tot"][g]
+    b = p["beta_tw"]
+    k = p["k_tw"]
+    J_v = p["J_v"]
+    M[0, 0] = -b / (i * i * J_shaft)
+    M[0, 1] = b / (i * J_shaft)
+    M[0, 2] = -k / (i * J_shaft)
+    M[1, 0] = b / (i * J_v)
+    M[1, 1] = -b / J_v
+    M[1, 2] = k / J_v
+    M[2, 0] = 1.0 / i
+    M[2, 1] = -1.0
+
+
+@njit
 def exact_init(p, n_gears):
     """The matrices of every gear, step (0 the tick, 1 half of it) and engine path (0 rise,
     1 cut): one exponential per gear of the augmented matrix over half a tick, squared for the
@@ -127,14 +147,7 @@ def exact_init(p, n_gears):
         for a in range(N_AUG):
             for c in range(N_AUG):
                 M[a, c] = 0.0
-        M[0, 0] = -b / (i * i * J_ec)
-        M[0, 1] = b / (i * J_ec)
-        M[0, 2] = -k / (i * J_ec)
-        M[1, 0] = b / (i * J_v)
-        M[1, 1] = -b / J_v
-        M[1, 2] = k / J_v
-        M[2, 0] = 1.0 / i
-        M[2, 1] = -1.0
+        driveline_matrix(p, g, J_ec, M)
         M[0, 3] = 1.0 / J_ec   # the engine's held command
         M[1, 4] = -1.0 / J_v   # the road load at the start
         M[1, 6] = -1.0 / J_v   # ... and its ramp's integral q, dq/dt = r

@@ -42,7 +42,7 @@ import math
 import numpy as np
 
 from blocks.jit import njit
-from plant.exact import expm_into
+from plant.exact import driveline_matrix, expm_into
 
 N_ROWS = 5  # w_c, w_w, theta, and the angles phi_c, phi_w the clutch shaft and the wheels turn in the tick
 N_CB = 5  # clutch-shaft basis: 1, t, t^2, E1, E2
@@ -111,8 +111,6 @@ def exact_slip_init(p, n_gears):
     engine's integrals and the bearing's decays (init only)."""
     J_c = p["J_c"]
     J_v = p["J_v"]
-    k = p["k_tw"]
-    b = p["beta_tw"]
     r1 = p["inv_tau_x"]
     col = np.zeros((N_ROWS + 1, N_ROWS))
     A = np.zeros((N_ROWS, N_ROWS))
@@ -125,15 +123,7 @@ def exact_slip_init(p, n_gears):
             A[3, 0] = 1.0  # the angles the clutch shaft and the wheels turn
             A[4, 1] = 1.0
             if g > 0:
-                i = p["i_tot"][g]
-                A[0, 0] = -b / (i * i * J_c)
-                A[0, 1] = b / (i * J_c)
-                A[0, 2] = -k / (i * J_c)
-                A[1, 0] = b / (i * J_v)
-                A[1, 1] = -b / J_v
-                A[1, 2] = k / J_v
-                A[2, 0] = 1.0 / i
-                A[2, 1] = -1.0
+                driveline_matrix(p, g, J_c, A)
             for j in range(N_CB):
                 kind = j if j < 3 else 3
                 rate = r1 if j == 3 else 2.0 * r1
