@@ -15,6 +15,10 @@ Two kinds of detector:
   more than E2ETimeoutTime), ``invalid`` (while the message's E2E state machine is INVALID:
   its data is not used). The first four are events on the tick the frame is checked, the last
   two are states.
+- ``NODE.foreign`` (both nodes, bit ``DET_FOREIGN``: the spare bit 7 of the first message's
+  block): a frame came whose id is none of the node's receive ports. The DBC describes the
+  whole bus of the rig, so such a frame is a babbling or foreign sender (a flood at the highest
+  priority costs the bus its bandwidth before it costs frames); an event on the tick it came.
 - the TCU's plausibility detectors (controller.plausibility), named ``tcu.*``: set while the
   debounced check has confirmed a fault (what a valid frame cannot prove: ranges, rates,
   speeds against each other in gear).
@@ -28,6 +32,9 @@ from __future__ import annotations
 E2E_KINDS = ("crc", "counter", "lost", "length", "timeout", "invalid")
 E2E_CRC, E2E_COUNTER, E2E_LOST, E2E_LENGTH, E2E_TIMEOUT, E2E_INVALID = range(len(E2E_KINDS))
 E2E_BLOCK = 8  # bits per received message (6 used, 2 spare)
+
+# a frame of an id that is none of the node's receive ports came this tick (either node's word)
+DET_FOREIGN = 1 << 7
 
 # the messages each node receives, in its port order (hil.nodes.steps TCU_RX / PLANT_RX)
 TCU_RX_MESSAGES = ("PLANT_Speeds", "PLANT_Actuation", "DRIVER")
@@ -73,9 +80,11 @@ def _e2e_rows(node, messages):
 
 
 #: (name, node, bit, meaning) of every detector; node "tcu" or "plant" says whose word
+_FOREIGN_DOC = "a frame whose id is none of the node's receive ports (a babbling or foreign sender)"
 DETECTORS: tuple[tuple[str, str, int, str], ...] = (
     _e2e_rows("tcu", TCU_RX_MESSAGES) + _e2e_rows("plant", PLANT_RX_MESSAGES)
     + tuple((n, "tcu", b, d) for n, b, d in TCU_OWN)
+    + (("tcu.foreign", "tcu", DET_FOREIGN, _FOREIGN_DOC), ("plant.foreign", "plant", DET_FOREIGN, _FOREIGN_DOC))
 )
 BY_NAME: dict[str, tuple[str, int]] = {n: (node, b) for n, node, b, _ in DETECTORS}
 

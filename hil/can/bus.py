@@ -156,6 +156,15 @@ def enlarge_receive_buffer(bus: can.BusABC, nbytes: int = RECORDER_RCVBUF_BYTES)
         s.close()
 
 
+def echoes_own_frames(bus: can.BusABC) -> bool:
+    """True for a bus that hands a node its own frames back: python-can's udp_multicast (its
+    receive_own_messages is unsupported: the group's loopback reaches the sender's socket too).
+    The virtual bus (opened without receive_own_messages) and socketcan do not."""
+    from can.interfaces.udp_multicast import UdpMulticastBus
+
+    return isinstance(bus, UdpMulticastBus)
+
+
 def open_bus(spec: BusSpec, **kwargs) -> can.BusABC:
     """Open the python-can bus for `spec` (extra kwargs go to can.Bus)."""
     if spec.interface == "udp_multicast":

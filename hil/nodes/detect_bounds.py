@@ -24,6 +24,8 @@ def detect_bound_ms(matrix, tcu_p, name: str, kind: str | None = None) -> int:
     """Bound on the time to detect (ms) of detector `name`; KeyError for an unknown name."""
     if name not in BY_NAME:
         raise KeyError(f"no detector {name!r} (blocks.detectors.DETECTORS)")
+    if name.endswith(".foreign"):
+        return TICK_MS  # set on the tick (the TCU: the step) the frame is received in
     if name.startswith("tcu."):
         cycle = matrix.messages[_SIGNAL_MESSAGE[name]].cycle_ms
         n = int(tcu_p[_DEBOUNCE[name]]) if name in _DEBOUNCE else 1

@@ -21,6 +21,8 @@ import time
 
 import numpy as np
 
+from blocks.detectors import DET_FOREIGN
+from hil.can.bus import echoes_own_frames
 from hil.nodes.ports import PLANT_TX, Ports
 from hil.nodes.steps import (
     COMMAND_DTYPE,
@@ -52,6 +54,12 @@ class PlantNode:
         self.ports = Ports(matrix, self.st, PLANT_TX, PLANT_RX, lambda n: plant_node_rx(self.st, n, self.k))
         self.tx = self.ports.tx
         self._rx_slot = self.ports.rx_slot
+        # a frame of an id outside the receive ports is foreign (the DBC is the whole bus:
+        # blocks.detectors.DET_FOREIGN), the node's own ids included, which another node must
+        # not send; except on a bus that hands the node its own frames back (udp_multicast),
+        # where those are its echoes
+        self._echoes = echoes_own_frames(bus)
+        self._own_ids = frozenset(p.frame_id for p in self.ports.tx.values()) if self._echoes else frozenset()
         self.sig = np.zeros(n_ticks, SIGNALS_DTYPE)
         # index of the TCU step whose command is applied at each tick (from the alive counter)
         self.cmd_step = np.full(n_ticks, -1, np.int64)
@@ -109,6 +117,8 @@ class PlantNode:
         slot = self._rx_slot.get(msg.arbitration_id)
         if slot is None:
             self.n_unknown += 1
+            if msg.arbitration_id not in self._own_ids:
+                self._node["det_events"] |= DET_FOREIGN  # logged with this tick's word
             return False
         self.ports.push(slot, msg.data)
         if slot != P_COMMAND:
@@ -147,6 +157,8 @@ class PlantNode:
         self.fault_table = fault_table(len(faults)) if table is None else table
         inj = Injector(faults, matrix, "plant", self.ports, self.n_ticks, self.fault_table, own_process)
         self.injector = inj if inj.active else None
+        if self._echoes:
+            self._own_ids |= {m.arbitration_id for _, _, _, m, _ in inj.floods}  # its own flood's echoes
         sf = SensorFaults(faults, self.n_ticks, self.fault_table)
         self.sensor_faults = sf if sf.items else None
 

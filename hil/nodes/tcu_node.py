@@ -18,6 +18,8 @@ import time
 
 import numpy as np
 
+from blocks.detectors import DET_FOREIGN
+from hil.can.bus import echoes_own_frames
 from hil.nodes.ports import TCU_TX, Ports
 from hil.nodes.steps import (
     LOG_DTYPE,
@@ -53,6 +55,12 @@ class TcuNode:
         self.ports = Ports(matrix, self.st, TCU_TX, TCU_RX, lambda n: tcu_node_rx(self.st, n))
         self.tx = self.ports.tx
         self._rx_slot = self.ports.rx_slot
+        # a frame of an id outside the receive ports is foreign (the DBC is the whole bus:
+        # blocks.detectors.DET_FOREIGN), the node's own ids included, which another node must
+        # not send; except on a bus that hands the node its own frames back (udp_multicast),
+        # where those are its echoes
+        self._echoes = echoes_own_frames(bus)
+        self._own_ids = frozenset(p.frame_id for p in self.ports.tx.values()) if self._echoes else frozenset()
         self._send_order = self.ports.sequence((T_STATUS, T_COMMAND))  # the command last: the plant starts its next tick on it
         self.trigger_id = matrix.messages[TRIGGER].frame_id
         self.speeds_id = matrix.messages[TCU_RX[T_SPEEDS]].frame_id
@@ -101,6 +109,8 @@ class TcuNode:
         slot = self._rx_slot.get(msg.arbitration_id)
         if slot is None:
             self.n_unknown += 1
+            if msg.arbitration_id not in self._own_ids:
+                self.st[0]["node"]["det_events"] |= DET_FOREIGN  # logged with the next step's word
             return 0
         self._frames += 1
         steps = 0
@@ -233,6 +243,8 @@ class TcuNode:
         self.fault_table = fault_table(len(faults)) if table is None else table
         inj = Injector(faults, matrix, "tcu", self.ports, n_ticks, self.fault_table, own_process)
         self.injector = inj if inj.active else None
+        if self._echoes:
+            self._own_ids |= {m.arbitration_id for _, _, _, m, _ in inj.floods}  # its own flood's echoes
 
     def fault_results(self) -> list[dict]:
         from hil.nodes.inject import table_results

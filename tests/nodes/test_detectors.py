@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from blocks.detectors import BY_NAME, DETECTORS, PLANT_RX_MESSAGES, TCU_OWN, TCU_RX_MESSAGES, fired
+from blocks.detectors import BY_NAME, DET_FOREIGN, DETECTORS, PLANT_RX_MESSAGES, TCU_OWN, TCU_RX_MESSAGES, fired
 from hil.can.bus import BusSpec
 from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.nodes.runner import run_hil
@@ -29,7 +29,7 @@ def test_every_detector_has_one_bit_of_its_nodes_uint32_word_and_a_unique_name()
 
 def test_docs_list_every_detector_with_its_bit():
     text = DOC.read_text()
-    for name, bit, _ in TCU_OWN:
+    for name, bit, _ in TCU_OWN + (("tcu.foreign", DET_FOREIGN, ""), ("plant.foreign", DET_FOREIGN, "")):
         assert re.search(rf"\| `{re.escape(name)}` \| {bit.bit_length() - 1} \|", text), name
     for kind in ("crc", "counter", "lost", "length", "timeout", "invalid"):
         assert f"| `{kind}` |" in text

@@ -41,6 +41,8 @@ def test_realtime_frame_sensor_and_node_faults_from_each_process(tmp_path):
     assert "PLANT_Speeds.crc" in [d["name"] for d in crc["detectors"]]  # real time: jitter may add others
     assert stuck["injected"] == 50
     assert flood["injected"] == sum(1 for f in frames if f.arbitration_id == 16) // 2 > 0
+    assert flood["detected"] and "plant.foreign" in [d["name"] for d in flood["detectors"]]
+    assert not any(d["name"] == "tcu.foreign" for e in m["faults"] for d in e["detectors"])  # its own frames are not foreign
     assert flip["injected"] >= 5 and flip["detected"] and any(d["name"] == "TCU_Command.crc" for d in flip["detectors"])
     assert pause["injected"] > 0 and pause["detected"] and kill["detected"]
     assert kill["t_recover_s"] is None

@@ -68,6 +68,27 @@ t_start = 1.0
     assert "PLANT_Speeds.crc" in table and "detected_safe" in table and len(table.splitlines()) == 5
 
 
+@pytest.mark.parametrize("flood_id", [0, 16, 0x0A0])
+def test_a_babbling_tcu_is_caught_by_the_foreign_frame_detector_on_its_first_tick(tmp_path, flood_id):
+    # ids none of the plant's receive ports: the highest priority, an undefined one, and the
+    # plant's own PLANT_Speeds (on the virtual bus a node never gets its own frames back, so
+    # this one came from someone else)
+    sc = faulted(tmp_path, f"""
+[[faults]]
+target = "tcu"
+kind = "flood"
+t_start = 0.3
+t_end = 0.32
+flood_id = {flood_id}
+frames_per_tick = 4
+""", replace=SHORT)
+    rep = _report(sc)
+    (flood,) = rep["faults"]
+    assert flood["injected"] == 20 and flood["detected"] and flood["outcome"] == "detected_safe"
+    assert [d["name"] for d in flood["detectors"]] == ["plant.foreign"]
+    assert flood["t_detect_s"] <= TICK_S and flood["false_alarms"] == 0 and rep["false_alarms"]["count"] == 0
+
+
 def test_a_fault_that_never_acts_is_undetected_and_harmless(tmp_path):
     sc = faulted(tmp_path, '[[faults]]\ntarget = "PLANT_Speeds"\nkind = "drop"\nt_start = 0.3\nprobability = 0.0\n',
                  replace=SHORT)
