@@ -47,7 +47,6 @@ from plant.exact import driveline_matrix, expm_into
 N_ROWS = 5  # w_c, w_w, theta, and the angles phi_c, phi_w the clutch shaft and the wheels turn in the tick
 N_CB = 5  # clutch-shaft basis: 1, t, t^2, E1, E2
 N_WB = 3  # car basis: 1, t, t^2
-N_EB = 7  # engine integrals: the clutch-shaft basis and the lag of either path (rise, cut)
 # the steps of the matrices: 0 the tick, 1 half of it, 2 and 3 the outer nodes of the 3-point
 # Gauss-Legendre rule over the tick (its middle node is step 1)
 N_STEPS = 4

@@ -853,13 +853,12 @@ def _unlocked_tick_exact(p, dw):
         if abs(e) - band < p["x_rate_max_mm_s"] * h:
             return False  # the rate limit ends inside the tick
         r = p["x_rate_max_mm_s"] if e > 0.0 else -p["x_rate_max_mm_s"]
-        x1 = x0 + h * r
-    else:
-        x1 = x_ref - e * p["ex_x_dec"][0]
+    x1 = fo_exact(p, x0, x_ref, h, p["ex_x_dec"][0])
     region = capacity_region(p, x0)
     if capacity_region(p, x1) != region:
         return False
     cb = dw["k4"]  # scratch: the RK4 stage records are free between substeps
+    cc = dw["s_tmp"]  # the clutch shaft's torque: the clutch's (cb) and the synchronizer's
     end = dw["k1"]
     mid = dw["k2"]
     node = dw["k3"]  # phi_c at the outer Gauss-Legendre nodes (rows 3)
@@ -896,18 +895,19 @@ def _unlocked_tick_exact(p, dw):
         return False
     # the clutch shaft, the car and the halfshaft: predictor with the load held, then the
     # load's parabola through its start, middle and end values
-    cb[0] += T_s
+    for j in range(N_CB):
+        cc[j] = cb[j]
+    cc[0] += T_s
     l0 = T_sw - load_torque_nm(p, ww0)
-    propagate_open(p, g, 0, 0, 2, wc0, ww0, th0, cb, l0, 0.0, 0.0, end)
-    propagate_open(p, g, 1, 0, 2, wc0, ww0, th0, cb, l0, 0.0, 0.0, mid)
+    propagate_open(p, g, 0, 0, 2, wc0, ww0, th0, cc, l0, 0.0, 0.0, end)
+    propagate_open(p, g, 1, 0, 2, wc0, ww0, th0, cc, l0, 0.0, 0.0, mid)
     tl0 = T_sw - l0
     tlm = load_torque_nm(p, mid[1])
     tl1 = load_torque_nm(p, end[1])
     a1 = (4.0 * tlm - tl1 - 3.0 * tl0) * p["inv_dt"]
     a2 = 2.0 * (tl1 - 2.0 * tlm + tl0) * p["inv_dt2"]
-    propagate_open(p, g, 0, 0, N_ROWS, wc0, ww0, th0, cb, l0, -a1, -a2, end)
-    propagate_open(p, g, 1, 0, N_ROWS, wc0, ww0, th0, cb, l0, -a1, -a2, mid)
-    cb[0] -= T_s
+    propagate_open(p, g, 0, 0, N_ROWS, wc0, ww0, th0, cc, l0, -a1, -a2, end)
+    propagate_open(p, g, 1, 0, N_ROWS, wc0, ww0, th0, cc, l0, -a1, -a2, mid)
     # nothing may happen inside the tick: no lock-up (the slip keeps its sign), no engagement
     sl0 = we0 - wc0
     slm = wem - mid[0]
@@ -926,12 +926,10 @@ def _unlocked_tick_exact(p, dw):
     # speed carries the halfshaft damping's fast mode; the synchronizer's from the angles; the
     # load's by Simpson's rule (a smooth integrand); the damping's from the shaft side's energy
     # change; the engine's work from the whole state change
-    cb[0] += T_s
-    propagate_open(p, g, 2, 3, 4, wc0, ww0, th0, cb, l0, -a1, -a2, node)
+    propagate_open(p, g, 2, 3, 4, wc0, ww0, th0, cc, l0, -a1, -a2, node)
     ph_a = node[3]
-    propagate_open(p, g, 3, 3, 4, wc0, ww0, th0, cb, l0, -a1, -a2, node)
+    propagate_open(p, g, 3, 3, 4, wc0, ww0, th0, cc, l0, -a1, -a2, node)
     ph_b = node[3]
-    cb[0] -= T_s
     ta = GL_NODE * h
     tb = h - ta
     hm = 0.5 * h
