@@ -128,18 +128,24 @@ class _FrozenHeap:
         return False
 
 
-def _plant_loop(plant, n, mode, timing, reply_timeout_s, between=None, gone=None):
-    """`gone` (an Event, only where a fault kills the TCU): once set, a lock-step plant stops
-    waiting for replies that cannot come (the supervisor killed the TCU)."""
-    pacer = Pacer(TICK_S) if mode == "realtime" else None
-    timing.pacer = pacer.kind if pacer else None
+def _plant_loop(plant, n, mode, timing, reply_timeout_s, between=None, gone=None) -> float:
+    """Run the plant's `n` ticks; returns their wall time, s. The heap freeze (a full
+    collection first: ~50 ms with numba loaded) is start-up: it comes before the clock and
+    the real-time pacer start, so it neither counts in the per-tick cost nor makes the first
+    deadlines late. `gone` (an Event, only where a fault kills the TCU): once set, a lock-step
+    plant stops waiting for replies that cannot come (the supervisor killed the TCU)."""
+    pacer = None
     try:
         with _FrozenHeap():
+            pacer = Pacer(TICK_S) if mode == "realtime" else None
+            timing.pacer = pacer.kind if pacer else None
+            t0 = time.perf_counter()
             for k in range(n):
                 if gone is not None and gone.is_set():
                     reply_timeout_s = 0.0
                     gone = None
                 _plant_tick(plant, k, mode, timing, pacer, reply_timeout_s, between)
+            return time.perf_counter() - t0
     finally:
         if pacer is not None:
             pacer.close()
@@ -262,15 +268,13 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
         plant.install_faults(scenario.faults, matrix)
         tcu.install_faults(scenario.faults, matrix, n)
         timing = _Timing(n)
-        t0 = time.perf_counter()
         # the TCU's own clock: one own tick per plant tick (a step if no frame came)
         if scenario.faults:
             gate = _NodeGate(scenario, n)
             between = lambda: (gate.runs(plant.k) and (tcu.poll(0.0), tcu.own_tick()), recorder.drain())
         else:
             gate, between = None, lambda: (tcu.poll(0.0), tcu.own_tick(), recorder.drain())
-        _plant_loop(plant, n, mode, timing, 0.0, between=between)
-        wall = time.perf_counter() - t0
+        wall = _plant_loop(plant, n, mode, timing, 0.0, between=between)
         recorder.drain()
         plant_state = {"n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks, "rtt_s": plant.rtt_s}
         sig = _merge(plant, tcu.log[: tcu.j])
@@ -315,9 +319,9 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
         tcu.install_faults(scenario.faults, matrix, n, _mapped(Path(workdir) / "tcu_faults.npy", fault_table(len(scenario.faults))),
                            own_process=True)
         tcu.log = _mapped(Path(workdir) / "tcu_log.npy", tcu.log)
-        ready.set()
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
-        with _FrozenHeap():
+        with _FrozenHeap():  # before `ready`: its collection is start-up, not the plant's first tick
+            ready.set()
             own = TICK_S if mode == "realtime" else 0.0  # lock-step: the plant's frames are the clock
             served = tcu.serve(stop.is_set, 0.01, die_at, own) if not 0 <= die_at <= tcu.j else "step"
         if served == "step":
@@ -349,9 +353,7 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode, tc
         if not tcu_ready.wait(START_TIMEOUT_S):
             raise HilError("TCU node did not start")
         timing = _Timing(n)
-        t0 = time.perf_counter()
-        _plant_loop(plant, n, mode, timing, LOCKSTEP_REPLY_TIMEOUT_S, gone=tcu_gone)
-        wall = time.perf_counter() - t0
+        wall = _plant_loop(plant, n, mode, timing, LOCKSTEP_REPLY_TIMEOUT_S, gone=tcu_gone)
         np.save(w / "plant_rtt.npy", plant.rtt_s)
         (w / "plant_state.json").write_text(json.dumps({
             "wall": wall, "n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks,
