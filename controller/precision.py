@@ -28,6 +28,10 @@ def lit(like, value):
 
 @overload(lit, inline="always")
 def _lit_typed(like, value):
+    from controller.qtype import QType, q_constant  # the fixed-point prototype's constants
+
+    if isinstance(like, QType):
+        return q_constant(like, value)
     if isinstance(like, types.Float) and like.bitwidth == 32:
         return lambda like, value: np.float32(value)
     return lambda like, value: np.float64(value)

@@ -1,0 +1,525 @@
+"""A numba number type for fixed point (feasibility prototype of issue 9's route 1): the laws of
+controller.laws compiled unchanged on records whose float fields are int32 Q-format raws.
+
+`QType(m, f)` ("Qm.f") is a value v held as the int64 raw round(v 2^f), |v| < 2^m; m and f are
+compile-time parameters of the type, so every shift below is a constant and no format is looked
+up at run time. The type carries m as well as f: with f alone a product's format cannot be
+chosen (two 31-bit raws make a 62-bit product; a second product in int64 would wrap silently).
+
+Arithmetic (typing picks the result's format from the operands'; the raws are int64 throughout):
+- `+ -`: exact, at the finer of the two fractions, one more integer bit (m + f kept <= 62,
+  else fraction bits are dropped, rounded).
+- `*`: each operand first rounded to at most 31 significant bits, then one exact int64 product
+  in Q(ma + mb).(fa + fb): the project's int64 products of int32 operands (fixedpoint.q_mul).
+- `< <= > >= == !=`, `min`, `max`: on both raws brought to one fraction (exact).
+- unary `-`, `abs`: the same format. An int operand is a Q(31).0 (a literal: its own bits).
+- `/`: refused at typing (no run-time division: a reciprocal parameter, or fixedpoint.q_div).
+- a float operand: refused at typing, naming the operation (write `lit(x, value)`).
+Dropped bits are rounded by `fixedpoint.round_shift` (to nearest, ties toward +inf).
+
+Where two branches give one variable different formats (numba unifies them at the merge), the
+variable takes the wider integer part and the finer fraction of the two (`QType.unify`).
+
+Constants: `lit(x, value)` (controller.precision) with a Q-typed x gives `value` in x's format,
+saturated to it: the Q counterpart of "a number of x's float type". The format cannot follow the
+value: numba types a float literal as float64 (only int, bool and str literals are Literal
+types), so the value is not known when the format is chosen. An int value (a tick count) is
+exact as Q(31).0 (an int literal: its own bits). The float-to-raw conversion of a float
+literal is folded by LLVM (the step's IR keeps no float arithmetic: tested).
+
+Records: a fixed-point record is a numpy structured record whose float fields are int32 raws;
+each such field's numpy title says its format ("i3 Q9.22": a title is part of the dtype, so
+numba's dispatcher, which caches a record's type by its dtype, tells two formats apart; dtype
+metadata is not compared and would not). numba types the record as a `QRecord`: a read
+`r["i3"]` is a QType(9, 22) (the int32 loaded, sign-extended); a write `r["i3"] = v` rescales v
+to the field's format (rounded), saturates it to int32 with `fixedpoint.sat32` and counts each
+clamp in the record's own `q_overflow` counters (one per scalar Q field, `overflow_slots`). A
+nested array field has one format for all its elements (its elements are `QStore`s: int32 in
+memory, int64 in registers); a write to an element saturates (fixedpoint.q_clamp) but has no
+counter (an array element is stored without its record at hand).
+"""
+from __future__ import annotations
+
+import math
+import operator
+import re
+
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.core.errors import NumbaTypeError
+from numba.core.typeconv import Conversion
+from numba.core.typing.typeof import _typeof_numpy_scalar
+from numba.extending import (
+    box,
+    intrinsic,
+    lower_cast,
+    lower_getattr_generic,
+    lower_setattr_generic,
+    models,
+    overload,
+    register_model,
+    typeof_impl,
+)
+from numba.np import numpy_support
+from numba.np.arrayobj import record_getattr, record_setattr
+
+from blocks.jit import njit
+from controller.fixedpoint import INT32_MAX, INT32_MIN, q_clamp, round_shift, sat32, to_q
+
+WIDTH = 62  # magnitude bits an intermediate may use: int64 less its sign bit and one spare
+OVERFLOW_FIELD = "q_overflow"
+_TITLE = re.compile(r"^(\w+) Q(-?\d+)\.(-?\d+)$")
+
+
+# -- the types --------------------------------------------------------------------------------
+
+class QType(types.Type):
+    """A fixed-point value Qm.f: int64 raw, |value| < 2^m, f fraction bits."""
+
+    def __init__(self, m: int, f: int):
+        self.m, self.f = int(m), int(f)
+        super().__init__(name=f"Q{self.m}.{self.f}{self._suffix}")
+
+    _suffix = ""
+
+    def unify(self, typingctx, other):
+        if isinstance(other, QType):
+            return joined(self, other)
+        return None
+
+    def can_convert_to(self, typingctx, other):
+        if isinstance(other, QType):
+            return Conversion.unsafe  # a store or a merge may round
+        return None
+
+    def can_convert_from(self, typingctx, other):
+        if isinstance(other, (types.Integer, types.Float)):
+            return Conversion.unsafe  # `r["x"] = 0.0`: a constant into a Q field
+        return None
+
+
+class QStore(QType):
+    """A Q element of a nested array field: int32 in memory, int64 once loaded."""
+
+    _suffix = "s"
+    bitwidth = 32  # numba's NestedArray takes its strides from its dtype's bitwidth
+
+
+@register_model(QType)
+class _QModel(models.PrimitiveModel):
+    def __init__(self, dmm, fe_type):
+        super().__init__(dmm, fe_type, ir.IntType(64))
+
+
+@register_model(QStore)
+class _QStoreModel(models.PrimitiveModel):
+    _i32 = ir.IntType(32)
+
+    def __init__(self, dmm, fe_type):
+        super().__init__(dmm, fe_type, ir.IntType(64))
+
+    def get_data_type(self):
+        return self._i32
+
+    def as_data(self, builder, value):
+        return builder.trunc(value, self._i32)  # in range: the cast into QStore saturated it
+
+    def from_data(self, builder, value):
+        return builder.sext(value, self.be_type)
+
+
+def joined(a: QType, b: QType) -> QType:
+    """The format that holds both: the wider integer part, the finer fraction (within WIDTH)."""
+    m = max(a.m, b.m)
+    return QType(m, min(max(a.f, b.f), WIDTH - m))
+
+
+def _operand(t):
+    """The Q format of an operand type, or None (an int is exact with no fraction bits)."""
+    if isinstance(t, QType):
+        return t
+    if isinstance(t, types.IntegerLiteral):
+        return QType(max(1, abs(int(t.literal_value)).bit_length()), 0)
+    if isinstance(t, (types.Integer, types.Boolean)):
+        return QType(31, 0)  # the TCU's ints are int32 counters, gears and flags
+    return None
+
+
+# -- raw access -------------------------------------------------------------------------------
+
+@intrinsic
+def _raw(typingctx, q):
+    """The int64 raw of a Q value."""
+    if not isinstance(q, QType):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return args[0]
+
+    return types.int64(q), codegen
+
+
+_MAKERS: dict = {}
+
+
+def _maker(qt: QType):
+    """An intrinsic that makes the int64 raw a value of type `qt` (one per format)."""
+    if qt not in _MAKERS:
+        @intrinsic
+        def mk(typingctx, raw):
+            def codegen(context, builder, sig, args):
+                return context.cast(builder, args[0], sig.args[0], types.int64)
+
+            return qt(raw), codegen
+
+        _MAKERS[qt] = mk
+    return _MAKERS[qt]
+
+
+@njit
+def _int_raw(x):
+    return np.int64(x)
+
+
+def _rawfn(t):
+    return _raw if isinstance(t, QType) else _int_raw
+
+
+@njit
+def _rescale(x, d):
+    """The raw x with d fewer fraction bits: rounded when bits are dropped (round_shift), exact
+    when they are added (the type bounds the result within int64). d is a compile-time
+    constant at every call, so LLVM keeps one branch."""
+    if d > 0:
+        return round_shift(x, d)
+    return x << -d
+
+
+# -- operators --------------------------------------------------------------------------------
+
+def _pair(a, b, what):
+    """(Qa, Qb) when at least one operand is Q and neither is a float, else None; a float with
+    a Q is refused naming the operation."""
+    if not (isinstance(a, QType) or isinstance(b, QType)):
+        return None
+    qa, qb = _operand(a), _operand(b)
+    if qa is None or qb is None:
+        raise NumbaTypeError(f"fixed point: {a} {what} {b}: a float in the fixed-point step "
+                             "(write the constant as lit(x, value))")
+    return qa, qb
+
+
+def _sum(a, b, sign):
+    ops = _pair(a, b, "+" if sign > 0 else "-")
+    if ops is None:
+        return None
+    qa, qb = ops
+    m = max(qa.m, qb.m) + 1
+    r = QType(m, min(max(qa.f, qb.f), WIDTH - m))
+    da, db, ra, rb, mk = qa.f - r.f, qb.f - r.f, _rawfn(a), _rawfn(b), _maker(r)
+    if sign > 0:
+        return lambda a, b: mk(_rescale(ra(a), da) + _rescale(rb(b), db))
+    return lambda a, b: mk(_rescale(ra(a), da) - _rescale(rb(b), db))
+
+
+def _narrowed(q: QType) -> int:
+    """Fraction bits of q rounded to at most 31 significant bits (an int32-sized factor)."""
+    return min(q.f, 31 - q.m)
+
+
+def _product(a, b):
+    ops = _pair(a, b, "*")
+    if ops is None:
+        return None
+    qa, qb = ops
+    fa, fb = _narrowed(qa), _narrowed(qb)
+    r = QType(qa.m + qb.m, fa + fb)
+    da, db, ra, rb, mk = qa.f - fa, qb.f - fb, _rawfn(a), _rawfn(b), _maker(r)
+    return lambda a, b: mk(_rescale(ra(a), da) * _rescale(rb(b), db))
+
+
+def _compare(op, sym):
+    def typer(a, b):
+        ops = _pair(a, b, sym)
+        if ops is None:
+            return None
+        r = joined(*ops)
+        da, db, ra, rb = ops[0].f - r.f, ops[1].f - r.f, _rawfn(a), _rawfn(b)
+        return lambda a, b: op(_rescale(ra(a), da), _rescale(rb(b), db))
+    return typer
+
+
+def _refuse_division(a, b):
+    if isinstance(a, QType) or isinstance(b, QType):
+        raise NumbaTypeError(f"fixed point: {a} / {b}: no run-time division (a reciprocal "
+                             "parameter, or controller.fixedpoint.q_div)")
+    return None
+
+
+for _op in (operator.add, operator.iadd):
+    overload(_op)(lambda a, b: _sum(a, b, 1))
+for _op in (operator.sub, operator.isub):
+    overload(_op)(lambda a, b: _sum(a, b, -1))
+for _op in (operator.mul, operator.imul):
+    overload(_op)(_product)
+for _op in (operator.truediv, operator.itruediv, operator.floordiv, operator.ifloordiv):
+    overload(_op)(_refuse_division)
+for _op, _sym in ((operator.lt, "<"), (operator.le, "<="), (operator.gt, ">"), (operator.ge, ">="),
+                  (operator.eq, "=="), (operator.ne, "!=")):
+    overload(_op)(_compare(_op, _sym))
+
+
+@overload(operator.neg)
+def _q_neg(a):
+    if isinstance(a, QType):
+        mk = _maker(QType(a.m, a.f))
+        return lambda a: mk(-_raw(a))
+    return None
+
+
+@overload(operator.pos)
+def _q_pos(a):
+    if isinstance(a, QType):
+        return lambda a: a
+    return None
+
+
+@overload(abs)
+def _q_abs(a):
+    if isinstance(a, QType):
+        mk = _maker(QType(a.m, a.f))
+        return lambda a: mk(abs(_raw(a)))
+    return None
+
+
+def _pick(smaller):
+    def typer(a, b):
+        ops = _pair(a, b, "min" if smaller else "max")
+        if ops is None:
+            return None
+        r = joined(*ops)
+        da, db, ra, rb, mk = ops[0].f - r.f, ops[1].f - r.f, _rawfn(a), _rawfn(b), _maker(r)
+
+        def impl(a, b):
+            x, y = _rescale(ra(a), da), _rescale(rb(b), db)
+            return mk(x if (x < y) == smaller else y)  # min(a, a) and max: either is the answer
+        return impl
+    return typer
+
+
+overload(min)(_pick(True))
+overload(max)(_pick(False))
+
+
+# -- conversions ------------------------------------------------------------------------------
+
+@njit
+def _float_raw(v, scale, lo, hi):
+    """round(v scale) within [lo, hi] as int64 (folded by LLVM when v is a literal)."""
+    y = v * scale + 0.5
+    if y >= hi:
+        return np.int64(hi)
+    if y <= lo:
+        return np.int64(lo)
+    return np.int64(math.floor(y))
+
+
+def _bounds(q: QType):
+    """The raws of q's range (int32 for a stored element)."""
+    if isinstance(q, QStore):
+        return float(INT32_MIN), float(INT32_MAX)
+    big = float((1 << min(q.m + q.f, WIDTH)) - 1)
+    return -big, big
+
+
+def q_constant(q: QType, value_type):
+    """The implementation of lit(like: q, value): `value` in q's format (an int: exact)."""
+    if isinstance(value_type, types.Integer):
+        mk = _maker(QType(31, 0) if not isinstance(value_type, types.IntegerLiteral)
+                    else _operand(value_type))
+        return lambda like, value: mk(np.int64(value))
+    qt = QType(q.m, q.f)
+    scale, (lo, hi), mk = 2.0 ** q.f, _bounds(qt), _maker(qt)
+    return lambda like, value: mk(_float_raw(value, scale, lo, hi))
+
+
+@lower_cast(QType, QType)
+def _cast_q_q(context, builder, fromty, toty, val):
+    d = fromty.f - toty.f
+    if isinstance(toty, QStore):
+        def impl(x):
+            return q_clamp(_rescale(x, d), INT32_MIN, INT32_MAX)
+    else:
+        def impl(x):
+            return _rescale(x, d)
+    return context.compile_internal(builder, impl, types.int64(types.int64), [val])
+
+
+@lower_cast(types.Float, QType)
+def _cast_float_q(context, builder, fromty, toty, val):
+    scale, (lo, hi) = 2.0 ** toty.f, _bounds(toty)
+
+    def impl(v):
+        return _float_raw(v, scale, lo, hi)
+    return context.compile_internal(builder, impl, types.int64(fromty), [val])
+
+
+@lower_cast(types.Integer, QType)
+def _cast_int_q(context, builder, fromty, toty, val):
+    f = toty.f
+
+    def impl(v):
+        return _rescale(np.int64(v), -f)
+    return context.compile_internal(builder, impl, types.int64(fromty), [val])
+
+
+@box(QType)
+def _box_q(typ, val, c):
+    """To Python as the float it stands for (tests and tools; not in a step)."""
+    f = c.builder.sitofp(val, ir.DoubleType())
+    f = c.builder.fmul(f, ir.Constant(ir.DoubleType(), 2.0 ** -typ.f))
+    return c.pyapi.float_from_double(f)
+
+
+# -- records ----------------------------------------------------------------------------------
+
+class QRecord(types.Record):
+    """A record whose titled int32 fields are Q raws (formats from the titles)."""
+
+    def __init__(self, fields, size, aligned, qfields):
+        self.qfields = dict(qfields)  # name -> (m, f, overflow slot or -1 for an array)
+        super().__init__(fields, size, aligned)
+        self.name = self.name.replace("Record(", "QRecord(", 1)
+
+    @classmethod
+    def from_dtype(cls, dtype: np.dtype):
+        rec = numpy_support.from_struct_dtype(dtype)
+        fields = [(k, {"type": fd.type, "offset": fd.offset, "title": fd.title}) for k, fd in rec.fields.items()]
+        return cls(fields, rec.size, rec.aligned, qfields_of(dtype))
+
+    def typeof(self, key):
+        q = self.qfields.get(key)
+        if q is None:
+            return super().typeof(key)
+        t = super().typeof(key)
+        if isinstance(t, types.NestedArray):
+            return types.NestedArray(QStore(q[0], q[1]), t.shape)
+        return QType(q[0], q[1])
+
+
+register_model(QRecord)(models.RecordModel)
+
+
+def qfields_of(dtype: np.dtype) -> dict:
+    """{field: (m, f, overflow slot)} of a fixed-point dtype (slot -1: an array field)."""
+    out, slot = {}, 0
+    for name in dtype.names:
+        title = dtype.fields[name][2] if len(dtype.fields[name]) == 3 else None
+        hit = _TITLE.match(title) if title else None
+        if hit and hit.group(1) == name:
+            is_array = dtype.fields[name][0].subdtype is not None
+            out[name] = (int(hit.group(2)), int(hit.group(3)), -1 if is_array else slot)
+            slot += 0 if is_array else 1
+    return out
+
+
+@typeof_impl.register(np.void)
+def _typeof_record(val, c):
+    if val.dtype.names and qfields_of(val.dtype):
+        return QRecord.from_dtype(val.dtype)
+    return _typeof_numpy_scalar(val, c)
+
+
+_I32 = ir.IntType(32)
+
+
+@lower_getattr_generic(QRecord)
+def _qrecord_getattr(context, builder, typ, val, attr):
+    q = typ.qfields.get(attr)
+    if q is None or q[2] < 0:
+        return record_getattr(context, builder, typ, val, attr)  # numba's (nested arrays too)
+    ptr = cgutils.get_record_member(builder, val, typ.offset(attr), _I32)
+    raw = builder.load(ptr, align=None if typ.aligned else 1)
+    return builder.sext(raw, ir.IntType(64))
+
+
+@lower_setattr_generic(QRecord)
+def _qrecord_setattr(context, builder, sig, args, attr):
+    typ, valty = sig.args
+    q = typ.qfields.get(attr)
+    if q is None or q[2] < 0:
+        return record_setattr(context, builder, sig, args, attr)
+    target, val = args
+    v = context.cast(builder, val, valty, typ.typeof(attr))  # to the field's format, rounded
+    ovf_ty = types.Record.typeof(typ, OVERFLOW_FIELD)
+    ovf = record_getattr(context, builder, typ, target, OVERFLOW_FIELD)
+    slot = q[2]
+
+    def store(x, overflows):
+        return sat32(x, overflows, slot)
+    s = context.compile_internal(builder, store, types.int64(types.int64, ovf_ty), [v, ovf])
+    ptr = cgutils.get_record_member(builder, target, typ.offset(attr), _I32)
+    builder.store(builder.trunc(s, _I32), ptr, align=None if typ.aligned else 1)
+
+
+# -- building fixed-point records (tools and tests, not the step) -----------------------------
+
+def fixed_dtype(dtype: np.dtype, fracs: dict) -> np.dtype:
+    """`dtype` with each float field named in `fracs` ({field: fraction bits}) stored as int32
+    Q(31 - f).f raws (a nested array: one format for its elements), titled with its format; the
+    other fields as they are; plus `q_overflow`, one int32 counter per scalar Q field."""
+    names, formats, titles = [], [], []
+    n_scalar = 0
+    for name in dtype.names:
+        sub = dtype.fields[name][0]
+        base, shape = sub.subdtype if sub.subdtype else (sub, ())
+        if name in fracs and base.kind == "f":
+            f = int(fracs[name])
+            names.append(name)
+            formats.append((np.int32, shape) if shape else np.int32)
+            titles.append(f"{name} Q{31 - f}.{f}")
+            n_scalar += 0 if shape else 1
+        else:
+            names.append(name)
+            formats.append(sub)
+            titles.append(None)
+    names.append(OVERFLOW_FIELD)
+    formats.append((np.int32, (max(1, n_scalar),)))
+    titles.append(None)
+    return np.dtype({"names": names, "formats": formats, "titles": titles})
+
+
+def overflow_slots(dtype: np.dtype) -> dict:
+    """{field: index into the record's q_overflow}."""
+    return {k: v[2] for k, v in qfields_of(dtype).items() if v[2] >= 0}
+
+
+def to_q_raw(v: float, f: int) -> int:
+    """The int32 raw of v with f fraction bits: rounded to nearest (fixedpoint.to_q), saturated."""
+    return min(max(to_q(float(v), f), INT32_MIN), INT32_MAX)
+
+
+def to_fixed(record, dtype: np.dtype):
+    """A new fixed-point record of `dtype` holding `record`'s values (rounded to nearest,
+    saturated to int32)."""
+    out = np.zeros(1, dtype)[0]
+    q = qfields_of(dtype)
+    for name in record.dtype.names:
+        if name not in dtype.names:
+            continue
+        if name in q:
+            f = q[name][1]
+            out[name] = np.vectorize(lambda v: to_q_raw(v, f))(record[name])
+        else:
+            out[name] = record[name]
+    return out
+
+
+def value_of(record, name: str):
+    """A field of a fixed-point record as the float(s) it stands for."""
+    q = qfields_of(record.dtype).get(name)
+    if q is None:
+        return record[name]
+    return np.asarray(record[name], dtype=np.float64) * 2.0 ** -q[1]

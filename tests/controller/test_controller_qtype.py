@@ -1,0 +1,326 @@
+"""The fixed-point number type (controller.qtype, issue 9's route 1 as a prototype): operators
+bit for bit against Python integers, records that read Q values and store them rounded and
+saturated with a per-field overflow count, and two laws of controller.laws compiled unchanged
+on fixed-point records: their results against float64 over a sweep, and the compiled code free
+of floating-point arithmetic."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import textwrap
+from fractions import Fraction
+from math import floor
+
+import numba
+import numpy as np
+import pytest
+from numba.core.errors import TypingError
+
+from controller import qtype as qt
+from controller.fixedpoint import INT32_MAX, INT32_MIN
+from controller.laws import engine_speed_law, governed_torque_nm
+from controller.precision import lit
+from controller.qformats import FORMATS
+from controller.tcu import TCU_DW, TCU_U, make_tcu_params
+from hil.runs.ranges import MARGIN, int_bits
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+RNG = np.random.default_rng(90)
+
+
+def nearest_up(x: Fraction) -> int:
+    return floor(x + Fraction(1, 2))
+
+
+# -- formats of the records -------------------------------------------------------------------
+
+def fracs_for(dtype, prefixes, record=None):
+    """{float field: fraction bits}: the generated table's (controller.qformats) where it has
+    the field; a nested array takes the finest format that holds all its elements' (its
+    entries `prefix.field.*`, over the prefixes: dw.loop_info's own measured range is empty,
+    y.loop_info holds the same numbers); a derived parameter the table lacks (kp3, ki3_dt,
+    i3_lim, ...) gets the table's rule applied to its value (x MARGIN)."""
+    out = {}
+    for name in dtype.names:
+        sub = dtype.fields[name][0]
+        base = sub.subdtype[0] if sub.subdtype else sub
+        if base.kind != "f":
+            continue
+        keys = [f"{p}.{name}" for p in prefixes if f"{p}.{name}" in FORMATS]
+        if keys:
+            out[name] = FORMATS[keys[0]][3]
+            continue
+        subs = [v for p in prefixes for k, v in FORMATS.items() if k.startswith(f"{p}.{name}.")]
+        wide = [v for v in subs if v[0] != v[1]]  # a measured [0, 0] says nothing about the range
+        if wide:
+            out[name] = 31 - max(int_bits(max(abs(v[0]), abs(v[1]))) for v in wide)
+        elif record is not None:
+            out[name] = 31 - int_bits(MARGIN * float(np.max(np.abs(record[name]))))
+    return out
+
+
+P64 = make_tcu_params()
+P_DT = qt.fixed_dtype(P64.dtype, fracs_for(P64.dtype, ("p",), P64))
+DW_DT = qt.fixed_dtype(TCU_DW, fracs_for(TCU_DW, ("dw", "y")))
+U_DT = qt.fixed_dtype(TCU_U, fracs_for(TCU_U, ("u",)))
+PQ = qt.to_fixed(P64, P_DT)
+
+
+def test_every_float_field_of_the_records_has_a_format():
+    for fdt, dt in ((P_DT, P64.dtype), (DW_DT, TCU_DW), (U_DT, TCU_U)):
+        q = qt.qfields_of(fdt)
+        floats = [n for n in dt.names if (dt.fields[n][0].subdtype or (dt.fields[n][0],))[0].kind == "f"]
+        assert floats and set(floats) <= set(q)
+        assert numba.typeof(np.zeros(1, fdt)[0]).__class__ is qt.QRecord
+    assert qt.qfields_of(DW_DT)["i3"][:2] == (9, 22)  # the table's Q9.22
+    assert qt.qfields_of(DW_DT)["loop_info"][:2] == (11, 20)  # y.loop_info.c3.P's Q11.20
+
+
+# -- operators against Python integers --------------------------------------------------------
+
+OPS_DT = qt.fixed_dtype(np.dtype([("a", "f8"), ("b", "f8"), ("c", "f8"), ("s", "f8"), ("n", "i4")]),
+                        {"a": 22, "b": 29, "c": 22, "s": 30})
+
+
+@numba.njit
+def _ops(r, out):
+    a, b = r["a"], r["b"]
+    out[0] = qt._raw(a + b)
+    out[1] = qt._raw(a - b)
+    out[2] = qt._raw(a * b)
+    out[3] = qt._raw(-a)
+    out[4] = qt._raw(abs(b))
+    out[5] = qt._raw(min(a, b))
+    out[6] = qt._raw(max(a, b))
+    out[7] = (a < b) + 2 * (a <= b) + 4 * (a > b) + 8 * (a >= b) + 16 * (a == b) + 32 * (a != b)
+    out[8] = qt._raw(a * r["n"])
+    out[9] = qt._raw(lit(a, 0.3))
+    out[10] = qt._raw(lit(a, r["n"]))
+    out[11] = qt._raw((a * b) * (a * b))  # a product of products: each factor rounded to 31 bits
+    r["c"] = a * b  # stored rounded to Q9.22 (the product needs Q11), saturated, counted
+    r["s"] = a
+
+
+def _oracle(a, b, n):
+    """The same, from Python integers: a Q9.22, b Q2.29 (raws), n an int."""
+    fa, fb = 22, 29
+    add = a * (1 << 7) + b  # at 29 fraction bits, Q10.29
+    prod = a * b  # Q11.51: both already fit 31 bits
+    sq = nearest_up(Fraction(prod, 1 << 31))  # Q11.51 narrowed to 31 significant bits: Q11.20
+    va, vb = Fraction(a, 1 << fa), Fraction(b, 1 << fb)
+    cmp = (va < vb) + 2 * (va <= vb) + 4 * (va > vb) + 8 * (va >= vb) + 16 * (va == vb) + 32 * (va != vb)
+    c = nearest_up(Fraction(prod, 1 << 29))
+    return [add, a * (1 << 7) - b, prod, -a, abs(b), min(a << 7, b), max(a << 7, b), cmp,
+            a * n, nearest_up(Fraction(3, 10) * (1 << fa)), n, sq * sq], c
+
+
+def test_operators_bit_for_bit_against_python_integers():
+    corners = [INT32_MIN, INT32_MIN + 1, -1, 0, 1, INT32_MAX, 1 << 21, -(1 << 21), (1 << 28) + 1]
+    cases = [(a, b) for a in corners for b in corners] + [tuple(RNG.integers(INT32_MIN, INT32_MAX, 2)) for _ in range(300)]
+    slots = qt.overflow_slots(OPS_DT)
+    n_over = 0
+    for a, b in cases:
+        r = np.zeros(1, OPS_DT)[0]
+        r["a"], r["b"], r["n"] = a, b, -7
+        out = np.zeros(12, np.int64)
+        _ops(r, out)
+        want, c = _oracle(int(a), int(b), -7)
+        # min/max come back at the finer fraction (29 bits) and saturate nothing
+        assert [int(v) for v in out] == want, (a, b)
+        n_over += c != min(max(c, INT32_MIN), INT32_MAX)
+        assert int(r["c"]) == min(max(c, INT32_MIN), INT32_MAX)
+        assert int(r["q_overflow"][slots["c"]]) == (c != int(r["c"]))
+        # a Q9.22 into a Q1.30 field: saturated outside [-2, 2)
+        s = a * (1 << 8)
+        assert int(r["s"]) == min(max(s, INT32_MIN), INT32_MAX)
+        assert int(r["q_overflow"][slots["s"]]) == (s != int(r["s"]))
+    assert n_over > 10  # the corners and large products do overflow the Q9.22 store
+
+
+def test_ties_round_toward_plus_infinity_on_narrowing():
+    r = np.zeros(1, OPS_DT)[0]
+    out = np.zeros(12, np.int64)
+    for a, want in ((3, 2), (-3, -1), (1, 1), (-1, 0), (5, 3), (-5, -2)):
+        r["a"], r["b"] = a, 1 << 28  # a * b = a 2^28 at 51 fraction bits: a / 2 at the store's 22
+        _ops(r, out)
+        assert int(r["c"]) == want == nearest_up(Fraction(a, 2))
+
+
+def test_a_float_or_a_division_in_fixed_point_is_refused_at_typing():
+    @numba.njit
+    def with_float(r):
+        return r["a"] * 0.5
+
+    @numba.njit
+    def with_div(r):
+        return r["a"] / r["b"]
+
+    r = np.zeros(1, OPS_DT)[0]
+    with pytest.raises(TypingError, match="a float in the fixed-point step"):
+        with_float(r)
+    with pytest.raises(TypingError, match="no run-time division"):
+        with_div(r)
+
+
+# -- two laws of controller.laws, unchanged ---------------------------------------------------
+
+@numba.njit
+def engine_tick(p, dw):
+    """How _engine_tracking calls the law: inputs from the state record, output into it."""
+    dw["T_e_ref_nm"] = engine_speed_law(p, dw, dw["obs_we"], dw["w_e_ref_rad_s"], dw["dw_e_ref_rad_s2"], dw["entry"])
+
+
+@numba.njit
+def governor_tick(p, dw, u):
+    dw["T_c_ref_nm"] = governed_torque_nm(p, dw["obs_we"], u["pedal"])
+
+
+def _range(name):
+    lo, hi = FORMATS[name][:2]
+    return lo, hi
+
+
+def _random_state(n):
+    """n states within the table's ranges (the law's inputs and the states it reads)."""
+    keys = {"obs_we": "dw.obs_we", "w_e_ref_rad_s": "dw.w_e_ref_rad_s", "dw_e_ref_rad_s2": "dw.dw_e_ref_rad_s2",
+            "T_c_hat_nm": "dw.T_c_hat_nm", "T_e_ref_nm": "dw.T_e_ref_nm", "i3": "dw.i3"}
+    out = []
+    for _ in range(n):
+        d = {k: RNG.uniform(*_range(v)) for k, v in keys.items()}
+        d["w_e_ref_rad_s"] = d["obs_we"] + RNG.uniform(-60.0, 60.0) * RNG.choice([0.01, 0.1, 1.0])  # near, as it runs
+        d["entry"] = int(RNG.random() < 0.3)
+        out.append(d)
+    return out
+
+
+def _both(state):
+    """(float64 dw, fixed dw) holding the same (quantised) state."""
+    dq = np.zeros(1, DW_DT)[0]
+    for k, v in state.items():
+        dq[k] = v if k == "entry" else qt.to_q_raw(v, qt.qfields_of(DW_DT)[k][1])
+    d64 = np.zeros(1, TCU_DW)[0]
+    for k in state:
+        d64[k] = qt.value_of(dq, k)
+    return d64, dq
+
+
+def test_engine_speed_law_in_fixed_point_follows_float64_over_a_sweep():
+    errs = {"T_e_ref_nm": [], "i3": [], "loop_info": []}
+    limited = 0
+    for state in _random_state(3000):
+        d64, dq = _both(state)
+        engine_tick(P64, d64)
+        engine_tick(PQ, dq)
+        for k in ("T_e_ref_nm", "i3"):
+            errs[k].append(abs(qt.value_of(dq, k) - d64[k]))
+        errs["loop_info"].append(np.abs(qt.value_of(dq, "loop_info")[0] - d64["loop_info"][0]))
+        limited += d64["loop_info"][0, 3] != 0
+        assert (dq["q_overflow"] == 0).all()
+    span_T = P64["T_e_max_nm"] - P64["T_e_min_nm"]
+    e_T = max(errs["T_e_ref_nm"]) / span_T
+    e_i = max(errs["i3"]) / (2 * P64["i3_lim"])
+    e_li = np.max(errs["loop_info"], axis=0)
+    print(f"engine_speed_law: max |err| / range: T_e_ref {e_T:.2e}, i3 {e_i:.2e}; loop_info P/I/FF {e_li[:3]}")
+    assert 100 < limited < 2900  # the sweep exercises both sides of the saturations
+    assert e_T < 1e-6 and e_i < 1e-6
+    assert (e_li[:3] < 1e-3).all()
+    assert e_li[3] == 0  # the limit flag is the same decision
+
+
+def test_engine_speed_law_in_fixed_point_carries_its_integrator_like_float64():
+    """3000 ticks with each variant carrying its own integrator and torque request: a speed
+    reference ramp and a disturbance, the engine a first-order model driven by the request."""
+    d64 = np.zeros(1, TCU_DW)[0]
+    dq = np.zeros(1, DW_DT)[0]
+    w = 100.0
+    err = 0.0
+    dt = float(P64["dt_s"])
+    for k in range(3000):
+        w_ref = 100.0 + min(k, 1000) * 0.3
+        for d, fixed in ((d64, False), (dq, True)):
+            st = {"obs_we": w, "w_e_ref_rad_s": w_ref, "dw_e_ref_rad_s2": 300.0 if k < 1000 else 0.0,
+                  "T_c_hat_nm": 40.0 + 30.0 * np.sin(k / 200.0), "entry": int(k == 0)}
+            for name, v in st.items():
+                d[name] = v if (name == "entry" or not fixed) else qt.to_q_raw(v, qt.qfields_of(DW_DT)[name][1])
+        engine_tick(P64, d64)
+        engine_tick(PQ, dq)
+        T = float(d64["T_e_ref_nm"])
+        err = max(err, abs(qt.value_of(dq, "T_e_ref_nm") - T))
+        w += dt * (T - (40.0 + 30.0 * np.sin(k / 200.0)) - 0.05 * w) / float(P64["J_e"])
+    span = P64["T_e_max_nm"] - P64["T_e_min_nm"]
+    print(f"engine_speed_law closed on a model, 3000 ticks: max |T_e_ref err| {err:.3g} N m = {err / span:.2e} of range")
+    assert abs(w - (100.0 + 300.0)) < 5.0  # the loop does track its reference
+    # the integrator's increments are rounded every tick (e narrowed to 2^-19 rad/s in ki3_dt e):
+    # 0.25 mN m after 3000 ticks, well below the CAN torque request's 0.01 N m
+    assert err / span < 1e-5
+
+
+def test_governed_torque_in_fixed_point_follows_float64():
+    errs = []
+    u64, uq = np.zeros(1, TCU_U)[0], np.zeros(1, U_DT)[0]
+    fu = qt.qfields_of(U_DT)["pedal"][1]
+    for w in np.linspace(0.0, 1385.0, 277):
+        for pedal in np.linspace(0.0, 1.2, 25):
+            _, dq = _both({"obs_we": w})
+            d64 = np.zeros(1, TCU_DW)[0]
+            d64["obs_we"] = qt.value_of(dq, "obs_we")
+            uq["pedal"] = qt.to_q_raw(pedal, fu)
+            u64["pedal"] = qt.value_of(uq, "pedal")
+            governor_tick(P64, d64, u64)
+            governor_tick(PQ, dq, uq)
+            errs.append(abs(qt.value_of(dq, "T_c_ref_nm") - d64["T_c_ref_nm"]))
+    e = max(errs) / (P64["T_e_max_nm"] - P64["T_e_min_nm"])
+    print(f"governed_torque_nm: max |err| / range {e:.2e}")
+    assert e < 1e-6
+
+
+# -- the compiled code --------------------------------------------------------------------------
+
+FLOAT_IR = re.compile(r"\b(?:double|float|half|fadd|fsub|fmul|fdiv|frem|fcmp|fneg|fpext|fptrunc|fptosi|fptoui|sitofp|uitofp)\b")
+DIV_IR = re.compile(r"\b(?:sdiv|udiv|srem|urem)\b")
+
+
+def _native_lines(ir: str, pattern) -> dict:
+    out = {}
+    for body in re.split(r"\n(?=define )", ir):
+        if not body.startswith("define"):
+            continue
+        name = re.search(r"@\"?([^\s(\"]+)", body).group(1)
+        if "cpython" in name or "cfunc" in name:
+            continue
+        hits = [ln.strip() for ln in body.splitlines()[1:] if pattern.search(ln)]
+        if hits:
+            out[name] = hits
+    return out
+
+
+def test_fixed_point_law_compiles_to_integer_code_only(tmp_path):
+    code = textwrap.dedent("""
+        import json
+        import numpy as np
+        from tests.controller.test_controller_qtype import P64, PQ, DW_DT, engine_tick, governor_tick, U_DT
+        from controller.tcu import TCU_DW, TCU_U
+        out = {}
+        for name, p, dw, u in (("float64", P64, np.zeros(1, TCU_DW)[0], np.zeros(1, TCU_U)[0]),
+                               ("fixed", PQ, np.zeros(1, DW_DT)[0], np.zeros(1, U_DT)[0])):
+            engine_tick(p, dw)
+            governor_tick(p, dw, u)
+            out[name] = [engine_tick.inspect_llvm(engine_tick.signatures[-1]),
+                         governor_tick.inspect_llvm(governor_tick.signatures[-1])]
+        print(json.dumps(out))
+    """)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": REPO}
+    env.pop("NUMBA_DISABLE_JIT", None)
+    res = subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO, env=env, capture_output=True,
+                         text=True, timeout=900)
+    ir = json.loads(res.stdout.strip().splitlines()[-1])
+    for f64, fixed in zip(ir["float64"], ir["fixed"]):
+        assert sum(len(v) for v in _native_lines(f64, FLOAT_IR).values()) > 10  # the check sees floats
+        assert "engine_speed_law" in ir["fixed"][0] and "governed_torque_nm" in ir["fixed"][1]
+        assert len(re.findall(r"\b(?:mul|add|sub)(?: nsw| nuw)* i64\b", fixed)) > 10
+        bad = _native_lines(fixed, FLOAT_IR)
+        assert bad == {}, "floating point in the fixed-point law:\n" + "\n".join(f"{k}: {v[:3]}" for k, v in bad.items())
+        assert _native_lines(fixed, DIV_IR) == {}
