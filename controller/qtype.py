@@ -44,6 +44,7 @@ import math
 import operator
 import re
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import types
@@ -66,9 +67,13 @@ from numba.np import numpy_support
 from numba.np.arrayobj import record_getattr, record_setattr
 
 from blocks.jit import njit
-from controller.fixedpoint import INT32_MAX, INT32_MIN, q_clamp, round_shift, sat32, to_q
+from controller.fixedpoint import INT32_MAX, INT32_MIN, q_clamp, q_div, q_sqrt, round_shift, sat32, to_q
 
 WIDTH = 62  # magnitude bits an intermediate may use: int64 less its sign bit and one spare
+# a sum's integer bits stop growing here: a loop accumulator (`acc += x[j]`) otherwise widens on
+# every pass and numba's type inference, which iterates to a fixpoint, never ends (measured:
+# kiss_learn's loop hangs the compiler). Past 2^M_CAP the type no longer proves the range.
+M_CAP = 40
 OVERFLOW_FIELD = "q_overflow"
 _TITLE = re.compile(r"^(\w+) Q(-?\d+)\.(-?\d+)$")
 
@@ -130,6 +135,37 @@ class _QStoreModel(models.PrimitiveModel):
         return builder.sext(value, self.be_type)
 
 
+class QDiv(types.Type):
+    """A quotient a / b not yet divided: its format is the one it meets (a store's, the
+    variable's it merges with at a branch, the other operand's), so that `q_div` divides once,
+    into that format. A quotient's range is not in its operands' types (|b| may be one LSB)."""
+
+    def __init__(self, a: QType, b: QType):
+        self.a, self.b = QType(a.m, a.f), QType(b.m, b.f)
+        super().__init__(name=f"QDiv({self.a}/{self.b})")
+
+    def unify(self, typingctx, other):
+        if isinstance(other, QType):
+            return narrow31(other)
+        return None
+
+    def can_convert_to(self, typingctx, other):
+        if isinstance(other, QType):
+            return Conversion.unsafe
+        return None
+
+
+@register_model(QDiv)
+class _QDivModel(models.StructModel):
+    def __init__(self, dmm, fe_type):
+        super().__init__(dmm, fe_type, [("n", types.int64), ("d", types.int64)])
+
+
+def narrow31(q: QType) -> QType:
+    """q with at most 31 significant bits (a quotient from q_div is an int32)."""
+    return QType(q.m, min(q.f, 31 - q.m))
+
+
 def joined(a: QType, b: QType) -> QType:
     """The format that holds both: the wider integer part, the finer fraction (within WIDTH)."""
     m = max(a.m, b.m)
@@ -183,7 +219,10 @@ def _int_raw(x):
     return np.int64(x)
 
 
-def _rawfn(t):
+def _rawfn(t, like=None):
+    """The raw accessor of an operand type (a quotient: divided into `like`'s format)."""
+    if isinstance(t, QDiv):
+        return _divider(t, narrow31(like))
     return _raw if isinstance(t, QType) else _int_raw
 
 
@@ -201,10 +240,13 @@ def _rescale(x, d):
 
 def _pair(a, b, what):
     """(Qa, Qb) when at least one operand is Q and neither is a float, else None; a float with
-    a Q is refused naming the operation."""
-    if not (isinstance(a, QType) or isinstance(b, QType)):
+    a Q is refused naming the operation. A quotient takes the other operand's format."""
+    if not (isinstance(a, (QType, QDiv)) or isinstance(b, (QType, QDiv))):
         return None
-    qa, qb = _operand(a), _operand(b)
+    if isinstance(a, QDiv) and isinstance(b, QDiv):
+        raise NumbaTypeError(f"fixed point: {a} {what} {b}: two quotients meet, neither has a format")
+    qa = narrow31(_operand(b)) if isinstance(a, QDiv) and _operand(b) else _operand(a)
+    qb = narrow31(_operand(a)) if isinstance(b, QDiv) and _operand(a) else _operand(b)
     if qa is None or qb is None:
         raise NumbaTypeError(f"fixed point: {a} {what} {b}: a float in the fixed-point step "
                              "(write the constant as lit(x, value))")
@@ -216,9 +258,9 @@ def _sum(a, b, sign):
     if ops is None:
         return None
     qa, qb = ops
-    m = max(qa.m, qb.m) + 1
+    m = max(min(max(qa.m, qb.m) + 1, M_CAP), qa.m, qb.m)
     r = QType(m, min(max(qa.f, qb.f), WIDTH - m))
-    da, db, ra, rb, mk = qa.f - r.f, qb.f - r.f, _rawfn(a), _rawfn(b), _maker(r)
+    da, db, ra, rb, mk = qa.f - r.f, qb.f - r.f, _rawfn(a, qa), _rawfn(b, qb), _maker(r)
     if sign > 0:
         return lambda a, b: mk(_rescale(ra(a), da) + _rescale(rb(b), db))
     return lambda a, b: mk(_rescale(ra(a), da) - _rescale(rb(b), db))
@@ -236,7 +278,7 @@ def _product(a, b):
     qa, qb = ops
     fa, fb = _narrowed(qa), _narrowed(qb)
     r = QType(qa.m + qb.m, fa + fb)
-    da, db, ra, rb, mk = qa.f - fa, qb.f - fb, _rawfn(a), _rawfn(b), _maker(r)
+    da, db, ra, rb, mk = qa.f - fa, qb.f - fb, _rawfn(a, qa), _rawfn(b, qb), _maker(r)
     return lambda a, b: mk(_rescale(ra(a), da) * _rescale(rb(b), db))
 
 
@@ -246,16 +288,84 @@ def _compare(op, sym):
         if ops is None:
             return None
         r = joined(*ops)
-        da, db, ra, rb = ops[0].f - r.f, ops[1].f - r.f, _rawfn(a), _rawfn(b)
+        qa, qb = ops
+        da, db, ra, rb = qa.f - r.f, qb.f - r.f, _rawfn(a, qa), _rawfn(b, qb)
         return lambda a, b: op(_rescale(ra(a), da), _rescale(rb(b), db))
     return typer
 
 
-def _refuse_division(a, b):
-    if isinstance(a, QType) or isinstance(b, QType):
-        raise NumbaTypeError(f"fixed point: {a} / {b}: no run-time division (a reciprocal "
-                             "parameter, or controller.fixedpoint.q_div)")
+@intrinsic
+def _pack(typingctx, qdiv, n, d):
+    """A quotient's value: the two raws."""
+    ty = qdiv.instance_type
+
+    def codegen(context, builder, sig, args):
+        st = cgutils.create_struct_proxy(ty)(context, builder)
+        st.n, st.d = args[1], args[2]
+        return st._getvalue()
+
+    return ty(qdiv, n, d), codegen
+
+
+@intrinsic
+def _parts(typingctx, x):
+    def codegen(context, builder, sig, args):
+        st = cgutils.create_struct_proxy(sig.args[0])(context, builder, value=args[0])
+        return context.make_tuple(builder, sig.return_type, (st.n, st.d))
+
+    return types.UniTuple(types.int64, 2)(x), codegen
+
+
+def _true_divide(a, b):
+    """a / b: a deferred quotient (QDiv); an int divisor or dividend is a Q(31).0."""
+    ops = _pair(a, b, "/")
+    if ops is None:
+        return None
+    if isinstance(a, QDiv) or isinstance(b, QDiv):
+        raise NumbaTypeError(f"fixed point: {a} / {b}: a quotient of a quotient")
+    qa, qb = ops
+    ty, ra, rb = QDiv(qa, qb), _rawfn(a), _rawfn(b)
+    return lambda a, b: _pack(ty, ra(a), rb(b))
+
+
+def _floor_division(a, b):
+    if isinstance(a, (QType, QDiv)) or isinstance(b, (QType, QDiv)):
+        raise NumbaTypeError(f"fixed point: {a} // {b}: no floor division of fixed-point values")
     return None
+
+
+_DIVIDERS: dict = {}
+
+
+def _divider(t: QDiv, to: QType):
+    """The function that divides quotient `t` into format `to` with fixedpoint.q_div: both
+    raws rounded to 31 significant bits, the numerator shifted into the quotient's format
+    (|n| <= 2^61, as q_div needs; a shift past that is taken from the divisor instead), the
+    sign moved to the numerator. A zero divisor gives one past the int32 range (counted by
+    the store, as an overflow)."""
+    key = (t, to)
+    if key not in _DIVIDERS:
+        fa, fb = _narrowed(t.a), _narrowed(t.b)
+        da, db = t.a.f - fa, t.b.f - fb
+        s = to.f - fa + fb
+        sn = min(max(s, 0), 30)  # numerator shift (left)
+        sd = s - sn  # > 0: divisor shifted right (rounded); < 0: divisor shifted left
+        sd = max(sd, -30)
+        sn2 = s - sn - sd  # what is left: numerator rounded right (s < -30)
+
+        @numba.njit
+        def divide(x):
+            n, d = _parts(x)
+            n = _rescale(_rescale(n, da) << sn, -sn2) if sn2 < 0 else _rescale(n, da) << sn
+            d = _rescale(_rescale(d, db), sd)
+            if d < 0:
+                n, d = -n, -d
+            if d == 0:
+                return INT32_MAX + 1 if n >= 0 else INT32_MIN - 1
+            return q_div(n, d)
+
+        _DIVIDERS[key] = divide
+    return _DIVIDERS[key]
 
 
 for _op in (operator.add, operator.iadd):
@@ -264,8 +374,10 @@ for _op in (operator.sub, operator.isub):
     overload(_op)(lambda a, b: _sum(a, b, -1))
 for _op in (operator.mul, operator.imul):
     overload(_op)(_product)
-for _op in (operator.truediv, operator.itruediv, operator.floordiv, operator.ifloordiv):
-    overload(_op)(_refuse_division)
+for _op in (operator.truediv, operator.itruediv):
+    overload(_op)(_true_divide)
+for _op in (operator.floordiv, operator.ifloordiv):
+    overload(_op)(_floor_division)
 for _op, _sym in ((operator.lt, "<"), (operator.le, "<="), (operator.gt, ">"), (operator.ge, ">="),
                   (operator.eq, "=="), (operator.ne, "!=")):
     overload(_op)(_compare(_op, _sym))
@@ -294,13 +406,42 @@ def _q_abs(a):
     return None
 
 
+@overload(int)
+def _q_int(a):
+    """int(x): toward zero, as Python's."""
+    if isinstance(a, QType):
+        f = a.f
+
+        def impl(a):
+            r = _raw(a)
+            if f <= 0:
+                return r << -f
+            return r >> f if r >= 0 else -((-r) >> f)
+        return impl
+    return None
+
+
+@overload(math.sqrt)
+def _q_sqrt(a):
+    """sqrt(x) by fixedpoint.q_sqrt (0 for x < 0, where float gives nan): |x| < 2^m gives a
+    root below 2^ceil(m/2), in the int32 format of that range."""
+    if isinstance(a, QType):
+        m = (a.m + 1) // 2
+        fx = a.f
+        r = QType(m, 31 - m)
+        fr, mk = r.f, _maker(r)
+        return lambda a: mk(q_sqrt(_raw(a), fx, fr))
+    return None
+
+
 def _pick(smaller):
     def typer(a, b):
         ops = _pair(a, b, "min" if smaller else "max")
         if ops is None:
             return None
         r = joined(*ops)
-        da, db, ra, rb, mk = ops[0].f - r.f, ops[1].f - r.f, _rawfn(a), _rawfn(b), _maker(r)
+        qa, qb = ops
+        da, db, ra, rb, mk = qa.f - r.f, qb.f - r.f, _rawfn(a, qa), _rawfn(b, qb), _maker(r)
 
         def impl(a, b):
             x, y = _rescale(ra(a), da), _rescale(rb(b), db)
@@ -355,6 +496,16 @@ def _cast_q_q(context, builder, fromty, toty, val):
         def impl(x):
             return _rescale(x, d)
     return context.compile_internal(builder, impl, types.int64(types.int64), [val])
+
+
+@lower_cast(QDiv, QType)
+def _cast_div_q(context, builder, fromty, toty, val):
+    n = narrow31(toty)
+    divide, d = _divider(fromty, n), n.f - toty.f
+
+    def impl(x):
+        return _rescale(divide(x), d)
+    return context.compile_internal(builder, impl, types.int64(fromty), [val])
 
 
 @lower_cast(types.Float, QType)
