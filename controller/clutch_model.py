@@ -12,7 +12,7 @@ import math
 
 from blocks.jit import njit
 from controller.params import N_INV_TAB
-from controller.precision import lit
+from controller.precision import bound, lit
 
 
 @njit
@@ -59,4 +59,4 @@ def offset_mm(p, T_nm):
         return lit(q, 0.0)
     i = int(q)
     f = q - lit(q, i)
-    return p["inv_tab_mm"][i] + f * (p["inv_tab_mm"][i + 1] - p["inv_tab_mm"][i])
+    return bound(p["inv_tab_mm"][i] + f * (p["inv_tab_mm"][i + 1] - p["inv_tab_mm"][i]), 5)  # a travel, < 32 mm

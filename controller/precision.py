@@ -28,10 +28,33 @@ def lit(like, value):
 
 @overload(lit, inline="always")
 def _lit_typed(like, value):
-    from controller.qtype import QType, q_constant  # the fixed-point prototype's constants
+    from controller.qtype import FloatConstType, QType, q_constant  # the fixed-point prototype's
 
     if isinstance(like, QType):
         return q_constant(like, value)
+    if isinstance(value, FloatConstType):  # a literal, handed over by qtype's rewrite
+        v = value.value
+        if isinstance(like, types.Float) and like.bitwidth == 32:
+            return lambda like, value: np.float32(v)
+        return lambda like, value: np.float64(v)
     if isinstance(like, types.Float) and like.bitwidth == 32:
         return lambda like, value: np.float32(value)
     return lambda like, value: np.float64(value)
+
+
+def bound(x, int_bits):
+    """`x`, declared below 2^int_bits in magnitude (int_bits: an int literal). Identity for a
+    float; in fixed point (controller.qtype) the format x is carried in from here on, saturated
+    to it: where the bound numba's typing derives through a chain of operations is far wider
+    than the value's range and would cost the next product its fraction bits."""
+    return x
+
+
+@overload(bound, inline="always", prefer_literal=True)
+def _bound_typed(x, int_bits):
+    from controller.qtype import QType, q_bound  # the fixed-point prototype's bounds
+
+    if isinstance(x, QType):
+        return q_bound(x, int_bits)
+    return lambda x, int_bits: x
+

@@ -49,7 +49,10 @@ import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
-from numba.core.errors import NumbaTypeError
+from numba.core import ir as nir
+from numba.core.errors import ConstantInferenceError, NumbaTypeError
+from numba.core.imputils import lower_constant
+from numba.core.rewrites import Rewrite, register_rewrite
 from numba.core.typeconv import Conversion
 from numba.core.typing.typeof import _typeof_numpy_scalar
 from numba.extending import (
@@ -454,6 +457,90 @@ overload(min)(_pick(True))
 overload(max)(_pick(False))
 
 
+# -- the float literals of lit() --------------------------------------------------------------
+
+class FloatConst:
+    """A float literal of `lit(x, 3.0)`, handed to typing (numba types a float literal as
+    float64: its value would be unknown where the constant's format is chosen)."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value: float):
+        self.value = float(value)
+
+
+class FloatConstType(types.Dummy):
+    def __init__(self, value: float):
+        self.value = float(value)
+        super().__init__(f"lit_const({self.value!r})")
+
+
+register_model(FloatConstType)(models.OpaqueModel)
+
+
+@typeof_impl.register(FloatConst)
+def _typeof_float_const(val, c):
+    return FloatConstType(val.value)
+
+
+@lower_constant(FloatConstType)
+def _lower_float_const(context, builder, ty, pyval):
+    return context.get_dummy_value()
+
+
+@register_rewrite("before-inference")
+class LitFloatLiterals(Rewrite):
+    """`lit(x, <float literal>)` -> `lit(x, FloatConst(value))`, before type inference, so
+    that lit's typing sees the value (every variant: controller.precision gives a float x the
+    same constant either way)."""
+
+    def match(self, func_ir, block, typemap, calltypes):
+        from controller.precision import lit
+
+        self.func_ir, self.block, self.hits = func_ir, block, {}
+        for inst in block.body:
+            if not (isinstance(inst, nir.Assign) and isinstance(inst.value, nir.Expr)
+                    and inst.value.op == "call" and len(inst.value.args) == 2):
+                continue
+            try:
+                if func_ir.infer_constant(inst.value.func) is not lit:
+                    continue
+                v = func_ir.infer_constant(inst.value.args[1])
+            except ConstantInferenceError:
+                continue
+            if isinstance(v, float):
+                self.hits[id(inst)] = v
+        return bool(self.hits)
+
+    def apply(self):
+        new = self.block.copy()
+        new.clear()
+        for inst in self.block.body:
+            v = self.hits.get(id(inst))
+            if v is not None:
+                loc = inst.loc
+                var = self.block.scope.redefine("$lit_const", loc)
+                g = nir.Global("lit_const", FloatConst(v), loc)
+                new.append(nir.Assign(g, var, loc))
+                self.func_ir._definitions[var.name] = [g]
+                call = inst.value
+                inst = nir.Assign(nir.Expr.call(call.func, [call.args[0], var], call.kws, loc, target=call.target),
+                                 inst.target, loc)
+            new.append(inst)
+        return new
+
+
+def const_format(v: float) -> QType:
+    """The int32 format of a constant: its own integer bits (the tightest bound a product can
+    use), the rest of 31 as fraction (exact for 0.5, 3.0, ...; 1e-9 and 1e9 both representable)."""
+    if v == 0.0:
+        return QType(0, 31)
+    m = max(-31, math.frexp(abs(v))[1])  # |v| < 2^m
+    if math.floor(abs(v) * 2.0 ** (31 - m) + 0.5) >= 2 ** 31:
+        m += 1
+    return QType(m, 31 - m)
+
+
 # -- conversions ------------------------------------------------------------------------------
 
 @njit
@@ -475,15 +562,50 @@ def _bounds(q: QType):
     return -big, big
 
 
+# lit(x, n) of a run-time int n: a Q16.0, n saturated to it. The ints the step turns into
+# numbers are tick counts and indices (below 65 536: 65 s at 1 kHz); typed Q31.0, a product
+# with one spends 31 of its 62 bits on an int that uses 13, and the other factor is then
+# rounded to nothing (measured: plausibility's lit(dt, age) dt came out 0, every speed step
+# a "jump", the TCU in SAFE on its 10th tick). The saturation keeps the bound a proof.
+INT_BITS = 16
+
+
+@njit
+def _int_sat(v, hi):
+    x = np.int64(v)
+    return hi if x > hi else (-hi if x < -hi else x)
+
+
 def q_constant(q: QType, value_type):
-    """The implementation of lit(like: q, value): `value` in q's format (an int: exact)."""
-    if isinstance(value_type, types.Integer):
-        mk = _maker(QType(31, 0) if not isinstance(value_type, types.IntegerLiteral)
-                    else _operand(value_type))
+    """The implementation of lit(like: q, value): a float literal in its own format
+    (const_format: it is not x's, which may not hold it, 3.0 beside a fraction in [0, 1), or
+    may round it to nothing, 1e-9); an int exact, as a Q16.0 (an int literal: in its own
+    bits); a run-time float (no literal to see) in q's format."""
+    if isinstance(value_type, FloatConstType):
+        qt = const_format(value_type.value)
+        raw = min(max(to_q(value_type.value, qt.f), -(1 << 31) + 1), (1 << 31) - 1)
+        mk = _maker(qt)
+        return lambda like, value: mk(np.int64(raw))
+    if isinstance(value_type, types.IntegerLiteral):
+        mk = _maker(_operand(value_type))
         return lambda like, value: mk(np.int64(value))
+    if isinstance(value_type, types.Integer):
+        mk, hi = _maker(QType(INT_BITS, 0)), (1 << INT_BITS) - 1
+        return lambda like, value: mk(_int_sat(value, hi))
     qt = QType(q.m, q.f)
     scale, (lo, hi), mk = 2.0 ** q.f, _bounds(qt), _maker(qt)
     return lambda like, value: mk(_float_raw(value, scale, lo, hi))
+
+
+def q_bound(q: QType, int_bits):
+    """The implementation of precision.bound(x: q, m): x in Qm.(its fraction within WIDTH),
+    saturated to +-2^m (fixedpoint.q_clamp; no counter: no record at hand)."""
+    if not isinstance(int_bits, types.IntegerLiteral):
+        raise NumbaTypeError("bound(x, int_bits): int_bits must be an int literal")
+    m = min(int(int_bits.literal_value), q.m)
+    r = QType(m, min(q.f, WIDTH - m))
+    d, mk, big = q.f - r.f, _maker(r), (1 << (m + r.f)) - 1
+    return lambda x, int_bits: mk(q_clamp(_rescale(_raw(x), d), -big, big))
 
 
 @lower_cast(QType, QType)

@@ -13,7 +13,7 @@
 import math
 
 from blocks.jit import njit
-from controller.precision import lit
+from controller.precision import bound, lit
 from controller.saturation import clamp
 
 
@@ -29,7 +29,7 @@ def sync_ramp(w0, w_tgt, k, inv_n, inv_t):
     """(w_c_ref, dw_c_ref/dt) of the synchronization reference at tick k of the phase:
     w0 + (w_tgt - w0) (3 f^2 - 2 f^3), f = k / n; the slope 6 f (1 - f) (w_tgt - w0) / t_sync
     peaks at 1.5 times the linear ramp's."""
-    f = lit(inv_n, k) * inv_n
+    f = bound(lit(inv_n, k) * inv_n, 1)  # the phase's fraction (>= 1: done)
     one = lit(f, 1.0)
     if f >= one:
         return w_tgt, lit(f, 0.0)
@@ -73,4 +73,4 @@ def slip_decel(r_prev, s, s_target, rho, r_max, r_end, inv_tail, dt):
     tail = r_end + room * inv_tail
     if r > tail:
         r = tail
-    return r if r > zero else zero
+    return bound(r if r > zero else zero, 13)  # within [0, r_max], r_max <= 5000 (parameter table)
