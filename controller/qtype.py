@@ -342,10 +342,10 @@ _DIVIDERS: dict = {}
 
 def _divider(t: QDiv, to: QType):
     """The function that divides quotient `t` into format `to` with fixedpoint.q_div: both
-    raws rounded to 31 significant bits, the numerator shifted into the quotient's format
-    (|n| <= 2^61, as q_div needs; a shift past that is taken from the divisor instead), the
-    sign moved to the numerator. A zero divisor gives one past the int32 range (counted by
-    the store, as an overflow)."""
+    raws rounded to 31 significant bits, the sign moved to the numerator, the numerator shifted
+    into the quotient's format (|n| <= 2^61, as q_div needs: correctly rounded while the shift
+    is at most 30; past that the divisor is shifted right, rounded, instead). A zero divisor
+    gives one past the int32 range (counted by the store, as an overflow)."""
     key = (t, to)
     if key not in _DIVIDERS:
         fa, fb = _narrowed(t.a), _narrowed(t.b)
@@ -359,10 +359,11 @@ def _divider(t: QDiv, to: QType):
         @numba.njit
         def divide(x):
             n, d = _parts(x)
-            n = _rescale(_rescale(n, da) << sn, -sn2) if sn2 < 0 else _rescale(n, da) << sn
-            d = _rescale(_rescale(d, db), sd)
+            n, d = _rescale(n, da), _rescale(d, db)
             if d < 0:
                 n, d = -n, -d
+            n = _rescale(n << sn, -sn2) if sn2 < 0 else n << sn
+            d = _rescale(d, sd)
             if d == 0:
                 return INT32_MAX + 1 if n >= 0 else INT32_MIN - 1
             return q_div(n, d)

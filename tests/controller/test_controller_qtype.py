@@ -22,7 +22,7 @@ from numba.core.errors import TypingError
 from controller import qtype as qt
 from controller.fixedpoint import INT32_MAX, INT32_MIN
 from controller.laws import engine_speed_law, governed_torque_nm
-from controller.precision import lit
+from controller.precision import bound, lit
 from controller.qformats import FORMATS
 from controller.tcu import TCU_DW, TCU_U, make_tcu_params
 from hil.runs.ranges import MARGIN, int_bits
@@ -97,7 +97,7 @@ def _ops(r, out):
     out[6] = qt._raw(max(a, b))
     out[7] = (a < b) + 2 * (a <= b) + 4 * (a > b) + 8 * (a >= b) + 16 * (a == b) + 32 * (a != b)
     out[8] = qt._raw(a * r["n"])
-    out[9] = qt._raw(lit(a, 0.3))
+    out[9] = qt._raw(lit(a, 0.3))  # a literal in its own format: Q-1.32
     out[10] = qt._raw(lit(a, r["n"]))
     out[11] = qt._raw((a * b) * (a * b))  # a product of products: each factor rounded to 31 bits
     r["c"] = a * b  # stored rounded to Q9.22 (the product needs Q11), saturated, counted
@@ -114,7 +114,7 @@ def _oracle(a, b, n):
     cmp = (va < vb) + 2 * (va <= vb) + 4 * (va > vb) + 8 * (va >= vb) + 16 * (va == vb) + 32 * (va != vb)
     c = nearest_up(Fraction(prod, 1 << 29))
     return [add, a * (1 << 7) - b, prod, -a, abs(b), min(a << 7, b), max(a << 7, b), cmp,
-            a * n, nearest_up(Fraction(3, 10) * (1 << fa)), n, sq * sq], c
+            a * n, nearest_up(Fraction(3, 10) * (1 << 32)), n, sq * sq], c
 
 
 def test_operators_bit_for_bit_against_python_integers():
@@ -149,20 +149,79 @@ def test_ties_round_toward_plus_infinity_on_narrowing():
         assert int(r["c"]) == want == nearest_up(Fraction(a, 2))
 
 
-def test_a_float_or_a_division_in_fixed_point_is_refused_at_typing():
+DIV_DT = qt.fixed_dtype(np.dtype([("a", "f8"), ("b", "f8"), ("c", "f8"), ("g", "f8")]), {"a": 22, "b": 22, "c": 22, "g": 30})
+
+
+@numba.njit
+def _quotients(r):
+    q = r["a"] / r["b"]
+    r["c"] = q  # divided (fixedpoint.q_div) into the store's Q9.22
+    lim = lit(r["a"], 1.5)
+    if q > lim:  # the quotient meets a Q1.30 constant: divided into it, then merged with it
+        q = lim
+    r["g"] = q
+
+
+def test_a_quotient_is_divided_into_the_format_it_meets_bit_for_bit():
+    corners = [INT32_MIN, -5, -1, 0, 1, 3, INT32_MAX, 1 << 20, -(1 << 27)]
+    cases = [(a, b) for a in corners for b in corners] + [tuple(RNG.integers(INT32_MIN, INT32_MAX, 2)) for _ in range(300)]
+    slots = qt.overflow_slots(DIV_DT)
+    sat = 0
+    for a, b in cases:
+        a, b = int(a), int(b)
+        r = np.zeros(1, DIV_DT)[0]
+        r["a"], r["b"] = a, b
+        _quotients(r)
+        # a (2^-22) / b (2^-22) at 2^-22: a 2^22 / b, to nearest, ties up; b = 0: one past int32
+        q = nearest_up(Fraction(a << 22, b)) if b else (INT32_MAX + 1 if a >= 0 else INT32_MIN - 1)
+        c = min(max(q, INT32_MIN), INT32_MAX)
+        assert int(r["c"]) == c, (a, b)
+        assert int(r["q_overflow"][slots["c"]]) == (q != c)
+        sat += q != c
+        g = nearest_up(Fraction(a << 30, b)) if b else (INT32_MAX + 1 if a >= 0 else INT32_MIN - 1)  # at 2^-30
+        g = min(max(g, INT32_MIN - 1), INT32_MAX + 1)  # q_div's quotient: one past int32 at most
+        g = min(g, 3 << 29)  # min(q, 1.5), q divided into the Q1.30 of 1.5
+        assert int(r["g"]) == min(max(g, INT32_MIN), INT32_MAX), (a, b)
+    assert sat > 10
+
+
+def test_a_float_or_a_floor_division_in_fixed_point_is_refused_at_typing():
     @numba.njit
     def with_float(r):
         return r["a"] * 0.5
 
     @numba.njit
-    def with_div(r):
-        return r["a"] / r["b"]
+    def with_floor(r):
+        return r["a"] // r["b"]
 
     r = np.zeros(1, OPS_DT)[0]
     with pytest.raises(TypingError, match="a float in the fixed-point step"):
         with_float(r)
-    with pytest.raises(TypingError, match="no run-time division"):
-        with_div(r)
+    with pytest.raises(TypingError, match="no floor division"):
+        with_floor(r)
+
+
+def test_literals_take_their_own_format_and_bound_narrows_saturating():
+    assert [(q.m, q.f) for q in map(qt.const_format, (0.0, 0.5, 1.0, 3.0, 6.0, 1e-9, 1e9, -0.3))] == \
+        [(0, 31), (0, 31), (1, 30), (2, 29), (3, 28), (-29, 60), (30, 1), (-1, 32)]
+
+    @numba.njit
+    def f(r, n):
+        x = bound(r["a"] * lit(r["a"], 1000.0), 3)  # Q9.22 x 1000: declared below 8, saturated
+        r["c"] = x
+        r["s"] = lit(r["a"], n) * lit(r["a"], 0.25)  # an int: Q16.0, saturated to +-65535
+        return qt._raw(x)
+
+    r = np.zeros(1, OPS_DT)[0]
+    r["a"] = qt.to_q_raw(0.004, 22)
+    f(r, 70000)
+    assert qt.value_of(r, "c") == qt.value_of(r, "a") * 1000  # exact: 1000 is a Q10.21
+    assert qt.value_of(r, "s") == pytest.approx(1.999999999)  # 65535 / 4 into Q1.30: saturated, counted
+    assert r["q_overflow"][qt.overflow_slots(OPS_DT)["s"]] == 1
+    r["a"] = qt.to_q_raw(0.5, 22)
+    f(r, 3)
+    assert qt.value_of(r, "c") == pytest.approx(8.0 - 2.0 ** -22, abs=1e-6)  # saturated at the bound
+    assert qt.value_of(r, "s") == 0.75
 
 
 # -- two laws of controller.laws, unchanged ---------------------------------------------------
@@ -277,6 +336,59 @@ def test_governed_torque_in_fixed_point_follows_float64():
     assert e < 1e-6
 
 
+# -- the whole step ----------------------------------------------------------------------------
+
+def fixed_tcu(p64):
+    """The fixed-point records of a TCU whose float64 parameters are `p64`."""
+    from controller.tcu import TCU_Y
+
+    p_dt = qt.fixed_dtype(p64.dtype, fracs_for(p64.dtype, ("p",), p64))
+    return qt.to_fixed(p64, p_dt), DW_DT, U_DT, qt.fixed_dtype(TCU_Y, fracs_for(TCU_Y, ("y",)))
+
+
+OUTPUTS = ("T_e_ref_nm", "x_c_ref_mm", "T_s_ref_nm", "T_c_ref_nm", "w_e_ref_rad_s", "w_c_ref_rad_s", "T_c_hat_nm")
+
+
+def test_fixed_point_tcu_step_replays_an_upshift_like_float64():
+    """Open-loop replay: the inputs the float64 TCU saw in upshift-2-3's closed loop, quantised
+    to their formats, into the float64 and the fixed-point tcu_step (the same source): the same
+    phase on every tick, each output within 1e-4 of its range, no overflow."""
+    from controller.tcu import tcu_step
+    from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_ticks
+    from hil.sim.rig import build_rig
+    from hil.sim.scenario import load_scenario
+
+    rig = build_rig(load_scenario("upshift-2-3"))
+    args, ts = loop_args(rig), rig.tcu
+    p64, d64, y64 = ts.tcu_p.copy(), ts.tcu_dw.copy(), ts.tcu_y.copy()
+    us = np.zeros(rig.n_ticks, TCU_U)
+    for k in range(rig.n_ticks):
+        run_ticks(*args, k, 1, DRIVER_PERIOD_TICKS)
+        us[k] = ts.tcu_u
+    pq, dw_dt, u_dt, y_dt = fixed_tcu(p64)
+    dq, yq = qt.to_fixed(d64, dw_dt), qt.to_fixed(y64, y_dt)
+    uq, u64 = np.zeros(1, u_dt)[0], np.zeros(1, TCU_U)[0]
+    qf = qt.qfields_of(u_dt)
+    out = np.zeros((rig.n_ticks, 2, len(OUTPUTS)))
+    phase = np.zeros((rig.n_ticks, 2), int)
+    for k in range(rig.n_ticks):
+        for f in TCU_U.names:
+            uq[f] = qt.to_q_raw(us[k][f], qf[f][1]) if f in qf else us[k][f]
+            u64[f] = qt.value_of(uq, f)
+        tcu_step(p64, d64, u64, y64)
+        tcu_step(pq, dq, uq, yq)
+        out[k, 0] = [y64[o] for o in OUTPUTS]
+        out[k, 1] = [qt.value_of(yq, o) for o in OUTPUTS]
+        phase[k] = y64["phase"], yq["phase"]
+    span = np.array([FORMATS["y." + o][1] - FORMATS["y." + o][0] for o in OUTPUTS])
+    err = np.abs(out[:, 1] - out[:, 0]).max(axis=0) / span
+    print("upshift-2-3 replay, max |fixed - float64| / range:", dict(zip(OUTPUTS, err.round(8))))
+    assert set(phase[:, 0]) >= {0, 1, 2, 3, 4}  # every phase of a shift ran
+    np.testing.assert_array_equal(phase[:, 1], phase[:, 0])
+    assert (err < 1e-4).all(), dict(zip(OUTPUTS, err))
+    assert (dq["q_overflow"] == 0).all() and (yq["q_overflow"] == 0).all()
+
+
 # -- the compiled code --------------------------------------------------------------------------
 
 FLOAT_IR = re.compile(r"\b(?:double|float|half|fadd|fsub|fmul|fdiv|frem|fcmp|fneg|fpext|fptrunc|fptosi|fptoui|sitofp|uitofp)\b")
@@ -297,13 +409,16 @@ def _native_lines(ir: str, pattern) -> dict:
     return out
 
 
-def test_fixed_point_law_compiles_to_integer_code_only(tmp_path):
+def test_fixed_point_laws_and_step_compile_to_integer_code_only(tmp_path):
     code = textwrap.dedent("""
         import json
         import numpy as np
-        from tests.controller.test_controller_qtype import P64, PQ, DW_DT, engine_tick, governor_tick, U_DT
-        from controller.tcu import TCU_DW, TCU_U
+        from tests.controller.test_controller_qtype import P64, PQ, DW_DT, engine_tick, governor_tick, U_DT, fixed_tcu
+        from controller.tcu import TCU_DW, TCU_U, tcu_step
         out = {}
+        pq, dw_dt, u_dt, y_dt = fixed_tcu(P64)
+        tcu_step(pq, np.zeros(1, dw_dt)[0], np.zeros(1, u_dt)[0], np.zeros(1, y_dt)[0])
+        out["step"] = tcu_step.inspect_llvm(tcu_step.signatures[-1])
         for name, p, dw, u in (("float64", P64, np.zeros(1, TCU_DW)[0], np.zeros(1, TCU_U)[0]),
                                ("fixed", PQ, np.zeros(1, DW_DT)[0], np.zeros(1, U_DT)[0])):
             engine_tick(p, dw)
@@ -324,3 +439,11 @@ def test_fixed_point_law_compiles_to_integer_code_only(tmp_path):
         bad = _native_lines(fixed, FLOAT_IR)
         assert bad == {}, "floating point in the fixed-point law:\n" + "\n".join(f"{k}: {v[:3]}" for k, v in bad.items())
         assert _native_lines(fixed, DIV_IR) == {}
+    # the whole fixed-point step (every phase's law, the estimator with its bias fit's two
+    # quotients, the slip landing's square root, the inverse clutch table): integers only
+    step = ir["step"]
+    assert all(f in step for f in ("law_closing", "law_synchronization", "estimator_step", "q_div", "q_sqrt"))
+    assert len(step.splitlines()) > 5000
+    bad = _native_lines(step, FLOAT_IR)
+    assert bad == {}, "floating point in the fixed-point step:\n" + "\n".join(f"{k}: {v[:3]}" for k, v in bad.items())
+    assert _native_lines(step, DIV_IR) == {}
