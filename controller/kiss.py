@@ -9,7 +9,7 @@ most `x_kiss_step_max_mm` per shift and stays within [x_kiss_min_mm, x_kiss_max_
 """
 from blocks.jit import njit
 from controller.params import KISS_BUF
-from controller.precision import lit
+from controller.precision import bound, lit
 from controller.saturation import clamp
 
 
@@ -68,7 +68,7 @@ def kiss_learn(p, dw):
     m = dw["kiss_n"] if dw["kiss_n"] < p["n_kiss_avg"] else p["n_kiss_avg"]
     acc = lit(miss, 0.0)
     for j in range(m):
-        acc += dw["kiss_buf"][(dw["kiss_head"] - 1 - j + KISS_BUF) % KISS_BUF]
+        acc = bound(acc + dw["kiss_buf"][(dw["kiss_head"] - 1 - j + KISS_BUF) % KISS_BUF], 8)  # < KISS_BUF x 16 mm
     mean = acc * p["inv_count"][m]
     old = dw["x_kiss_est_mm"]
     step = clamp(mean - old, -p["x_kiss_step_max_mm"], p["x_kiss_step_max_mm"])

@@ -11,7 +11,8 @@ Arithmetic (typing picks the result's format from the operands'; the raws are in
   else fraction bits are dropped, rounded).
 - `*`: each operand first rounded to at most 31 significant bits, then one exact int64 product
   in Q(ma + mb).(fa + fb): the project's int64 products of int32 operands (fixedpoint.q_mul).
-- `< <= > >= == !=`, `min`, `max`: on both raws brought to one fraction (exact).
+- `< <= > >= == !=`: on the coarser of the two grids (the finer operand rounded to it);
+  `min`, `max`: on both raws brought to the finer fraction (exact).
 - unary `-`, `abs`: the same format. An int operand is a Q(31).0 (a literal: its own bits).
 - `/`: refused at typing (no run-time division: a reciprocal parameter, or fixedpoint.q_div).
 - a float operand: refused at typing, naming the operation (write `lit(x, value)`).
@@ -290,9 +291,13 @@ def _compare(op, sym):
         ops = _pair(a, b, sym)
         if ops is None:
             return None
-        r = joined(*ops)
+        # decided on the coarser grid (the finer operand rounded to it): a state stored in its
+        # field's format meets a value just computed at a finer one, and must compare equal
+        # to it where float64 has them equal (go-to-slipping's `x_prev < x_fast` after the
+        # rate limit reached x_fast; measured: robust-launch-hill waited for its timeout)
         qa, qb = ops
-        da, db, ra, rb = qa.f - r.f, qb.f - r.f, _rawfn(a, qa), _rawfn(b, qb)
+        f = min(qa.f, qb.f, WIDTH - max(qa.m, qb.m))
+        da, db, ra, rb = qa.f - f, qb.f - f, _rawfn(a, qa), _rawfn(b, qb)
         return lambda a, b: op(_rescale(ra(a), da), _rescale(rb(b), db))
     return typer
 

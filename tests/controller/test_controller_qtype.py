@@ -110,7 +110,7 @@ def _oracle(a, b, n):
     add = a * (1 << 7) + b  # at 29 fraction bits, Q10.29
     prod = a * b  # Q11.51: both already fit 31 bits
     sq = nearest_up(Fraction(prod, 1 << 31))  # Q11.51 narrowed to 31 significant bits: Q11.20
-    va, vb = Fraction(a, 1 << fa), Fraction(b, 1 << fb)
+    va, vb = Fraction(a, 1 << fa), Fraction(nearest_up(Fraction(b, 1 << 7)), 1 << fa)  # on a's coarser grid
     cmp = (va < vb) + 2 * (va <= vb) + 4 * (va > vb) + 8 * (va >= vb) + 16 * (va == vb) + 32 * (va != vb)
     c = nearest_up(Fraction(prod, 1 << 29))
     return [add, a * (1 << 7) - b, prod, -a, abs(b), min(a << 7, b), max(a << 7, b), cmp,
