@@ -1,5 +1,5 @@
-"""A numba number type for fixed point (feasibility prototype of issue 9's route 1): the laws of
-controller.laws compiled unchanged on records whose float fields are int32 Q-format raws.
+"""A numba number type for fixed point (feasibility prototype of issue 9's route 1): the TCU's
+step compiled from its one source on records whose float fields are int32 Q-format raws.
 
 `QType(m, f)` ("Qm.f") is a value v held as the int64 raw round(v 2^f), |v| < 2^m; m and f are
 compile-time parameters of the type, so every shift below is a constant and no format is looked
@@ -8,25 +8,34 @@ chosen (two 31-bit raws make a 62-bit product; a second product in int64 would w
 
 Arithmetic (typing picks the result's format from the operands'; the raws are int64 throughout):
 - `+ -`: exact, at the finer of the two fractions, one more integer bit (m + f kept <= 62,
-  else fraction bits are dropped, rounded).
+  else fraction bits are dropped, rounded; m stops at M_CAP, see there).
 - `*`: each operand first rounded to at most 31 significant bits, then one exact int64 product
   in Q(ma + mb).(fa + fb): the project's int64 products of int32 operands (fixedpoint.q_mul).
 - `< <= > >= == !=`: on the coarser of the two grids (the finer operand rounded to it);
   `min`, `max`: on both raws brought to the finer fraction (exact).
-- unary `-`, `abs`: the same format. An int operand is a Q(31).0 (a literal: its own bits).
-- `/`: refused at typing (no run-time division: a reciprocal parameter, or fixedpoint.q_div).
-- a float operand: refused at typing, naming the operation (write `lit(x, value)`).
+- unary `-`, `abs`: the same format; `int(x)`: toward zero; `math.sqrt`: fixedpoint.q_sqrt.
+- `/`: a deferred quotient (`QDiv`), divided by fixedpoint.q_div (no divide instruction) into
+  the format it meets: the field it is stored in, the variable it merges with, the other
+  operand. A quotient's range is not in its operands' types (the divisor may be one LSB).
+- `//`, and a float operand: refused at typing, naming the operation.
 Dropped bits are rounded by `fixedpoint.round_shift` (to nearest, ties toward +inf).
 
 Where two branches give one variable different formats (numba unifies them at the merge), the
 variable takes the wider integer part and the finer fraction of the two (`QType.unify`).
 
-Constants: `lit(x, value)` (controller.precision) with a Q-typed x gives `value` in x's format,
-saturated to it: the Q counterpart of "a number of x's float type". The format cannot follow the
-value: numba types a float literal as float64 (only int, bool and str literals are Literal
-types), so the value is not known when the format is chosen. An int value (a tick count) is
-exact as Q(31).0 (an int literal: its own bits). The float-to-raw conversion of a float
-literal is folded by LLVM (the step's IR keeps no float arithmetic: tested).
+Constants: `lit(x, value)` (controller.precision). numba types a float literal as float64 (int,
+bool and str are its only literal types), so typing would not see the value; a rewrite before
+type inference (`LitFloatLiterals`) hands lit's float literal over as a `FloatConst`, and the
+constant gets its own format (`const_format`: its integer bits, the rest of 31 as fraction).
+Not x's format: x's may not hold the value (3.0 beside a fraction in [0, 1), 1e9 beside a slip)
+or may round it to nothing (1e-9). An int value (a tick count) is a Q16.0, saturated (an int
+literal: its own bits). A run-time float value (no literal to see) takes x's format, converted
+in float; the step has none left once LLVM has folded its constants (its IR is tested).
+
+Ranges: the integer bits are a bound derived through every operation, and through a chain of
+sums, products and merges it grows far past the value's range (law_closing's bearing target
+came out Q29.33, its lead term Q41.21): the next product then rounds away the fraction. Where
+that happens the source says the range: `precision.bound(x, int_bits)` (identity in float).
 
 Records: a fixed-point record is a numpy structured record whose float fields are int32 raws;
 each such field's numpy title says its format ("i3 Q9.22": a title is part of the dtype, so
