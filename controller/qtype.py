@@ -88,7 +88,8 @@ WIDTH = 62  # magnitude bits an intermediate may use: int64 less its sign bit an
 # kiss_learn's loop hangs the compiler). Past 2^M_CAP the type no longer proves the range.
 M_CAP = 40
 OVERFLOW_FIELD = "q_overflow"
-_TITLE = re.compile(r"^(\w+) Q(-?\d+)\.(-?\d+)$")
+_TITLE = re.compile(r"^(\w+) (Q-?\d+\.-?\d+(?:\|Q-?\d+\.-?\d+)*)$")
+_FORMAT = re.compile(r"Q(-?\d+)\.(-?\d+)")
 
 
 # -- the types --------------------------------------------------------------------------------
@@ -692,6 +693,8 @@ class QRecord(types.Record):
         if q is None:
             return super().typeof(key)
         t = super().typeof(key)
+        if q[3] is not None:
+            return QVec(q[3])
         if isinstance(t, types.NestedArray):
             return types.NestedArray(QStore(q[0], q[1]), t.shape)
         return QType(q[0], q[1])
@@ -701,14 +704,17 @@ register_model(QRecord)(models.RecordModel)
 
 
 def qfields_of(dtype: np.dtype) -> dict:
-    """{field: (m, f, overflow slot)} of a fixed-point dtype (slot -1: an array field)."""
+    """{field: (m, f, overflow slot, element formats)} of a fixed-point dtype: slot -1 for an
+    array field; element formats a tuple of (m, f) for an array whose elements have formats of
+    their own (a title "bias_acc Q9.22|Q16.15|..."), else None (m, f: the first's)."""
     out, slot = {}, 0
     for name in dtype.names:
         title = dtype.fields[name][2] if len(dtype.fields[name]) == 3 else None
         hit = _TITLE.match(title) if title else None
         if hit and hit.group(1) == name:
             is_array = dtype.fields[name][0].subdtype is not None
-            out[name] = (int(hit.group(2)), int(hit.group(3)), -1 if is_array else slot)
+            fmts = tuple((int(a), int(b)) for a, b in _FORMAT.findall(hit.group(2)))
+            out[name] = (*fmts[0], -1 if is_array else slot, fmts if len(fmts) > 1 else None)
             slot += 0 if is_array else 1
     return out
 
@@ -726,6 +732,8 @@ _I32 = ir.IntType(32)
 @lower_getattr_generic(QRecord)
 def _qrecord_getattr(context, builder, typ, val, attr):
     q = typ.qfields.get(attr)
+    if q is not None and q[3] is not None:
+        return cgutils.get_record_member(builder, val, typ.offset(attr), _I32)  # a QVec: its data
     if q is None or q[2] < 0:
         return record_getattr(context, builder, typ, val, attr)  # numba's (nested arrays too)
     ptr = cgutils.get_record_member(builder, val, typ.offset(attr), _I32)
@@ -752,11 +760,109 @@ def _qrecord_setattr(context, builder, sig, args, attr):
     builder.store(builder.trunc(s, _I32), ptr, align=None if typ.aligned else 1)
 
 
+class QVec(types.Type):
+    """A nested array field whose elements have formats of their own (the bias fit's five
+    sums: a count, a torque sum, a sum of squares ...): int32 in memory, indexed by a constant
+    (each element read in its format), or by a run-time int (a ladder over the elements)."""
+
+    def __init__(self, elems):
+        self.elems = tuple((int(m), int(f)) for m, f in elems)
+        super().__init__(name="QVec(" + ",".join(f"Q{m}.{f}" for m, f in self.elems) + ")")
+
+
+@register_model(QVec)
+class _QVecModel(models.PrimitiveModel):
+    def __init__(self, dmm, fe_type):
+        super().__init__(dmm, fe_type, ir.PointerType(ir.IntType(32)))
+
+
+@intrinsic
+def _vec_load(typingctx, v, i):
+    def codegen(context, builder, sig, args):
+        return builder.sext(builder.load(builder.gep(args[0], [args[1]])), ir.IntType(64))
+
+    return types.int64(v, i), codegen
+
+
+@intrinsic
+def _vec_store(typingctx, v, i, raw):
+    def codegen(context, builder, sig, args):
+        builder.store(builder.trunc(args[2], _I32), builder.gep(args[0], [args[1]]))
+        return context.get_dummy_value()
+
+    return types.void(v, i, raw), codegen
+
+
+_CONVERTERS: dict = {}
+
+
+def _converter(t, to: QType):
+    """A jitted function: a value of type t as the int32 raw of format `to` (saturated)."""
+    key = (t, to)
+    if key in _CONVERTERS:
+        return _CONVERTERS[key]
+    if isinstance(t, QType):
+        d = t.f - to.f
+
+        def conv(x):
+            return q_clamp(_rescale(_raw(x), d), INT32_MIN, INT32_MAX)
+    elif isinstance(t, QDiv):
+        n = narrow31(to)
+        divide, d = _divider(t, n), n.f - to.f
+
+        def conv(x):
+            return q_clamp(_rescale(divide(x), d), INT32_MIN, INT32_MAX)
+    elif isinstance(t, types.Float):
+        scale = 2.0 ** to.f
+        lo, hi = float(INT32_MIN), float(INT32_MAX)
+
+        def conv(x):
+            return _float_raw(x, scale, lo, hi)
+    elif isinstance(t, types.Integer):
+        f = to.f
+
+        def conv(x):
+            return q_clamp(_rescale(np.int64(x), -f), INT32_MIN, INT32_MAX)
+    else:
+        raise NumbaTypeError(f"fixed point: {t} stored into a {to} element")
+    _CONVERTERS[key] = numba.njit(conv)
+    return _CONVERTERS[key]
+
+
+@overload(operator.getitem, prefer_literal=True)
+def _qvec_getitem(v, i):
+    if not isinstance(v, QVec):
+        return None
+    if isinstance(i, types.IntegerLiteral):
+        mk = _maker(QType(*v.elems[i.literal_value]))
+        return lambda v, i: mk(_vec_load(v, i))
+    raise NumbaTypeError(f"fixed point: {v}[{i}]: elements of different formats need a constant index")
+
+
+@overload(operator.setitem, prefer_literal=True)
+def _qvec_setitem(v, i, x):
+    if not isinstance(v, QVec):
+        return None
+    if isinstance(i, types.IntegerLiteral):
+        conv = _converter(x, QType(*v.elems[i.literal_value]))
+        return lambda v, i, x: _vec_store(v, i, conv(x))
+    if isinstance(i, types.Integer):  # a ladder: each element's conversion under its index
+        ns = {"_vec_store": _vec_store}
+        lines = ["def impl(v, i, x):"]
+        for k, e in enumerate(v.elems):
+            ns[f"c{k}"] = _converter(x, QType(*e))
+            lines += [f"    {'if' if k == 0 else 'elif'} i == {k}:", f"        _vec_store(v, {k}, c{k}(x))"]
+        exec("\n".join(lines), ns)
+        return ns["impl"]
+    return None
+
+
 # -- building fixed-point records (tools and tests, not the step) -----------------------------
 
 def fixed_dtype(dtype: np.dtype, fracs: dict) -> np.dtype:
     """`dtype` with each float field named in `fracs` ({field: fraction bits}) stored as int32
-    Q(31 - f).f raws (a nested array: one format for its elements), titled with its format; the
+    Q(31 - f).f raws (a nested array: one format for its elements, or a list: one per element),
+    titled with its format; the
     other fields as they are; plus `q_overflow`, one int32 counter per scalar Q field."""
     names, formats, titles = [], [], []
     n_scalar = 0
@@ -764,10 +870,13 @@ def fixed_dtype(dtype: np.dtype, fracs: dict) -> np.dtype:
         sub = dtype.fields[name][0]
         base, shape = sub.subdtype if sub.subdtype else (sub, ())
         if name in fracs and base.kind == "f":
-            f = int(fracs[name])
+            fr = fracs[name]
             names.append(name)
             formats.append((np.int32, shape) if shape else np.int32)
-            titles.append(f"{name} Q{31 - f}.{f}")
+            if isinstance(fr, (list, tuple)):  # one format per element (flattened order)
+                titles.append(f"{name} " + "|".join(f"Q{31 - int(f)}.{int(f)}" for f in fr))
+            else:
+                titles.append(f"{name} Q{31 - int(fr)}.{int(fr)}")
             n_scalar += 0 if shape else 1
         else:
             names.append(name)
@@ -797,7 +906,10 @@ def to_fixed(record, dtype: np.dtype):
     for name in record.dtype.names:
         if name not in dtype.names:
             continue
-        if name in q:
+        if name in q and q[name][3] is not None:
+            vals = np.asarray(record[name], np.float64).ravel()
+            out[name] = np.array([to_q_raw(v, f) for v, (_, f) in zip(vals, q[name][3])]).reshape(np.shape(record[name]))
+        elif name in q:
             f = q[name][1]
             out[name] = np.vectorize(lambda v: to_q_raw(v, f))(record[name])
         else:
@@ -810,4 +922,7 @@ def value_of(record, name: str):
     q = qfields_of(record.dtype).get(name)
     if q is None:
         return record[name]
+    if q[3] is not None:
+        scale = np.array([2.0 ** -f for _, f in q[3]]).reshape(np.shape(record[name]))
+        return np.asarray(record[name], dtype=np.float64) * scale
     return np.asarray(record[name], dtype=np.float64) * 2.0 ** -q[1]

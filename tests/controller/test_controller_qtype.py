@@ -53,6 +53,11 @@ def fracs_for(dtype, prefixes, record=None):
         if keys:
             out[name] = FORMATS[keys[0]][3]
             continue
+        if name == "bias_acc":  # the bias fit's sums: ranges 1e2 to 1e7 apart, each its own format
+            from hil.runs.ranges import BIAS_SUMS
+
+            out[name] = [FORMATS[f"dw.bias_acc.{s}"][3] for s in BIAS_SUMS]
+            continue
         subs = [v for p in prefixes for k, v in FORMATS.items() if k.startswith(f"{p}.{name}.")]
         wide = [v for v in subs if v[0] != v[1]]  # a measured [0, 0] says nothing about the range
         if wide:
