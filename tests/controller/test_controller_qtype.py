@@ -1,8 +1,9 @@
-"""The fixed-point number type (controller.qtype, issue 9's route 1 as a prototype): operators
-bit for bit against Python integers, records that read Q values and store them rounded and
-saturated with a per-field overflow count, and two laws of controller.laws compiled unchanged
-on fixed-point records: their results against float64 over a sweep, and the compiled code free
-of floating-point arithmetic."""
+"""The fixed-point number type (controller.qtype, issue 9's route 1 as a prototype): operators,
+quotients, literals and bounds bit for bit against Python integers and rationals; records that
+read Q values and store them rounded and saturated with a per-field overflow count; two laws
+of controller.laws compiled unchanged on fixed-point records against float64 over sweeps; the
+whole tcu_step from its one source replaying a closed loop's inputs against float64, and its
+compiled code free of floating point and division."""
 from __future__ import annotations
 
 import json
@@ -227,6 +228,33 @@ def test_literals_take_their_own_format_and_bound_narrows_saturating():
     f(r, 3)
     assert qt.value_of(r, "c") == pytest.approx(8.0 - 2.0 ** -22, abs=1e-6)  # saturated at the bound
     assert qt.value_of(r, "s") == 0.75
+
+
+VEC_DT = qt.fixed_dtype(np.dtype([("v", "f8", (3,)), ("x", "f8")]), {"v": [30, 20, 8], "x": 22})
+
+
+@numba.njit
+def _vec(r, i):
+    v = r["v"]
+    v[0] = v[0] + r["x"]  # Q1.30 + Q9.22: stored back at 30 bits, saturated
+    v[1] = v[1] * r["x"]  # Q11.20 x Q9.22, rounded to 20 bits
+    v[i] = r["x"]  # a run-time index: the element's own format
+    return qt._raw(v[2])
+
+
+def test_array_elements_with_their_own_formats_bit_for_bit():
+    for a, b, c, x in ((1 << 28, 3 << 19, 5, 3 << 21), (-(1 << 29), -(7 << 20), -1, -(1 << 20)), (INT32_MAX, 1, 0, 1 << 22)):
+        for i in (0, 1, 2):
+            r = np.zeros(1, VEC_DT)[0]
+            r["v"] = [a, b, c]
+            r["x"] = x
+            got = _vec(r, i)
+            want = [min(max(a + (x << 8), INT32_MIN), INT32_MAX), nearest_up(Fraction(b * x, 1 << 22)), c]
+            want[i] = [x << 8, nearest_up(Fraction(x, 1 << 2)), nearest_up(Fraction(x, 1 << 14))][i]
+            want = [min(max(w, INT32_MIN), INT32_MAX) for w in want]
+            assert [int(w) for w in r["v"]] == want, (a, b, c, x, i)
+            assert got == want[2]
+    np.testing.assert_allclose(qt.value_of(r, "v"), np.array(r["v"], float) * [2.0 ** -30, 2.0 ** -20, 2.0 ** -8])
 
 
 # -- two laws of controller.laws, unchanged ---------------------------------------------------
