@@ -664,6 +664,20 @@ def _cast_int_q(context, builder, fromty, toty, val):
     return context.compile_internal(builder, impl, types.int64(fromty), [val])
 
 
+def as_float(x):
+    """x as a float64 (a Q value: raw 2^-f): for a rig's glue between a fixed-point TCU and
+    float records, never inside the step."""
+    return float(x)
+
+
+@overload(as_float)
+def _as_float(x):
+    if isinstance(x, QType):
+        scale = 2.0 ** -x.f
+        return lambda x: np.float64(_raw(x)) * scale
+    return lambda x: np.float64(x)
+
+
 @box(QType)
 def _box_q(typ, val, c):
     """To Python as the float it stands for (tests and tools; not in a step)."""
