@@ -25,8 +25,12 @@ from controller.fixedpoint import INT32_MAX, INT32_MIN
 from controller.laws import engine_speed_law, governed_torque_nm
 from controller.precision import bound, lit
 from controller.qformats import FORMATS
-from controller.tcu import TCU_DW, TCU_U, make_tcu_params
+from controller.qtype import as_float
+from controller.tcu import TCU_DW, TCU_U, make_tcu_params, tcu_step
 from hil.runs.ranges import MARGIN, int_bits
+from hil.sim.cosim import record_plant
+from plant.driver import driver_step
+from plant.plant import plant_step
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 RNG = np.random.default_rng(90)
@@ -386,7 +390,6 @@ def test_fixed_point_tcu_step_replays_an_upshift_like_float64():
     """Open-loop replay: the inputs the float64 TCU saw in upshift-2-3's closed loop, quantised
     to their formats, into the float64 and the fixed-point tcu_step (the same source): the same
     phase on every tick, each output within 1e-4 of its range, no overflow."""
-    from controller.tcu import tcu_step
     from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_ticks
     from hil.sim.rig import build_rig
     from hil.sim.scenario import load_scenario
@@ -420,6 +423,74 @@ def test_fixed_point_tcu_step_replays_an_upshift_like_float64():
     np.testing.assert_array_equal(phase[:, 1], phase[:, 0])
     assert (err < 1e-4).all(), dict(zip(OUTPUTS, err))
     assert (dq["q_overflow"] == 0).all() and (yq["q_overflow"] == 0).all()
+
+
+@numba.njit
+def _sensors_to_tcu_q(py, tu):
+    """hil.sim.cosim.sensors_to_tcu into a fixed-point TCU: each float stored rounded,
+    saturated and counted in its field's format."""
+    tu["w_e_meas_rad_s"] = py["w_e_meas_rad_s"]
+    tu["w_c_meas_rad_s"] = py["w_c_meas_rad_s"]
+    tu["w_w_meas_rad_s"] = py["w_w_meas_rad_s"]
+    tu["x_c_meas_mm"] = py["x_c_meas_mm"]
+    tu["T_e_est_nm"] = py["T_e_est_nm"]
+    tu["gear_meas"] = py["gear_meas"]
+
+
+@numba.njit
+def _run_ticks_q(pp, pdw, pu, py, dp, ddw, dy, tp, tdw, tu, ty, sig, n, driver_period):
+    """hil.sim.cosim.run_ticks with the glue of a fixed-point TCU (the rig's side, not the step)."""
+    for k in range(n):
+        if k > 0:
+            driver_step(dp, ddw, dy)
+        if k % driver_period == 0:
+            tu["pedal"] = dy["pedal"]
+            tu["gear_request"] = dy["gear_request"]
+        _sensors_to_tcu_q(py, tu)
+        tu["inputs_valid"] = 1
+        status = tcu_step(tp, tdw, tu, ty)
+        pu["T_e_ref_nm"] = as_float(ty["T_e_ref_nm"])
+        pu["x_c_ref_mm"] = as_float(ty["x_c_ref_mm"])
+        pu["T_s_ref_nm"] = as_float(ty["T_s_ref_nm"])
+        pu["gear_cmd"] = ty["gear_cmd"]
+        row = sig[k]
+        record_plant(row, k, py, pu, dy)
+        row["phase"] = ty["phase"]  # hil.sim.cosim.record_tcu's columns but the loop telemetry
+        row["T_c_hat"] = as_float(ty["T_c_hat_nm"])
+        row["w_e_ref"] = as_float(ty["w_e_ref_rad_s"])
+        row["w_c_ref"] = as_float(ty["w_c_ref_rad_s"])
+        row["target_gear"] = ty["target_gear"]
+        row["x_kiss_est"] = as_float(ty["x_kiss_est_mm"])
+        row["tcu_status"] = status
+        row["detectors_tcu"] = ty["detectors"]
+        plant_step(pp, pdw, pu, py)
+
+
+def test_fixed_point_tcu_closes_the_loop_like_float64():
+    """upshift-2-3 closed loop, the fixed-point tcu_step against the float64 plant, back to back
+    with the float64 TCU on issue 9's bounds (hil.runs.backtoback): transitions within one
+    tick, duration and energy within 1 %, lock-up slip acceleration within 1 rad/s^2, jerk
+    peak within 2 %; and no overflow in any signal."""
+    from hil.runs.backtoback import compare
+    from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, simulate
+    from hil.sim.rig import build_rig
+    from hil.sim.scenario import load_scenario
+
+    sc = load_scenario("upshift-2-3")
+    ref = simulate(sc).signals
+    rig = build_rig(sc)
+    args = list(loop_args(rig))
+    ts = rig.tcu
+    pq, dw_dt, u_dt, y_dt = fixed_tcu(ts.tcu_p)
+    dq, uq, yq = qt.to_fixed(ts.tcu_dw, dw_dt), qt.to_fixed(ts.tcu_u, u_dt), qt.to_fixed(ts.tcu_y, y_dt)
+    args[7:11] = pq, dq, uq, yq
+    _run_ticks_q(*args, rig.n_ticks, DRIVER_PERIOD_TICKS)
+    res = compare(ref, args[-1])
+    print("upshift-2-3 closed loop, fixed point against float64:", res)
+    assert res["broken"] == [] and res["n_shifts"] == 1 and res["phase_sequence_equal"]
+    assert res["transition_ticks_max"] == 0  # measured: every transition on the same tick
+    for rec in (dq, uq, yq):
+        assert (rec["q_overflow"] == 0).all()
 
 
 # -- the compiled code --------------------------------------------------------------------------
