@@ -386,15 +386,15 @@ def fixed_tcu(p64):
 OUTPUTS = ("T_e_ref_nm", "x_c_ref_mm", "T_s_ref_nm", "T_c_ref_nm", "w_e_ref_rad_s", "w_c_ref_rad_s", "T_c_hat_nm")
 
 
-def test_fixed_point_tcu_step_replays_an_upshift_like_float64():
-    """Open-loop replay: the inputs the float64 TCU saw in upshift-2-3's closed loop, quantised
-    to their formats, into the float64 and the fixed-point tcu_step (the same source): the same
-    phase on every tick, each output within 1e-4 of its range, no overflow."""
+def replay(name):
+    """Open-loop replay of scenario `name`: the inputs the float64 TCU saw in its closed loop,
+    quantised to their formats, into the float64 and the fixed-point tcu_step (the same
+    source). ({output: max |fixed - float64| / its range}, phases (ticks x 2), overflows)."""
     from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_ticks
     from hil.sim.rig import build_rig
     from hil.sim.scenario import load_scenario
 
-    rig = build_rig(load_scenario("upshift-2-3"))
+    rig = build_rig(load_scenario(name))
     args, ts = loop_args(rig), rig.tcu
     p64, d64, y64 = ts.tcu_p.copy(), ts.tcu_dw.copy(), ts.tcu_y.copy()
     us = np.zeros(rig.n_ticks, TCU_U)
@@ -418,11 +418,18 @@ def test_fixed_point_tcu_step_replays_an_upshift_like_float64():
         phase[k] = y64["phase"], yq["phase"]
     span = np.array([FORMATS["y." + o][1] - FORMATS["y." + o][0] for o in OUTPUTS])
     err = np.abs(out[:, 1] - out[:, 0]).max(axis=0) / span
-    print("upshift-2-3 replay, max |fixed - float64| / range:", dict(zip(OUTPUTS, err.round(8))))
+    return dict(zip(OUTPUTS, err)), phase, int(dq["q_overflow"].sum() + yq["q_overflow"].sum())
+
+
+def test_fixed_point_tcu_step_replays_an_upshift_like_float64():
+    """upshift-2-3 replayed open loop: the same phase on every tick, each output within 1e-4 of
+    its range, no overflow."""
+    err, phase, overflows = replay("upshift-2-3")
+    print("upshift-2-3 replay, max |fixed - float64| / range:", {k: float(f"{v:.3g}") for k, v in err.items()})
     assert set(phase[:, 0]) >= {0, 1, 2, 3, 4}  # every phase of a shift ran
     np.testing.assert_array_equal(phase[:, 1], phase[:, 0])
-    assert (err < 1e-4).all(), dict(zip(OUTPUTS, err))
-    assert (dq["q_overflow"] == 0).all() and (yq["q_overflow"] == 0).all()
+    assert max(err.values()) < 1e-4, err
+    assert overflows == 0
 
 
 @numba.njit
@@ -466,17 +473,15 @@ def _run_ticks_q(pp, pdw, pu, py, dp, ddw, dy, tp, tdw, tu, ty, sig, n, driver_p
         plant_step(pp, pdw, pu, py)
 
 
-def test_fixed_point_tcu_closes_the_loop_like_float64():
-    """upshift-2-3 closed loop, the fixed-point tcu_step against the float64 plant, back to back
-    with the float64 TCU on issue 9's bounds (hil.runs.backtoback): transitions within one
-    tick, duration and energy within 1 %, lock-up slip acceleration within 1 rad/s^2, jerk
-    peak within 2 %; and no overflow in any signal."""
+def closed_loop(name):
+    """Scenario `name` closed loop with the fixed-point tcu_step against the float64 plant,
+    back to back with the float64 TCU (hil.runs.backtoback.compare), and the overflow count."""
     from hil.runs.backtoback import compare
     from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, simulate
     from hil.sim.rig import build_rig
     from hil.sim.scenario import load_scenario
 
-    sc = load_scenario("upshift-2-3")
+    sc = load_scenario(name)
     ref = simulate(sc).signals
     rig = build_rig(sc)
     args = list(loop_args(rig))
@@ -485,12 +490,19 @@ def test_fixed_point_tcu_closes_the_loop_like_float64():
     dq, uq, yq = qt.to_fixed(ts.tcu_dw, dw_dt), qt.to_fixed(ts.tcu_u, u_dt), qt.to_fixed(ts.tcu_y, y_dt)
     args[7:11] = pq, dq, uq, yq
     _run_ticks_q(*args, rig.n_ticks, DRIVER_PERIOD_TICKS)
-    res = compare(ref, args[-1])
+    return compare(ref, args[-1]), int(sum(r["q_overflow"].sum() for r in (dq, uq, yq)))
+
+
+def test_fixed_point_tcu_closes_the_loop_like_float64():
+    """upshift-2-3 closed loop, the fixed-point tcu_step against the float64 plant, back to back
+    with the float64 TCU on issue 9's bounds (hil.runs.backtoback): transitions within one
+    tick, duration and energy within 1 %, lock-up slip acceleration within 1 rad/s^2, jerk
+    peak within 2 %; and no overflow in any signal."""
+    res, overflows = closed_loop("upshift-2-3")
     print("upshift-2-3 closed loop, fixed point against float64:", res)
     assert res["broken"] == [] and res["n_shifts"] == 1 and res["phase_sequence_equal"]
     assert res["transition_ticks_max"] == 0  # measured: every transition on the same tick
-    for rec in (dq, uq, yq):
-        assert (rec["q_overflow"] == 0).all()
+    assert overflows == 0
 
 
 # -- the compiled code --------------------------------------------------------------------------
@@ -551,3 +563,21 @@ def test_fixed_point_laws_and_step_compile_to_integer_code_only(tmp_path):
     bad = _native_lines(step, FLOAT_IR)
     assert bad == {}, "floating point in the fixed-point step:\n" + "\n".join(f"{k}: {v[:3]}" for k, v in bad.items())
     assert _native_lines(step, DIV_IR) == {}
+
+
+# the figures of docs/controller.md 10.3 over the distinct built-in scenarios (the fault-*
+# ones run the in-process loop of upshift-2-3: their faults are on the bus):
+#   python -m tests.controller.test_controller_qtype
+DISTINCT = ("downshift-5-4", "launch", "robust-downshift", "robust-estimate", "robust-kiss", "robust-lag-noise",
+            "robust-launch-hill", "upshift-2-3", "upshift-2-3-high-wear", "upshifts")
+
+if __name__ == "__main__":
+    for name in DISTINCT:
+        err, phase, ovf = replay(name)
+        res, ovf2 = closed_loop(name)
+        print(f"{name}: open loop: phases equal {np.array_equal(phase[:, 0], phase[:, 1])}, overflows {ovf}, "
+              + ", ".join(f"{k} {v:.2e}" for k, v in err.items()))
+        print(f"{' ' * len(name)}  closed loop: broken {res['broken']}, transitions off by {res['transition_ticks_max']} ticks, "
+              f"energy {res['energy_rel']:.2e}, slip accel {res['slip_accel_abs_rad_s2']:.3g} rad/s^2, "
+              f"jerk {res['jerk_rel']:.2e}, overflows {ovf2}", flush=True)
+
