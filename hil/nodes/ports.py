@@ -66,10 +66,12 @@ class Ports:
         o = self.rx_off + n * RX_ENTRY
         size = len(data)
         mem[o] = slot
-        mem[o + 1] = min(255, size)
-        if size > 8:
+        if size > 8:  # the length goes in as sent (the check counts it), the bytes up to 8
+            mem[o + 1] = size if size < 256 else 255
             data = data[:8]
             size = 8
+        else:
+            mem[o + 1] = size
         mem[o + 2:o + 2 + size] = data
         self.n_rx = n + 1
 

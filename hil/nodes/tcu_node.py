@@ -113,15 +113,15 @@ class TcuNode:
                 self.st[0]["node"]["det_events"] |= DET_FOREIGN  # logged with the next step's word
             return 0
         self._frames += 1
-        steps = 0
-        if self._ctr is not None and slot in (T_SPEEDS, T_ACTUATION):
-            steps += self._catch_up(slot, msg.data)
+        data = msg.data
+        at = self._ctr_at[slot]
+        steps = 0 if at is None else self._catch_up(slot, at, data)
         if slot == T_SPEEDS:
             if self._tick_open:  # the last tick's trigger was lost: step for that tick first
                 self.step()
                 steps += 1
             self._tick_open = True
-        self.ports.push(slot, msg.data)
+        self.ports.push(slot, data)
         if slot == T_ACTUATION:
             self.step()
             steps += 1
@@ -132,37 +132,41 @@ class TcuNode:
     def _init_tick_counters(self, matrix) -> None:
         """Which plant tick a sensor frame belongs to, from its alive counter: PLANT_Speeds and
         PLANT_Actuation are sent every tick, so their counters count the plant's ticks (modulo
-        their profile's). Used only when both messages are 1-tick messages of one modulus."""
+        their profile's). Used only when both messages are 1-tick messages of one modulus.
+        `_ctr_at[slot]`: (byte, shift) of a counted port's counter, None for the others."""
         specs = [matrix.messages[TCU_RX[i]] for i in (T_SPEEDS, T_ACTUATION)]
         e2e = [sp.e2e for sp in specs]
-        self._ctr = None
+        self._ctr_at = [None] * len(TCU_RX)
         if all(sp.cycle_ms == 1 for sp in specs) and len({(c.counter_modulo, c.max_delta_counter) for c in e2e}) == 1:
-            self._ctr = {T_SPEEDS: (e2e[0].counter_bit // 8, e2e[0].counter_bit % 8),
-                         T_ACTUATION: (e2e[1].counter_bit // 8, e2e[1].counter_bit % 8)}
+            for slot, c in zip((T_SPEEDS, T_ACTUATION), e2e):
+                self._ctr_at[slot] = (c.counter_bit // 8, c.counter_bit % 8)
             self._ctr_mod = e2e[0].counter_modulo
             self._ctr_max_delta = e2e[0].max_delta_counter
-        self._last_ctr = {T_SPEEDS: -1, T_ACTUATION: -1}
+        self._last_ctr = [-1] * len(TCU_RX)
         self._ctr_next = -1  # the counter of the tick of the next step (-1: no frame yet)
 
-    def _catch_up(self, slot, data) -> int:
+    def _catch_up(self, slot, at, data) -> int:
         """Steps for the ticks whose every sensor frame was lost, before a frame of a later tick
         is handled: without them a lost trigger followed by a lost PLANT_Speeds would leave the
         TCU a step behind the plant for good. A counter is trusted only when it advanced by
         1..E2EMaxDeltaCounter since the same message's last frame (not a frozen, jumping or
         corrupted one; the E2E check still judges the frame). Returns the steps made."""
-        byte, shift = self._ctr[slot]
+        byte, shift = at
         if len(data) <= byte:
             return 0
         c = (data[byte] >> shift) & 0x0F
-        last, self._last_ctr[slot] = self._last_ctr[slot], c
-        m = self._ctr_mod
-        if self._ctr_next < 0:
+        last = self._last_ctr[slot]
+        self._last_ctr[slot] = c
+        nxt = self._ctr_next
+        if nxt < 0:
             self._ctr_next = c
             return 0
-        if last < 0 or not 1 <= (c - last) % m <= self._ctr_max_delta:
+        m = self._ctr_mod
+        ahead = (c - nxt) % m
+        if ahead == 0 or last < 0:  # the tick expected (the common case), or no history yet
             return 0
-        ahead = (c - self._ctr_next) % m
-        if not 1 <= ahead <= self._ctr_max_delta:
+        d = self._ctr_max_delta
+        if not 1 <= (c - last) % m <= d or ahead > d:
             return 0
         for _ in range(ahead):
             self.step()
