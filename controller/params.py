@@ -246,6 +246,11 @@ def tcu_cross_checks(p, where: str = "", label=None) -> None:
     i = first(col("w_e_shift_min_rad_s") >= col("w_e_shift_max_rad_s"))
     if i is not None:
         raise ParamError(f"{prefix}w_e_shift_min_rad_s must be below w_e_shift_max_rad_s{tag(i)}")
+    depth, learn = col("x_open_depth_mm"), col("x_bias_open_mm")
+    i = first(depth < learn)
+    if i is not None:
+        raise ParamError(f"{prefix}x_open_depth_mm = {depth[i]:g} mm must be at least x_bias_open_mm = {learn[i]:g} mm "
+                         f"(the engine torque bias is learned with the clutch parked open: docs/controller.md 3.1){tag(i)}")
     i = first(col("w_e_min_rad_s") + col("w_e_guard_rad_s") >= col("w_e_shift_min_rad_s"))
     if i is not None:
         raise ParamError(f"{prefix}w_e_min_rad_s + w_e_guard_rad_s must be below w_e_shift_min_rad_s "

@@ -226,6 +226,13 @@ def test_cross_checks_of_the_blocks_run_when_the_file_is_checked(tmp_path):
     assert "n_substeps = 1 with the 0.001 s tick: RK4 substeps" in msg and "n_substeps >= " in msg, msg
 
 
+def test_a_park_depth_above_the_bias_fits_threshold_is_refused(tmp_path):
+    # parked shallower than x_bias_open_mm, the open clutch never learns the engine's bias
+    msg = error_of(write(tmp_path, MINIMAL + "[tcu]\nx_open_depth_mm = 1.0\n"))
+    assert msg.startswith("my.toml: tcu.x_open_depth_mm = 1 mm must be at least x_bias_open_mm = 1.8 mm"), msg
+    load_scenario(write(tmp_path, MINIMAL + "[tcu]\nx_open_depth_mm = 1.0\nx_bias_open_mm = 0.9\n"))
+
+
 # -- the clutch actuator ([actuator] model) --------------------------------------------------------
 
 def test_the_actuator_is_first_order_unless_the_file_chooses_the_electrohydraulic_model(tmp_path):
