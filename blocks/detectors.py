@@ -13,8 +13,10 @@ Two kinds of detector:
   repetition, jump), ``lost`` (OKSOMELOST this tick: frames missing between two good ones),
   ``length`` (a frame of the wrong DLC this tick), ``timeout`` (while no usable frame came for
   more than E2ETimeoutTime), ``invalid`` (while the message's E2E state machine is INVALID:
-  its data is not used). The first four are events on the tick the frame is checked, the last
-  two are states.
+  its data is not used), ``rate`` (a frame came sooner than the DBC's cycle time allows,
+  beyond a burst of hil.can.framecodec.RATE_BURST: a babbling sender of valid frames, which
+  E2E cannot see). ``timeout`` and ``invalid`` are states, the others events on the tick the
+  frame is checked.
 - ``NODE.foreign`` (both nodes, bit ``DET_FOREIGN``: the spare bit 7 of the first message's
   block): a frame came whose id is none of the node's receive ports. The DBC describes the
   whole bus of the rig, so such a frame is a babbling or foreign sender (a flood at the highest
@@ -29,9 +31,9 @@ compile-time constants.
 from __future__ import annotations
 
 # kinds of E2E detector per received message, bit offset within the message's block
-E2E_KINDS = ("crc", "counter", "lost", "length", "timeout", "invalid")
-E2E_CRC, E2E_COUNTER, E2E_LOST, E2E_LENGTH, E2E_TIMEOUT, E2E_INVALID = range(len(E2E_KINDS))
-E2E_BLOCK = 8  # bits per received message (6 used, 2 spare)
+E2E_KINDS = ("crc", "counter", "lost", "length", "timeout", "invalid", "rate")
+E2E_CRC, E2E_COUNTER, E2E_LOST, E2E_LENGTH, E2E_TIMEOUT, E2E_INVALID, E2E_RATE = range(len(E2E_KINDS))
+E2E_BLOCK = 8  # bits per received message (7 used; bit 7 of the first block is DET_FOREIGN)
 
 # a frame of an id that is none of the node's receive ports came this tick (either node's word)
 DET_FOREIGN = 1 << 7
@@ -74,6 +76,7 @@ def _e2e_rows(node, messages):
         "length": "a frame of the wrong length",
         "timeout": "no usable frame for more than E2ETimeoutTime",
         "invalid": "E2E state machine INVALID: the data is not used",
+        "rate": "frames faster than the DBC cycle time allows (a babbling sender)",
     }
     return tuple((f"{m}.{k}", node, e2e_bit(p, i), doc[k])
                  for p, m in enumerate(messages) for i, k in enumerate(E2E_KINDS))

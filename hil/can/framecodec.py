@@ -55,6 +55,9 @@ MAX_BYTES = 8
 MAX_CHUNKS = 9  # a signal of up to 62 bits touches at most 9 bytes
 MAX_CHOICES = 16
 P01, P02 = 1, 2
+# frames of one message that may come back to back after a quiet spell before the rate check
+# (`rx_rate`) calls one too fast: a node late by a few ticks sends its backlog at once (ours)
+RATE_BURST = 4
 
 FRAME_TAB = np.dtype([
     ("frame_id", np.int64), ("length", np.int64), ("n_sig", np.int64),
@@ -95,6 +98,8 @@ RX_STATE = np.dtype([
     ("sm_state", np.int64), ("sm_window", np.int64, (MAX_WINDOW,)), ("sm_top", np.int64),
     ("sm_ok", np.int64), ("sm_err", np.int64), ("last_rx_tick", np.int64), ("last_nd_tick", np.int64),
     ("n_invalid", np.int64),
+    # rate policing (`rx_rate`): cycles of credit owed, the tick it was last updated, frames refused
+    ("rate_debt_ms", np.int64), ("rate_tick", np.int64), ("n_too_fast", np.int64),
 ])
 
 ST_OK = int(E2EStatus.OK)
@@ -222,7 +227,7 @@ def rx_counts(rx) -> dict:
         "received": int(rx["n_frames"]), "ok": int(rx["n_ok"] + rx["n_initial"] + rx["n_some_lost"]),
         "lost": int(rx["n_lost"]), "repeated": int(rx["n_repeated"]), "wrong_sequence": int(rx["n_wrong_sequence"]),
         "crc_errors": int(rx["n_wrong_crc"]), "bad_length": int(rx["n_bad_length"]), "timeouts": int(rx["n_timeouts"]),
-        "invalid": int(rx["n_invalid"]),
+        "invalid": int(rx["n_invalid"]), "too_fast": int(rx["n_too_fast"]),
     }
 
 
@@ -352,6 +357,29 @@ def rx_check(tab, rx, data, n, tick_ms):
     if sm_check(tab, rx, _p_status(status)) == SM_INVALID and before != SM_INVALID:
         rx["n_invalid"] += 1
     return status
+
+
+@njit
+def rx_rate(tab, rx, tick_ms):
+    """Rate policing of a received message (ours; a token bucket, as CAN gateways police a
+    message's rate): each frame costs one DBC cycle time of credit and credit comes back with
+    time, up to RATE_BURST cycles. A frame that finds no credit came faster than the cycle time
+    allows (a babbling sender, or the bus delivering a backlog): counted in n_too_fast, returns
+    1. The frame is still checked and used as E2E judges it; this says only that it came too
+    soon. Every frame counts, good or bad: bus load is frames."""
+    cyc = tab["cycle_ms"]
+    if cyc <= 0:
+        return 0
+    debt = rx["rate_debt_ms"] - (tick_ms - rx["rate_tick"])
+    if debt < 0:
+        debt = 0
+    rx["rate_tick"] = tick_ms
+    if debt + cyc > RATE_BURST * cyc:
+        rx["rate_debt_ms"] = debt
+        rx["n_too_fast"] += 1
+        return 1
+    rx["rate_debt_ms"] = debt + cyc
+    return 0
 
 
 @njit

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from blocks.codes import TICK_MS
 from blocks.detectors import BY_NAME, E2E_KINDS
+from hil.can.framecodec import RATE_BURST
 
 # the message each TCU detector's inputs arrive in (the bound adds one of its cycles)
 _SIGNAL_MESSAGE = {"tcu.range": "PLANT_Speeds", "tcu.rate_w_e": "PLANT_Speeds", "tcu.rate_w_c": "PLANT_Speeds",
@@ -40,6 +41,8 @@ def detect_bound_ms(matrix, tcu_p, name: str, kind: str | None = None) -> int:
         return cycle * e2e.max_delta_counter  # the next good frame, at most MaxDeltaCounter - 1 lost
     if det == "timeout":
         return e2e.timeout_ms + TICK_MS
+    if det == "rate":
+        return RATE_BURST * cycle  # a sender at twice the cycle owes one cycle more each cycle
     window, _, _, min_ok_valid, max_err_valid, _, _ = e2e.sm
     not_ok = window - min_ok_valid + 1  # statuses that are not OK push the OKs out
     frames = min(max_err_valid + 1, not_ok) if kind == "error" else not_ok

@@ -197,6 +197,17 @@ class _FrameFault:
             _protect(data, self.cfg)
             out.append(data)
             return
+        if self.kind == "fast_cycle":  # a faster sender: `factor` valid frames, the counter one up per frame sent
+            book.hit(k)
+            if self.state is None:
+                self.state = _get_counter(data, self.cfg) - 1
+            for _ in range(f.params["factor"]):
+                self.state = (self.state + 1) % self.mod
+                frame = bytearray(data)
+                _set_counter(frame, self.cfg, self.state)
+                _protect(frame, self.cfg)
+                out.append(frame)
+            return
         if self.kind in ("counter_reset", "counter_jump") and self.state is None:
             c = _get_counter(data, self.cfg)
             first = 1 if self.cfg.profile == "P02" else 0

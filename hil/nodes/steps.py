@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from blocks.codes import SAFE, TICK_MS
-from blocks.detectors import DET_TCU_GEAR, E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_INVALID, E2E_LENGTH, E2E_LOST, E2E_TIMEOUT
+from blocks.detectors import DET_TCU_GEAR, E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_INVALID, E2E_LENGTH, E2E_LOST, E2E_RATE, E2E_TIMEOUT
 from blocks.jit import njit
 from controller.tcu import tcu_step
 from controller.status import (
@@ -51,6 +51,7 @@ from hil.can.framecodec import (
     TX_STATE,
     frame_table,
     rx_check,
+    rx_rate,
     rx_fault_flags,
     rx_state,
     rx_tick,
@@ -255,6 +256,8 @@ def _plant_rx(s, n_rx, k):
         slot = buf[f, 0]
         status = rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], k)
         node["det_events"] |= _e2e_event(slot, status)
+        if rx_rate(s["rx_tab"][slot], s["rx"][slot], k):
+            node["det_events"] |= 1 << (slot * E2E_BLOCK + E2E_RATE)
         if slot == P_COMMAND:
             if _usable(status):
                 # the alive counter says which TCU step this command came from, across lost frames
@@ -416,6 +419,8 @@ def _tcu_rx(s, n_rx, j):
         slot = buf[f, 0]
         status = rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], j)
         node["det_events"] |= _e2e_event(slot, status)
+        if rx_rate(s["rx_tab"][slot], s["rx"][slot], j):
+            node["det_events"] |= 1 << (slot * E2E_BLOCK + E2E_RATE)
 
 
 @njit

@@ -41,6 +41,7 @@ import numpy as np
 from blocks.codes import TICK_S
 from blocks.detectors import DETECTORS
 from controller.status import ST_SAFE
+from hil.can.framecodec import RATE_BURST
 from hil.sim.faults import NODE, SENSOR, SIGNAL
 
 ATTRIBUTION_SLACK_S = 0.1
@@ -109,6 +110,8 @@ def bound_s(f, matrix, tcu_p=None) -> float:
             out.append(period + TICK_S)
         elif f.kind == "counter_freeze":
             out.append(2 * period + TICK_S)
+        elif f.kind == "fast_cycle":  # the rate check (hil.can.framecodec.rx_rate) once its burst is spent
+            out.append(RATE_BURST * period + TICK_S)
         else:  # stop, drop, delay, cycle: the frames that do not come
             out.append(spec.e2e.timeout_ms * 1e-3 + period + TICK_S)
     return min(out)

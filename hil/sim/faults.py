@@ -27,6 +27,7 @@ KINDS: dict[str, dict] = {
     "delay": {FRAME: {"delay_ticks": (_I, 1, 1000, REQUIRED, "ticks each frame is held back"),
                       "jitter_ticks": (_I, 0, 1000, 0, "extra delay, uniform 0..jitter_ticks per frame")}},
     "cycle": {FRAME: {"cycle_ms": (_I, 1, 10000, REQUIRED, "new cycle time, a multiple of the DBC's")}},
+    "fast_cycle": {FRAME: {"factor": (_I, 2, 16, 2, "frames sent for each frame of the sender: its cycle runs this many times too fast")}},
     "counter_freeze": {FRAME: {}},
     "counter_jump": {FRAME: {"jump": (_I, 1, 14, 5, "counter steps added from t_start")}},
     "counter_random": {FRAME: {}},
@@ -57,7 +58,7 @@ KINDS: dict[str, dict] = {
 COMMON = ("target", "kind", "t_start", "t_end", "probability", "seed", "count")
 SEED_MAX = 2**32 - 1
 # kinds that act once or on a whole node: a probability or a count means nothing there
-_NO_DRAWS = ("counter_reset", "pause", "kill", "cycle", "stop", "counter_jump")
+_NO_DRAWS = ("counter_reset", "pause", "kill", "cycle", "fast_cycle", "stop", "counter_jump")
 
 
 @dataclass(frozen=True)
