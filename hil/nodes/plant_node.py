@@ -111,17 +111,36 @@ class PlantNode:
             return True
         return False
 
-    def handle(self, msg, k: int) -> bool:
-        """Buffer a received frame; if it is a TCU_Command (good or bad), make the compiled
-        call, which integrates tick k if the TCU has answered it. True if it did."""
+    def _buffer(self, msg) -> int:
+        """Put a received frame into the receive buffer; returns its port (-1: not ours)."""
         slot = self._rx_slot.get(msg.arbitration_id)
         if slot is None:
             self.n_unknown += 1
             if msg.arbitration_id not in self._own_ids:
                 self._node["det_events"] |= DET_FOREIGN  # logged with this tick's word
-            return False
+            return -1
         self.ports.push(slot, msg.data)
-        if slot != P_COMMAND:
+        return slot
+
+    def _drain(self) -> None:
+        """Buffer every frame waiting, for the next call, as an ECU empties its receive FIFO
+        every task: a sender faster than its cycle is then seen at its rate (the rate check,
+        hil.can.framecodec.rx_rate), not as a growing backlog of stale commands."""
+        recv = self.bus.recv
+        msg = recv(timeout=0.0)
+        while msg is not None:
+            self._buffer(msg)
+            msg = recv(timeout=0.0)
+
+    def lock_step(self) -> None:
+        """The plant waits for each tick's reply (hil.nodes.runner lockstep mode): a command
+        comes from a TCU step no later than the tick it arrives in."""
+        self._node["max_lead"] = 0
+
+    def handle(self, msg, k: int) -> bool:
+        """Buffer a received frame; if it is a TCU_Command (good or bad), make the compiled
+        call, which integrates tick k if the TCU has answered it. True if it did."""
+        if self._buffer(msg) != P_COMMAND:
             return False
         if self._rtt_k != k and k < self.n_ticks:
             self._rtt_k = k
@@ -132,12 +151,14 @@ class PlantNode:
         """Receive until the TCU's reply to tick k arrives (then tick k is integrated) or
         `timeout_s` passes. True if it came."""
         if self._r & NEXT_REPLIED:  # answered already (the alive counter ran ahead)
+            self._drain()
             return self._tick(k, 0)
         recv = self.bus.recv
         deadline = time.perf_counter() + timeout_s
         msg = recv(timeout=timeout_s)
         while msg is not None:
             if self.handle(msg, k):
+                self._drain()
                 return True
             msg = recv(timeout=max(0.0, deadline - time.perf_counter()))
         return False

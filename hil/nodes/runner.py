@@ -264,6 +264,8 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
                         (matrix.messages["PLANT_Actuation"].frame_id,))
     try:
         plant = PlantNode(matrix, buses[0], build_plant_side(scenario), n)
+        if mode == "lockstep":
+            plant.lock_step()
         tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario, variant=tcu_variant), n)
         plant.install_faults(scenario.faults, matrix)
         tcu.install_faults(scenario.faults, matrix, n)
@@ -343,6 +345,8 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode, tc
     bus = open_bus(spec)
     try:
         plant = PlantNode(matrix, bus, build_plant_side(scenario), n)
+        if mode == "lockstep":
+            plant.lock_step()
         w = Path(workdir)
         # signals, command steps and the fault table in files mapped in memory: what a killed node made is kept
         plant.install_faults(scenario.faults, matrix, _mapped(w / "plant_faults.npy", fault_table(len(scenario.faults))),

@@ -26,9 +26,18 @@ from __future__ import annotations
 import numpy as np
 
 from blocks.codes import SAFE, TICK_MS
-from blocks.detectors import DET_TCU_GEAR, E2E_BLOCK, E2E_COUNTER, E2E_CRC, E2E_INVALID, E2E_LENGTH, E2E_LOST, E2E_RATE, E2E_TIMEOUT
+from blocks.detectors import (
+    DET_TCU_GEAR,
+    E2E_BLOCK,
+    E2E_COUNTER,
+    E2E_CRC,
+    E2E_INVALID,
+    E2E_LENGTH,
+    E2E_LOST,
+    E2E_RATE,
+    E2E_TIMEOUT,
+)
 from blocks.jit import njit
-from controller.tcu import tcu_step
 from controller.status import (
     FLT_GEAR_MISMATCH,
     FLT_INPUT_IMPLAUSIBLE,
@@ -37,7 +46,9 @@ from controller.status import (
     ST_REFUSED_GEAR,
     ST_REFUSED_SPEED,
 )
+from controller.tcu import tcu_step
 from hil.can.e2e import FAULT_GEAR_MISMATCH, FAULT_IMPLAUSIBLE, FAULT_SAFE_MODE, STATUS_REFUSED
+from hil.can.e2esm import SM_INVALID
 from hil.can.framecodec import (
     FRAME_TAB,
     RX_STATE,
@@ -51,8 +62,8 @@ from hil.can.framecodec import (
     TX_STATE,
     frame_table,
     rx_check,
-    rx_rate,
     rx_fault_flags,
+    rx_rate,
     rx_state,
     rx_tick,
     rx_valid,
@@ -60,7 +71,6 @@ from hil.can.framecodec import (
     tx_frame,
     tx_state,
 )
-from hil.can.e2esm import SM_INVALID
 from hil.can.interface import INTERFACE
 from hil.sim.cosim import DRIVER_PERIOD_TICKS, record_plant, run_ticks
 from hil.sim.rig import build_rig
@@ -99,6 +109,10 @@ COMMAND_DTYPE = np.dtype([("T_e_ref_nm", np.float64), ("x_c_ref_mm", np.float64)
 PLANT_NODE_DTYPE = np.dtype([
     ("k", np.int64), ("n_ticks", np.int64), ("cmd_index", np.int64), ("last_counter", np.int64),
     ("n_bad_since_good", np.int64), ("n_late", np.int64), ("n_safe_ticks", np.int64),
+    # how far the TCU step a command comes from may be ahead of the plant's tick: 0 in lock-step
+    # (the TCU steps only on the plant's frames, so more commands than ticks are a sender too
+    # fast, not a TCU ahead); unbounded in real time, where the TCU's own clock may run ahead
+    ("max_lead", np.int64),
     ("tx_period", np.int64, (len(PLANT_TX),)),
     ("det_events", np.int64),  # E2E detector events (blocks.detectors) since the last logged tick
     # sensor faults (hil.nodes.inject.SensorFaults writes them per tick while one acts), per
@@ -184,6 +198,7 @@ def plant_node_state(matrix, side, n_ticks: int):
     st, period = _node_state(fields, matrix, PLANT_TX, PLANT_RX)
     n = st[0]["node"]
     n["n_ticks"] = n_ticks
+    n["max_lead"] = n_ticks
     n["cmd_index"] = -1
     n["last_counter"] = -1
     n["tx_period"][:] = period
@@ -265,7 +280,7 @@ def _plant_rx(s, n_rx, k):
                 last = node["last_counter"]
                 step = 1 if last < 0 else (c - last) % s["rx_tab"][P_COMMAND]["modulo"]
                 node["last_counter"] = c
-                node["cmd_index"] += step
+                node["cmd_index"] = min(node["cmd_index"] + step, k + node["max_lead"])
                 node["n_bad_since_good"] = 0
             else:
                 node["n_bad_since_good"] += 1  # a reply came, unusable; its slot is counted on resync

@@ -11,12 +11,14 @@ from hil.can.codec import CodecError, FrameLengthError, MessageCodec
 from hil.can.dbc import load_dbc
 from hil.can.e2e import E2E_SIGNALS, E2EReceiver, E2ESender
 from hil.can.framecodec import (
+    RATE_BURST,
     decode_values,
     encode_values,
     frame_table,
     message_table,
     rx_check,
     rx_counts,
+    rx_rate,
     rx_state,
     signal_names,
     tx_counts,
@@ -352,11 +354,34 @@ def test_compiled_receiver_classifies_and_counts_like_e2e_receiver(name, ops):
         assert got == int(want), (tick, op)
     counts = py_rx.counts()
     assert rx_counts(rx) == {
+        "too_fast": int(rx["n_too_fast"]),  # the rate check is not E2E's (test_rate_check_...)
         "received": counts["n_frames"], "ok": counts["n_ok"] + counts["n_initial"] + counts["n_some_lost"],
         "lost": counts["n_lost"], "repeated": counts["n_repeated"], "wrong_sequence": counts["n_wrong_sequence"],
         "crc_errors": counts["n_wrong_crc"], "bad_length": counts["n_bad_length"], "timeouts": counts["n_timeouts"],
         "invalid": int(rx["n_invalid"])}  # the state machine's count: the Python receiver has none
     assert rx["counter"] == py_rx.counter and rx["last_ok_tick"] == py_rx.last_ok_tick
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_rate_check_passes_the_dbc_cycle_and_a_burst_and_refuses_a_faster_sender(name):
+    """rx_rate, a token bucket of RATE_BURST cycles: a sender at its cycle (and one late by a
+    few cycles sending its backlog at once) is never too fast; one at twice its cycle is
+    refused from its RATE_BURST-th cycle on, one frame in two after that."""
+    tab = TABLES[name]
+    cyc = int(tab["cycle_ms"])
+    rx = rx_state()
+    for t in range(0, 200 * cyc, cyc):
+        assert rx_rate(tab, rx, t) == 0
+    late = 200 * cyc + (RATE_BURST - 1) * cyc  # RATE_BURST - 1 cycles late: the backlog and this cycle's frame
+    assert [rx_rate(tab, rx, late) for _ in range(RATE_BURST)] == [0] * RATE_BURST
+    assert rx["n_too_fast"] == 0
+    rx = rx_state()
+    flagged = []
+    for t in range(0, 20 * cyc, cyc):
+        flagged += [rx_rate(tab, rx, t), rx_rate(tab, rx, t)]
+    first = flagged.index(1)
+    assert first // 2 == RATE_BURST - 1  # the first refused frame is in the RATE_BURST-th cycle
+    assert sum(flagged[first:]) == (len(flagged) - first + 1) // 2 and rx["n_too_fast"] == sum(flagged)
 
 
 def test_compiled_profile_p01_sender_and_receiver_equal_the_python_ones():
