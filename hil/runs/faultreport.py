@@ -14,7 +14,7 @@ entry: frames or ticks seen in the window, affected, first and last tick), the C
 - `bound_s`, the time detection may take: frame corruption is caught by the check of the first
   bad frame (one period, plus the tick the check waits for; a frozen counter: the second frame);
   a frame that does not come, a delay or a silent node by its E2E timeout plus one period plus a
-  tick; a value that a valid frame carries by the TCU's longest plausibility debounce
+  tick; a sender faster than its cycle by the rate check, RATE_BURST periods plus a tick; a value that a valid frame carries by the TCU's longest plausibility debounce
   (n_ratio_debounce, n_lock_debounce) plus a period and a tick, counted from the first injected
   tick: a stuck value becomes implausible only once the truth has moved away from it, so such a
   fault may well be `detected_late`.

@@ -6,6 +6,7 @@ import pytest
 from blocks.codes import TICK_S
 from hil.can.bus import BusSpec
 from hil.can.dbc import load_dbc
+from hil.can.framecodec import RATE_BURST
 from hil.nodes.runner import run_hil
 from hil.runs.faultreport import OUTCOMES, bound_s, fault_report, format_fault_table, hazards
 from hil.sim.rig import build_tcu_side
@@ -87,6 +88,36 @@ frames_per_tick = 4
     assert flood["injected"] == 20 and flood["detected"] and flood["outcome"] == "detected_safe"
     assert [d["name"] for d in flood["detectors"]] == ["plant.foreign"]
     assert flood["t_detect_s"] <= TICK_S and flood["false_alarms"] == 0 and rep["false_alarms"]["count"] == 0
+
+
+@pytest.mark.parametrize("target, detector, too_fast", [
+    ("TCU_Command", "TCU_Command.rate", {"TCU_Command"}), ("DRIVER", "DRIVER.rate", {"DRIVER"}),
+    ("PLANT_Speeds", "TCU_Command.rate", {"TCU_Command", "TCU_Status"})])
+def test_a_sender_of_valid_frames_faster_than_its_cycle_is_caught_by_the_rate_check(tmp_path, target, detector, too_fast):
+    # twice a cycle, each frame valid with its counter one up: E2E sees only OK frames; the
+    # lock-step TCU steps on the plant's frames, so a faster PLANT_Speeds makes it send its
+    # TCU_Command twice a tick, which the plant's rate check sees
+    sc = faulted(tmp_path, f"""
+[[faults]]
+target = "{target}"
+kind = "fast_cycle"
+factor = 2
+t_start = 0.3
+t_end = 0.36
+""", replace=SHORT)
+    r = run_hil(sc, VIRTUAL, "lockstep")
+    rep = fault_report(sc, r.signals, r.injected, MATRIX, build_tcu_side(sc).tcu_p)
+    (e,) = rep["faults"]
+    assert e["detected"] and e["outcome"] == "detected_safe", e
+    first = next(d for d in e["detectors"] if d["name"] == detector)
+    assert first["after_s"] <= e["bound_s"] == pytest.approx(RATE_BURST * MATRIX.messages[target].cycle_ms * 1e-3 + TICK_S)
+    assert e["false_alarms"] == 0 and rep["false_alarms"]["count"] == 0
+    assert {name for name, v in r.hil["frames"].items() if v["too_fast"] > 0} == too_fast
+
+
+def test_no_frame_is_too_fast_in_a_fault_free_run():
+    r = run_hil(load_scenario("upshift-2-3"), VIRTUAL, "lockstep")
+    assert {name: v["too_fast"] for name, v in r.hil["frames"].items()} == dict.fromkeys(r.hil["frames"], 0)
 
 
 def test_a_fault_that_never_acts_is_undetected_and_harmless(tmp_path):
