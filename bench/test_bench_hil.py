@@ -111,7 +111,7 @@ def _pingpong_two_process(bus, ticks, in_netns, same_io=True):
 @pytest.mark.benchmark(group="hil-lockstep-udp-2proc")
 def test_hil_lockstep_udp_two_processes(benchmark, scenario):
     run = _per_round(benchmark, _hil_two_process, lambda r: r[0] / r[1]["ticks"] * 1e6)
-    _, hil = benchmark.pedantic(run, args=(UDP, True), rounds=3, iterations=1)
+    _, hil = benchmark.pedantic(run, args=(UDP, True), rounds=5, iterations=1)
     benchmark.extra_info["round_trip_p50_ms"] = hil["round_trip_ms"]["p50"]
 
 
@@ -119,14 +119,14 @@ def test_hil_lockstep_udp_two_processes(benchmark, scenario):
 @pytest.mark.benchmark(group="hil-lockstep-udp-2proc")
 def test_floor_pingpong_udp_two_processes_same_io(benchmark, scenario):
     run = _per_round(benchmark, _pingpong_two_process, lambda r: r["per_tick_us"])
-    benchmark.pedantic(run, args=(UDP, scenario.n_ticks, True), rounds=3, iterations=1)
+    benchmark.pedantic(run, args=(UDP, scenario.n_ticks, True), rounds=5, iterations=1)
 
 
 @pytest.mark.skipif(not HAVE_NETNS, reason="needs root and unshare for a private network namespace")
 @pytest.mark.benchmark(group="hil-lockstep-udp-2proc")
 def test_floor_pingpong_udp_two_processes_raw(benchmark, scenario):
     run = _per_round(benchmark, _pingpong_two_process, lambda r: r["per_tick_us"])
-    benchmark.pedantic(run, args=(UDP, scenario.n_ticks, True, False), rounds=3, iterations=1)
+    benchmark.pedantic(run, args=(UDP, scenario.n_ticks, True, False), rounds=5, iterations=1)
 
 
 @pytest.mark.skipif(not HAVE_VCAN, reason="no vcan0 on this machine")
