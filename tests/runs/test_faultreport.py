@@ -21,9 +21,14 @@ KEYS = {"target", "kind", "injected", "detected", "t_detect_s", "outcome", "seen
         "probability_realised", "detectors", "bound_s", "t_safe_s", "t_recover_s", "false_alarms", "hazards"}
 
 
-def _report(sc):
+def _run(sc):
+    """(the HIL run's result, its faults report) of `sc` on the virtual bus in lock step."""
     r = run_hil(sc, VIRTUAL, "lockstep")
-    return fault_report(sc, r.signals, r.injected, MATRIX, build_tcu_side(sc).tcu_p)
+    return r, fault_report(sc, r.signals, r.injected, MATRIX, build_tcu_side(sc).tcu_p)
+
+
+def _report(sc):
+    return _run(sc)[1]
 
 
 def test_a_run_without_faults_reports_no_false_alarm():
@@ -105,8 +110,7 @@ factor = 2
 t_start = 0.3
 t_end = 0.36
 """, replace=SHORT)
-    r = run_hil(sc, VIRTUAL, "lockstep")
-    rep = fault_report(sc, r.signals, r.injected, MATRIX, build_tcu_side(sc).tcu_p)
+    r, rep = _run(sc)
     (e,) = rep["faults"]
     assert e["detected"] and e["outcome"] == "detected_safe", e
     first = next(d for d in e["detectors"] if d["name"] == detector)
