@@ -14,7 +14,7 @@ entry: frames or ticks seen in the window, affected, first and last tick), the C
 - `bound_s`, the time detection may take: frame corruption is caught by the check of the first
   bad frame (one period, plus the tick the check waits for; a frozen counter: the second frame);
   a frame that does not come, a delay or a silent node by its E2E timeout plus one period plus a
-  tick; a value that a valid frame carries by the TCU's longest plausibility debounce
+  tick; a sender faster than its cycle by the rate check, RATE_BURST periods plus a tick; a value that a valid frame carries by the TCU's longest plausibility debounce
   (n_ratio_debounce, n_lock_debounce) plus a period and a tick, counted from the first injected
   tick: a stuck value becomes implausible only once the truth has moved away from it, so such a
   fault may well be `detected_late`.
@@ -41,6 +41,7 @@ import numpy as np
 from blocks.codes import TICK_S
 from blocks.detectors import DETECTORS
 from controller.status import ST_SAFE
+from hil.can.framecodec import RATE_BURST
 from hil.sim.faults import NODE, SENSOR, SIGNAL
 
 ATTRIBUTION_SLACK_S = 0.1
@@ -109,6 +110,8 @@ def bound_s(f, matrix, tcu_p=None) -> float:
             out.append(period + TICK_S)
         elif f.kind == "counter_freeze":
             out.append(2 * period + TICK_S)
+        elif f.kind == "fast_cycle":  # the rate check (hil.can.framecodec.rx_rate) once its burst is spent
+            out.append(RATE_BURST * period + TICK_S)
         else:  # stop, drop, delay, cycle: the frames that do not come
             out.append(spec.e2e.timeout_ms * 1e-3 + period + TICK_S)
     return min(out)
