@@ -5,8 +5,10 @@
   float64 by `tcu_init`, then stored in float32, as a calibration tool would flash them),
   states, inputs and outputs; integer fields stay as they are. numba compiles `tcu_step` once
   per record dtype, so the logic is the float64 TCU's, written once (controller.precision).
-- ``fixed``: the integer TCU: its arithmetic (controller.fixedpoint) and Q formats
-  (controller.qformats) exist, its step does not; `check_variant` refuses it with that reason.
+- ``fixed``: the integer TCU: its arithmetic (controller.fixedpoint), Q formats
+  (controller.qformats) and a step compiled from the same source on fixed-point records
+  (controller.qtype, a prototype) exist; the rig's records and boundaries for it do not, so
+  `check_variant` refuses it with that reason.
 
 Which variant ran is a run's `tcu_variant` (metrics.json, `amt-hil sim/run --tcu`).
 """
@@ -27,8 +29,8 @@ def check_variant(variant: str, where: str = "") -> str:
     if variant not in VARIANTS:
         raise ParamError(f"{where}tcu variant {variant!r}: use one of {', '.join(VARIANTS)}")
     if variant not in FLOAT_TYPES:
-        raise ParamError(f"{where}tcu variant {variant!r} is not built yet: the fixed-point TCU has its "
-                         "arithmetic (controller.fixedpoint) and Q formats (controller.qformats) but no step; use float64 or float32")
+        raise ParamError(f"{where}tcu variant {variant!r} is not built yet: the fixed-point step compiles "
+                         "(controller.qtype) but is not wired to the rig; use float64 or float32")
     return variant
 
 
