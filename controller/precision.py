@@ -58,3 +58,19 @@ def _bound_typed(x, int_bits):
         return q_bound(x, int_bits)
     return lambda x, int_bits: x
 
+
+
+def as_float(x):
+    """`x` as a float64: the rig's glue between a TCU of any variant and float64 records (the
+    plant's commands, the signals); a float is converted as a store would, a fixed-point value
+    (controller.qtype) is its raw times 2^-f. Never inside the step."""
+    return np.float64(x)
+
+
+@overload(as_float, inline="always")
+def _as_float_typed(x):
+    from controller.qtype import QType, q_as_float  # the fixed-point variant's
+
+    if isinstance(x, QType):
+        return q_as_float(x)
+    return lambda x: np.float64(x)

@@ -664,18 +664,11 @@ def _cast_int_q(context, builder, fromty, toty, val):
     return context.compile_internal(builder, impl, types.int64(fromty), [val])
 
 
-def as_float(x):
-    """x as a float64 (a Q value: raw 2^-f): for a rig's glue between a fixed-point TCU and
-    float records, never inside the step."""
-    return float(x)
-
-
-@overload(as_float)
-def _as_float(x):
-    if isinstance(x, QType):
-        scale = 2.0 ** -x.f
-        return lambda x: np.float64(_raw(x)) * scale
-    return lambda x: np.float64(x)
+def q_as_float(q: QType):
+    """The implementation of controller.precision.as_float for a Q value: raw 2^-f (the rig's
+    glue between a fixed-point TCU and float records, never inside the step)."""
+    scale = 2.0 ** -q.f
+    return lambda x: np.float64(_raw(x)) * scale
 
 
 @box(QType)

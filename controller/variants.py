@@ -24,18 +24,19 @@ DEFAULT_VARIANT = "float64"
 FLOAT_TYPES = {"float64": np.float64, "float32": np.float32}
 
 
-def check_variant(variant: str, where: str = "") -> str:
-    """`variant` if it is one of VARIANTS and built, else ParamError naming the choices."""
+def check_variant(variant: str, where: str = "", nodes: bool = False) -> str:
+    """`variant` if it is one of VARIANTS and built for where it runs (`nodes`: the HIL's CAN
+    nodes; else the in-process loop), else ParamError naming the choices."""
     if variant not in VARIANTS:
         raise ParamError(f"{where}tcu variant {variant!r}: use one of {', '.join(VARIANTS)}")
-    if variant not in FLOAT_TYPES:
-        raise ParamError(f"{where}tcu variant {variant!r} is not built yet: the fixed-point step compiles "
-                         "(controller.qtype) but is not wired to the rig; use float64 or float32")
+    if nodes and variant not in FLOAT_TYPES:
+        raise ParamError(f"{where}tcu variant {variant!r} runs in `amt-hil sim` (in process) only: the CAN nodes "
+                         "are not wired to the fixed-point TCU yet; use float64 or float32 for `amt-hil run`")
     return variant
 
 
 def variant_dtypes(variant: str):
-    """(parameter, state, input, output) dtypes of `variant`."""
+    """(parameter, state, input, output) dtypes of a float `variant`."""
     from controller.tcu import TCU_DW, TCU_U, TCU_Y
 
     f = FLOAT_TYPES[check_variant(variant)]
@@ -43,7 +44,8 @@ def variant_dtypes(variant: str):
 
 
 def make_variant_records(variant: str, overrides: dict | None = None, where: str = ""):
-    """(p, dw, u, y) of `variant`: validated parameters with derived constants, zeroed records."""
+    """(p, dw, u, y) of a float `variant`: validated parameters with derived constants, zeroed
+    records. (The fixed-point records are made from reset float64 ones: `to_variant`.)"""
     from controller.tcu import make_tcu_params
 
     p_dt, dw_dt, u_dt, y_dt = variant_dtypes(variant)
@@ -53,9 +55,24 @@ def make_variant_records(variant: str, overrides: dict | None = None, where: str
     return p, state_record(dw_dt), state_record(u_dt), state_record(y_dt)
 
 
+def to_variant(variant: str, p, dw, u, y):
+    """Float64 records, reset, in `variant`: themselves for float64, rounded into float32, or
+    rounded and saturated into the fixed-point formats (controller.fixedrecords), as a
+    calibration tool computes in double precision and flashes the ECU's format."""
+    if variant == DEFAULT_VARIANT:
+        return p, dw, u, y
+    if variant in FLOAT_TYPES:
+        return tuple(cast_record(r, dt) for r, dt in zip((p, dw, u, y), variant_dtypes(variant)))
+    from controller.fixedrecords import to_fixed_records
+
+    return to_fixed_records(p, dw, u, y)
+
+
 def variant_of(p) -> str:
     """The variant a TCU parameter record belongs to."""
     for name, f in FLOAT_TYPES.items():
         if p.dtype == retyped(TCU.dtype, f):
             return name
+    if "q_overflow" in p.dtype.names:
+        return "fixed"
     raise ValueError("not a TCU parameter record")

@@ -151,7 +151,7 @@ def cmd_node(args) -> int:
 
     from controller.variants import check_variant
 
-    check_variant(args.tcu, "--tcu: ")
+    check_variant(args.tcu, "--tcu: ", nodes=True)
     spec = parse_bus(args.bus)
     matrix = load_dbc(args.dbc or DEFAULT_DBC)
     scenario = load_scenario(args.scenario) if args.scenario else None

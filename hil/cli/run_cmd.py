@@ -49,7 +49,7 @@ def cmd_run(args) -> int:
     from hil.sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    check_variant(args.tcu, "--tcu: ")
+    check_variant(args.tcu, "--tcu: ", nodes=True)
     print_notes(scenario)
     spec = parse_bus(args.bus)
     trace = None if args.no_trace else Path(args.trace or Path(args.out) / DEFAULT_TRACE)

@@ -42,6 +42,11 @@ def cmd_sim(args) -> int:
             rig = build_rig(scenario, tcu_variant=args.tcu)  # validates the [plant]/[tcu] overrides against the blocks
             record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
             result = run_rig(rig)
+            if rig.tcu.variant == "fixed":
+                from controller.fixedrecords import overflow_counts
+
+                ts = rig.tcu
+                record["tcu_overflows"] = overflow_counts({"dw": ts.tcu_dw, "u": ts.tcu_u, "y": ts.tcu_y})
             metrics = folder.commit(scenario, result.signals, result.sim_wall_s, record, toml, plotter=plotter)
         finally:
             plotter.cancel()

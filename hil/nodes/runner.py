@@ -266,7 +266,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
         plant = PlantNode(matrix, buses[0], build_plant_side(scenario), n)
         if mode == "lockstep":
             plant.lock_step()
-        tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario, variant=tcu_variant), n)
+        tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario, variant=tcu_variant, nodes=True), n)
         plant.install_faults(scenario.faults, matrix)
         tcu.install_faults(scenario.faults, matrix, n)
         timing = _Timing(n)
@@ -315,7 +315,7 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
     matrix = load_dbc(dbc_path)
     bus = open_bus(spec)
     try:
-        tcu = TcuNode(matrix, bus, build_tcu_side(scenario, variant=tcu_variant), n + 16)
+        tcu = TcuNode(matrix, bus, build_tcu_side(scenario, variant=tcu_variant, nodes=True), n + 16)
         tcu.step_warm = None
         # the log and the fault table are files mapped in memory: what a killed node did is kept
         tcu.install_faults(scenario.faults, matrix, n, _mapped(Path(workdir) / "tcu_faults.npy", fault_table(len(scenario.faults))),

@@ -27,15 +27,13 @@ import numpy as np
 
 from blocks.codes import N_GEARS
 from controller.fixedpoint import GUARD
+from controller.fixedrecords import BIAS_SUMS, MARGIN, int_bits
 from controller.params import TCU
 from controller.tcu import TCU_DW, TCU_U, TCU_Y
 
-MARGIN = 2.0       # measured ranges are widened by this factor (one bit of headroom)
 N_CAMPAIGN = 18
-FRAC_MAX = 40      # a signal whose range is tiny still gets no more than this many fraction bits
 LOOP_ROWS = ("c3", "slip", "sync")
 LOOP_COLS = ("P", "I", "FF", "limit")
-BIAS_SUMS = ("n", "sum_T", "sum_T2", "sum_d", "sum_Td")
 # what carries each CAN signal's range onto a record field (hil.can.interface binds the fields)
 CAN_FIELDS = {"u": ("PLANT_Speeds", "PLANT_Actuation", "DRIVER"), "y": ("TCU_Command", "TCU_Status")}
 # states that are copies of a CAN output (same quantity, same range)
@@ -166,11 +164,6 @@ def _dbc_ranges() -> dict:
             lo, hi, src, scale = out[f"y.{f}"]
             out[f"dw.{f}"] = (lo, hi, src, scale)
     return out
-
-
-def int_bits(a: float) -> int:
-    """Integer bits (sign excluded) that hold magnitudes up to `a` in an int32's 31 bits."""
-    return 0 if a <= 0 else max(-(FRAC_MAX - 31), math.ceil(math.log2(a * (1 + 1e-12))))
 
 
 def _is_integer(name: str) -> bool:

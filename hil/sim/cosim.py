@@ -21,6 +21,7 @@ import numpy as np
 
 from blocks.codes import TICK_S
 from blocks.jit import njit
+from controller.precision import as_float
 from controller.tcu import tcu_step
 from hil.sim.rig import Rig, build_rig
 from hil.sim.signals import SIGNALS_DTYPE
@@ -56,9 +57,9 @@ def sensors_to_tcu(py, tu):
 @njit
 def tcu_to_plant(ty, pu):
     """What the plant's commands get from the TCU's outputs (the TCU_Command frame)."""
-    pu["T_e_ref_nm"] = ty["T_e_ref_nm"]
-    pu["x_c_ref_mm"] = ty["x_c_ref_mm"]
-    pu["T_s_ref_nm"] = ty["T_s_ref_nm"]
+    pu["T_e_ref_nm"] = as_float(ty["T_e_ref_nm"])
+    pu["x_c_ref_mm"] = as_float(ty["x_c_ref_mm"])
+    pu["T_s_ref_nm"] = as_float(ty["T_s_ref_nm"])
     pu["gear_cmd"] = ty["gear_cmd"]
 
 
@@ -96,25 +97,25 @@ def record_plant(row, k, py, pu, dy):
 def record_tcu(row, ty, status):
     """The TCU's part of a signals row: its phase, references and estimates."""
     row["phase"] = ty["phase"]
-    row["T_c_hat"] = ty["T_c_hat_nm"]
-    row["w_e_ref"] = ty["w_e_ref_rad_s"]
-    row["w_c_ref"] = ty["w_c_ref_rad_s"]
+    row["T_c_hat"] = as_float(ty["T_c_hat_nm"])
+    row["w_e_ref"] = as_float(ty["w_e_ref_rad_s"])
+    row["w_c_ref"] = as_float(ty["w_c_ref_rad_s"])
     row["target_gear"] = ty["target_gear"]
-    row["x_kiss_est"] = ty["x_kiss_est_mm"]
+    row["x_kiss_est"] = as_float(ty["x_kiss_est_mm"])
     row["tcu_status"] = status
     row["detectors_tcu"] = ty["detectors"]
     li = ty["loop_info"]
-    row["c3_p"] = li[0, 0]
-    row["c3_i"] = li[0, 1]
-    row["c3_ff"] = li[0, 2]
+    row["c3_p"] = as_float(li[0, 0])
+    row["c3_i"] = as_float(li[0, 1])
+    row["c3_ff"] = as_float(li[0, 2])
     row["c3_lim"] = int(li[0, 3])
-    row["slip_p"] = li[1, 0]
-    row["slip_i"] = li[1, 1]
-    row["slip_ff"] = li[1, 2]
+    row["slip_p"] = as_float(li[1, 0])
+    row["slip_i"] = as_float(li[1, 1])
+    row["slip_ff"] = as_float(li[1, 2])
     row["slip_lim"] = int(li[1, 3])
-    row["sync_p"] = li[2, 0]
-    row["sync_i"] = li[2, 1]
-    row["sync_ff"] = li[2, 2]
+    row["sync_p"] = as_float(li[2, 0])
+    row["sync_i"] = as_float(li[2, 1])
+    row["sync_ff"] = as_float(li[2, 2])
     row["sync_lim"] = int(li[2, 3])
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from blocks.jit import njit
 from controller.calibrations import CALIBRATIONS
 from controller.tcu import tcu_reset
-from controller.variants import DEFAULT_VARIANT, check_variant, make_variant_records
+from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_variant, make_variant_records, to_variant
 from plant.driver import driver_reset, make_driver_params, new_driver_records
 from plant.params import ACTUATOR_MODELS
 from plant.plant import make_plant_params, new_plant_records, plant_reset
@@ -113,12 +113,18 @@ def build_plant_side(scenario, where: str | None = None) -> PlantSide:
     return PlantSide(plant_p, plant_dw, plant_u, plant_y, drv_p, drv_dw, drv_y)
 
 
-def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VARIANT) -> TcuSide:
-    """TCU records of `variant` (float64 | float32) for `scenario` (its overrides and kiss-point
-    belief), reset to its start."""
+def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VARIANT, nodes: bool = False) -> TcuSide:
+    """TCU records of `variant` (float64 | float32 | fixed; `nodes`: for the HIL's CAN nodes,
+    which take the float ones) for `scenario` (its overrides and kiss-point belief), reset to
+    its start. The fixed-point records are the float64 ones reset and then converted
+    (controller.variants.to_variant)."""
     where = _where(scenario, where)
-    check_variant(variant, where)
+    check_variant(variant, where, nodes)
     overrides = tcu_overrides_of(scenario)
+    if variant not in FLOAT_TYPES:
+        p, dw, u, y = make_variant_records(DEFAULT_VARIANT, overrides, where=where)
+        tcu_reset(p, dw, y, scenario.initial_gear)
+        return TcuSide(*to_variant(variant, p, dw, u, y), variant, p)
     tcu_p, tcu_dw, tcu_u, tcu_y = make_variant_records(variant, overrides, where=where)
     design_p = tcu_p if variant == DEFAULT_VARIANT else make_variant_records(DEFAULT_VARIANT, overrides, where=where)[0]
     tcu_reset(tcu_p, tcu_dw, tcu_y, scenario.initial_gear)

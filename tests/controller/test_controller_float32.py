@@ -120,8 +120,9 @@ def test_unknown_or_unbuilt_variants_are_refused_with_the_choices():
     assert VARIANTS == ("float64", "float32", "fixed")
     with pytest.raises(ParamError, match="use one of float64, float32, fixed"):
         check_variant("float16")
-    with pytest.raises(ParamError, match="not built yet"):
-        check_variant("fixed")
+    assert check_variant("fixed") == "fixed"  # in process (controller.qtype)
+    with pytest.raises(ParamError, match="runs in `amt-hil sim` \\(in process\\) only"):
+        check_variant("fixed", nodes=True)
 
 
 def test_the_stale_cache_guard_hashes_module_constants_and_overloads():

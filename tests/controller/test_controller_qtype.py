@@ -25,12 +25,8 @@ from controller.fixedpoint import INT32_MAX, INT32_MIN
 from controller.laws import engine_speed_law, governed_torque_nm
 from controller.precision import bound, lit
 from controller.qformats import FORMATS
-from controller.qtype import as_float
+from controller.fixedrecords import fixed_dtypes
 from controller.tcu import TCU_DW, TCU_U, make_tcu_params, tcu_step
-from hil.runs.ranges import MARGIN, int_bits
-from hil.sim.cosim import record_plant
-from plant.driver import driver_step
-from plant.plant import plant_step
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 RNG = np.random.default_rng(90)
@@ -42,40 +38,8 @@ def nearest_up(x: Fraction) -> int:
 
 # -- formats of the records -------------------------------------------------------------------
 
-def fracs_for(dtype, prefixes, record=None):
-    """{float field: fraction bits}: the generated table's (controller.qformats) where it has
-    the field; a nested array takes the finest format that holds all its elements' (its
-    entries `prefix.field.*`, over the prefixes: dw.loop_info's own measured range is empty,
-    y.loop_info holds the same numbers); a derived parameter the table lacks (kp3, ki3_dt,
-    i3_lim, ...) gets the table's rule applied to its value (x MARGIN)."""
-    out = {}
-    for name in dtype.names:
-        sub = dtype.fields[name][0]
-        base = sub.subdtype[0] if sub.subdtype else sub
-        if base.kind != "f":
-            continue
-        keys = [f"{p}.{name}" for p in prefixes if f"{p}.{name}" in FORMATS]
-        if keys:
-            out[name] = FORMATS[keys[0]][3]
-            continue
-        if name == "bias_acc":  # the bias fit's sums: ranges 1e2 to 1e7 apart, each its own format
-            from hil.runs.ranges import BIAS_SUMS
-
-            out[name] = [FORMATS[f"dw.bias_acc.{s}"][3] for s in BIAS_SUMS]
-            continue
-        subs = [v for p in prefixes for k, v in FORMATS.items() if k.startswith(f"{p}.{name}.")]
-        wide = [v for v in subs if v[0] != v[1]]  # a measured [0, 0] says nothing about the range
-        if wide:
-            out[name] = 31 - max(int_bits(max(abs(v[0]), abs(v[1]))) for v in wide)
-        elif record is not None:
-            out[name] = 31 - int_bits(MARGIN * float(np.max(np.abs(record[name]))))
-    return out
-
-
 P64 = make_tcu_params()
-P_DT = qt.fixed_dtype(P64.dtype, fracs_for(P64.dtype, ("p",), P64))
-DW_DT = qt.fixed_dtype(TCU_DW, fracs_for(TCU_DW, ("dw", "y")))
-U_DT = qt.fixed_dtype(TCU_U, fracs_for(TCU_U, ("u",)))
+P_DT, DW_DT, U_DT, Y_DT = fixed_dtypes(P64)  # the rig's (controller.fixedrecords)
 PQ = qt.to_fixed(P64, P_DT)
 
 
@@ -377,10 +341,8 @@ def test_governed_torque_in_fixed_point_follows_float64():
 
 def fixed_tcu(p64):
     """The fixed-point records of a TCU whose float64 parameters are `p64`."""
-    from controller.tcu import TCU_Y
-
-    p_dt = qt.fixed_dtype(p64.dtype, fracs_for(p64.dtype, ("p",), p64))
-    return qt.to_fixed(p64, p_dt), DW_DT, U_DT, qt.fixed_dtype(TCU_Y, fracs_for(TCU_Y, ("y",)))
+    p_dt, dw_dt, u_dt, y_dt = fixed_dtypes(p64)
+    return qt.to_fixed(p64, p_dt), dw_dt, u_dt, y_dt
 
 
 OUTPUTS = ("T_e_ref_nm", "x_c_ref_mm", "T_s_ref_nm", "T_c_ref_nm", "w_e_ref_rad_s", "w_c_ref_rad_s", "T_c_hat_nm")
@@ -432,65 +394,22 @@ def test_fixed_point_tcu_step_replays_an_upshift_like_float64():
     assert overflows == 0
 
 
-@numba.njit
-def _sensors_to_tcu_q(py, tu):
-    """hil.sim.cosim.sensors_to_tcu into a fixed-point TCU: each float stored rounded,
-    saturated and counted in its field's format."""
-    tu["w_e_meas_rad_s"] = py["w_e_meas_rad_s"]
-    tu["w_c_meas_rad_s"] = py["w_c_meas_rad_s"]
-    tu["w_w_meas_rad_s"] = py["w_w_meas_rad_s"]
-    tu["x_c_meas_mm"] = py["x_c_meas_mm"]
-    tu["T_e_est_nm"] = py["T_e_est_nm"]
-    tu["gear_meas"] = py["gear_meas"]
-
-
-@numba.njit
-def _run_ticks_q(pp, pdw, pu, py, dp, ddw, dy, tp, tdw, tu, ty, sig, n, driver_period):
-    """hil.sim.cosim.run_ticks with the glue of a fixed-point TCU (the rig's side, not the step)."""
-    for k in range(n):
-        if k > 0:
-            driver_step(dp, ddw, dy)
-        if k % driver_period == 0:
-            tu["pedal"] = dy["pedal"]
-            tu["gear_request"] = dy["gear_request"]
-        _sensors_to_tcu_q(py, tu)
-        tu["inputs_valid"] = 1
-        status = tcu_step(tp, tdw, tu, ty)
-        pu["T_e_ref_nm"] = as_float(ty["T_e_ref_nm"])
-        pu["x_c_ref_mm"] = as_float(ty["x_c_ref_mm"])
-        pu["T_s_ref_nm"] = as_float(ty["T_s_ref_nm"])
-        pu["gear_cmd"] = ty["gear_cmd"]
-        row = sig[k]
-        record_plant(row, k, py, pu, dy)
-        row["phase"] = ty["phase"]  # hil.sim.cosim.record_tcu's columns but the loop telemetry
-        row["T_c_hat"] = as_float(ty["T_c_hat_nm"])
-        row["w_e_ref"] = as_float(ty["w_e_ref_rad_s"])
-        row["w_c_ref"] = as_float(ty["w_c_ref_rad_s"])
-        row["target_gear"] = ty["target_gear"]
-        row["x_kiss_est"] = as_float(ty["x_kiss_est_mm"])
-        row["tcu_status"] = status
-        row["detectors_tcu"] = ty["detectors"]
-        plant_step(pp, pdw, pu, py)
-
-
 def closed_loop(name):
-    """Scenario `name` closed loop with the fixed-point tcu_step against the float64 plant,
-    back to back with the float64 TCU (hil.runs.backtoback.compare), and the overflow count."""
+    """Scenario `name` closed loop with the fixed-point TCU against the float64 plant (the rig's
+    loop, `amt-hil sim --tcu fixed`), back to back with the float64 TCU
+    (hil.runs.backtoback.compare), and the overflow count."""
+    from controller.fixedrecords import overflow_counts
     from hil.runs.backtoback import compare
-    from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, simulate
+    from hil.sim.cosim import run_rig, simulate
     from hil.sim.rig import build_rig
     from hil.sim.scenario import load_scenario
 
     sc = load_scenario(name)
     ref = simulate(sc).signals
-    rig = build_rig(sc)
-    args = list(loop_args(rig))
+    rig = build_rig(sc, tcu_variant="fixed")
+    got = run_rig(rig).signals
     ts = rig.tcu
-    pq, dw_dt, u_dt, y_dt = fixed_tcu(ts.tcu_p)
-    dq, uq, yq = qt.to_fixed(ts.tcu_dw, dw_dt), qt.to_fixed(ts.tcu_u, u_dt), qt.to_fixed(ts.tcu_y, y_dt)
-    args[7:11] = pq, dq, uq, yq
-    _run_ticks_q(*args, rig.n_ticks, DRIVER_PERIOD_TICKS)
-    return compare(ref, args[-1]), int(sum(r["q_overflow"].sum() for r in (dq, uq, yq)))
+    return compare(ref, got), overflow_counts({"dw": ts.tcu_dw, "u": ts.tcu_u, "y": ts.tcu_y})["total"]
 
 
 def test_fixed_point_tcu_closes_the_loop_like_float64():

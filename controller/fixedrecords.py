@@ -1,0 +1,92 @@
+"""The fixed-point TCU's records and the rule that sizes their Q formats.
+
+A fixed-point record is the float64 TCU record with every float field an int32 Q-format raw,
+its format in the field's numpy title (controller.qtype.fixed_dtype). The fraction bits come
+from the generated table (controller.qformats, made by hil.runs.ranges with the rule below):
+
+- a field the table has: its format;
+- the bias fit's five sums (`bias_acc`, ranges 1e2 to 1e7 apart): one format per element;
+- a nested array (loop telemetry): the finest format that holds all its elements' entries;
+- a derived parameter the table lacks (kp3, ki3_dt, i3_lim, inv_*, ...): the table's rule on
+  its value (widened by MARGIN).
+
+The rule (`int_bits`, MARGIN, FRAC_MAX) is defined here, in the controller, so that both the
+generator (hil.runs.ranges) and the records use the one rule.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+MARGIN = 2.0       # measured ranges are widened by this factor (one bit of headroom)
+FRAC_MAX = 40      # a signal whose range is tiny still gets no more than this many fraction bits
+BIAS_SUMS = ("n", "sum_T", "sum_T2", "sum_d", "sum_Td")  # controller.estimator's bias_acc, in order
+
+
+def int_bits(a: float) -> int:
+    """Integer bits (sign excluded) that hold magnitudes up to `a` in an int32's 31 bits."""
+    return 0 if a <= 0 else max(-(FRAC_MAX - 31), math.ceil(math.log2(a * (1 + 1e-12))))
+
+
+def fixed_fracs(dtype, prefixes, record=None) -> dict:
+    """{float field of `dtype`: fraction bits (a list for per-element formats)}, looked up in the
+    generated table under `prefixes` ("p", "dw", "u", "y"), by the rules of the module doc;
+    `record` (the float64 values) sizes a derived parameter the table lacks."""
+    from controller.qformats import FORMATS
+
+    out = {}
+    for name in dtype.names:
+        sub = dtype.fields[name][0]
+        base = sub.subdtype[0] if sub.subdtype else sub
+        if base.kind != "f":
+            continue
+        keys = [f"{p}.{name}" for p in prefixes if f"{p}.{name}" in FORMATS]
+        if keys:
+            out[name] = FORMATS[keys[0]][3]
+            continue
+        if name == "bias_acc":
+            out[name] = [FORMATS[f"dw.bias_acc.{s}"][3] for s in BIAS_SUMS]
+            continue
+        subs = [v for p in prefixes for k, v in FORMATS.items() if k.startswith(f"{p}.{name}.")]
+        wide = [v for v in subs if v[0] != v[1]]  # a measured [0, 0] says nothing about the range
+        if wide:
+            out[name] = 31 - max(int_bits(max(abs(v[0]), abs(v[1]))) for v in wide)
+        elif record is not None:
+            out[name] = 31 - int_bits(MARGIN * float(np.max(np.abs(record[name]))))
+    return out
+
+
+def fixed_dtypes(p64):
+    """(parameter, state, input, output) dtypes of the fixed-point TCU whose float64 parameter
+    record is `p64` (its values size the derived parameters)."""
+    from controller.qtype import fixed_dtype
+    from controller.tcu import TCU_DW, TCU_U, TCU_Y
+
+    return (fixed_dtype(p64.dtype, fixed_fracs(p64.dtype, ("p",), p64)),
+            fixed_dtype(TCU_DW, fixed_fracs(TCU_DW, ("dw", "y"))),
+            fixed_dtype(TCU_U, fixed_fracs(TCU_U, ("u",))),
+            fixed_dtype(TCU_Y, fixed_fracs(TCU_Y, ("y",))))
+
+
+def to_fixed_records(p64, dw, u, y):
+    """The fixed-point records holding float64 records' values (rounded to nearest, saturated):
+    a TCU reset in float64 and converted, as a calibration tool flashes an integer ECU."""
+    from controller.qtype import to_fixed
+
+    return tuple(to_fixed(r, dt) for r, dt in zip((p64, dw, u, y), fixed_dtypes(p64)))
+
+
+def overflow_counts(records: dict) -> dict:
+    """What the fixed-point TCU's saturating stores clamped, from its records' `q_overflow`
+    counters ({"dw": record, ...}): {"total": n, "by_signal": {"dw.i3": n, ...}} (nonzero only).
+    Array elements saturate without a counter (controller.qtype)."""
+    from controller.qtype import overflow_slots
+
+    by = {}
+    for prefix, rec in records.items():
+        for name, slot in overflow_slots(rec.dtype).items():
+            n = int(rec["q_overflow"][slot])
+            if n:
+                by[f"{prefix}.{name}"] = n
+    return {"total": sum(by.values()), "by_signal": by}
