@@ -7,8 +7,14 @@
   (2500 ticks) fed to a real `TcuNode` (ports, E2E checks, decode, step, encode, as
   `amt-hil replay` does), one round = the whole trace.
 
-The fixed-point variant has no step yet (docs/controller.md 10.3): no row. Timings only;
-nothing here passes or fails on speed.
+- in the closed loop (every variant, the fixed-point one included): the rig's in-process
+  stepping loop of `upshift-2-3` (`hil.sim.cosim.run_ticks`, plant + driver + TCU), one round a
+  whole run; beside float64 in the same run, the difference is the step's (and the boundary
+  conversions') cost.
+
+The fixed-point variant has no row through the node (the CAN nodes are not wired to it:
+docs/controller.md 10.3) nor in the loop above, which passes the records as arrays. Timings
+only; nothing here passes or fails on speed.
 
 Run: .venv/bin/python -m pytest bench/test_bench_variants.py --benchmark-only \
          --benchmark-columns=min,median,mean,max,rounds --benchmark-group-by=group
@@ -90,3 +96,16 @@ def test_tcu_node_on_a_recorded_trace(benchmark, plant_frames, variant):
                                  rounds=5, iterations=1)
     benchmark.extra_info["steps"] = node.j
     benchmark.extra_info["per_step_us"] = benchmark.stats.stats.median / node.j * 1e6
+
+
+@pytest.mark.parametrize("variant", ("float64", "float32", "fixed"))
+def test_closed_loop_by_variant(benchmark, variant):
+    from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_rig, run_ticks
+    from hil.sim.rig import build_rig
+
+    benchmark.group = "TCU step by variant: the closed loop of upshift-2-3 in process (plant + driver + TCU)"
+    sc = load_scenario("upshift-2-3")
+    run_rig(build_rig(sc, tcu_variant=variant))  # compile / load from cache outside the timing
+    benchmark.pedantic(lambda args: run_ticks(*args, 0, sc.n_ticks, DRIVER_PERIOD_TICKS),
+                       setup=lambda: ((loop_args(build_rig(sc, tcu_variant=variant)),), {}), rounds=5, iterations=1)
+    benchmark.extra_info["per_tick_ns"] = benchmark.stats.stats.median / sc.n_ticks * 1e9
