@@ -22,8 +22,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 DOUBLE = re.compile(r"\bdouble\b|\bfpext\b")
 
 
-def double_lines(ir: str) -> dict:
-    """{function: lines with double arithmetic} over the module's native functions (the
+def native_lines(ir: str, pattern) -> dict:
+    """{function: lines matching `pattern`} over the module's native functions (the
     Python-object wrappers numba adds, `cpython.*` / `cfunc.*`, box floats and are not the step)."""
     out = {}
     for body in re.split(r"\n(?=define )", ir):
@@ -32,10 +32,15 @@ def double_lines(ir: str) -> dict:
         name = re.search(r"@\"?([^\s(\"]+)", body).group(1)
         if "cpython" in name or "cfunc" in name:
             continue
-        hits = [ln.strip() for ln in body.splitlines()[1:] if DOUBLE.search(ln)]
+        hits = [ln.strip() for ln in body.splitlines()[1:] if pattern.search(ln)]
         if hits:
             out[name] = hits
     return out
+
+
+def double_lines(ir: str) -> dict:
+    """{function: lines with double arithmetic} (`native_lines` of DOUBLE)."""
+    return native_lines(ir, DOUBLE)
 
 
 def _compiled_ir(tmp_path):

@@ -22,11 +22,12 @@ from numba.core.errors import TypingError
 
 from controller import qtype as qt
 from controller.fixedpoint import INT32_MAX, INT32_MIN
+from controller.fixedrecords import fixed_dtypes
 from controller.laws import engine_speed_law, governed_torque_nm
 from controller.precision import bound, lit
 from controller.qformats import FORMATS
-from controller.fixedrecords import fixed_dtypes
 from controller.tcu import TCU_DW, TCU_U, make_tcu_params, tcu_step
+from tests.controller.test_controller_float32 import native_lines
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 RNG = np.random.default_rng(90)
@@ -430,20 +431,6 @@ FLOAT_IR = re.compile(r"\b(?:double|float|half|fadd|fsub|fmul|fdiv|frem|fcmp|fne
 DIV_IR = re.compile(r"\b(?:sdiv|udiv|srem|urem)\b")
 
 
-def _native_lines(ir: str, pattern) -> dict:
-    out = {}
-    for body in re.split(r"\n(?=define )", ir):
-        if not body.startswith("define"):
-            continue
-        name = re.search(r"@\"?([^\s(\"]+)", body).group(1)
-        if "cpython" in name or "cfunc" in name:
-            continue
-        hits = [ln.strip() for ln in body.splitlines()[1:] if pattern.search(ln)]
-        if hits:
-            out[name] = hits
-    return out
-
-
 def test_fixed_point_laws_and_step_compile_to_integer_code_only(tmp_path):
     code = textwrap.dedent("""
         import json
@@ -468,20 +455,20 @@ def test_fixed_point_laws_and_step_compile_to_integer_code_only(tmp_path):
                          text=True, timeout=900)
     ir = json.loads(res.stdout.strip().splitlines()[-1])
     for f64, fixed in zip(ir["float64"], ir["fixed"]):
-        assert sum(len(v) for v in _native_lines(f64, FLOAT_IR).values()) > 10  # the check sees floats
+        assert sum(len(v) for v in native_lines(f64, FLOAT_IR).values()) > 10  # the check sees floats
         assert "engine_speed_law" in ir["fixed"][0] and "governed_torque_nm" in ir["fixed"][1]
         assert len(re.findall(r"\b(?:mul|add|sub)(?: nsw| nuw)* i64\b", fixed)) > 10
-        bad = _native_lines(fixed, FLOAT_IR)
+        bad = native_lines(fixed, FLOAT_IR)
         assert bad == {}, "floating point in the fixed-point law:\n" + "\n".join(f"{k}: {v[:3]}" for k, v in bad.items())
-        assert _native_lines(fixed, DIV_IR) == {}
+        assert native_lines(fixed, DIV_IR) == {}
     # the whole fixed-point step (every phase's law, the estimator with its bias fit's two
     # quotients, the slip landing's square root, the inverse clutch table): integers only
     step = ir["step"]
     assert all(f in step for f in ("law_closing", "law_synchronization", "estimator_step", "q_div", "q_sqrt"))
     assert len(step.splitlines()) > 5000
-    bad = _native_lines(step, FLOAT_IR)
+    bad = native_lines(step, FLOAT_IR)
     assert bad == {}, "floating point in the fixed-point step:\n" + "\n".join(f"{k}: {v[:3]}" for k, v in bad.items())
-    assert _native_lines(step, DIV_IR) == {}
+    assert native_lines(step, DIV_IR) == {}
 
 
 # the figures of docs/controller.md 10.3 over the distinct built-in scenarios (the fault-*
