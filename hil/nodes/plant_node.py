@@ -68,6 +68,7 @@ class PlantNode:
         self.k = 0
         self._t_pub = 0.0
         self._rtt_k = -1
+        self._drains = False  # empty the receive queue every tick (lock_step)
         self._node = s["node"]
         self.injector = None  # hil.nodes.inject.Injector, if the scenario has faults on this node
         self.fault_table = None
@@ -134,8 +135,15 @@ class PlantNode:
 
     def lock_step(self) -> None:
         """The plant waits for each tick's reply (hil.nodes.runner lockstep mode): a command
-        comes from a TCU step no later than the tick it arrives in."""
+        comes from a TCU step no later than the tick it arrives in, and the receive queue is
+        emptied every tick (`_drain`). Not in real time: there the TCU's own clock may run a
+        few ticks ahead, and frames checked as they come would be logged at plant ticks before
+        the TCU tick a fault report counts from (measured: a bit flip's CRC errors logged 1-3
+        ticks before the first flipped frame's TCU tick); there the plant takes one reply a
+        tick, as before, and the rate check sees a faster TCU_Command only once its backlog
+        is received."""
         self._node["max_lead"] = 0
+        self._drains = True
 
     def handle(self, msg, k: int) -> bool:
         """Buffer a received frame; if it is a TCU_Command (good or bad), make the compiled
@@ -151,14 +159,16 @@ class PlantNode:
         """Receive until the TCU's reply to tick k arrives (then tick k is integrated) or
         `timeout_s` passes. True if it came."""
         if self._r & NEXT_REPLIED:  # answered already (the alive counter ran ahead)
-            self._drain()
+            if self._drains:
+                self._drain()
             return self._tick(k, 0)
         recv = self.bus.recv
         deadline = time.perf_counter() + timeout_s
         msg = recv(timeout=timeout_s)
         while msg is not None:
             if self.handle(msg, k):
-                self._drain()
+                if self._drains:
+                    self._drain()
                 return True
             msg = recv(timeout=max(0.0, deadline - time.perf_counter()))
         return False
