@@ -5,10 +5,10 @@
   float64 by `tcu_init`, then stored in float32, as a calibration tool would flash them),
   states, inputs and outputs; integer fields stay as they are. numba compiles `tcu_step` once
   per record dtype, so the logic is the float64 TCU's, written once (controller.precision).
-- ``fixed``: the integer TCU: its arithmetic (controller.fixedpoint), Q formats
-  (controller.qformats) and a step compiled from the same source on fixed-point records
-  (controller.qtype, a prototype) exist; the rig's records and boundaries for it do not, so
-  `check_variant` refuses it with that reason.
+- ``fixed``: the integer TCU: the same step compiled on fixed-point records (controller.qtype;
+  records from controller.fixedrecords, made by `to_variant` from reset float64 ones). It runs
+  in the in-process loop; the CAN nodes are not wired to it, so `check_variant(..., nodes=True)`
+  refuses it with that reason.
 
 Which variant ran is a run's `tcu_variant` (metrics.json, `amt-hil sim/run --tcu`).
 """

@@ -263,16 +263,24 @@ def _e2e_states(s, n_ports):
 
 
 @njit
+def _check_frame(s, node, slot, entry, tick):
+    """One buffered frame (`entry`: port, length, bytes) through its port's E2E check and rate
+    check at `tick`; their detector events into the node's word. Returns the E2E status."""
+    status = rx_check(s["rx_tab"][slot], s["rx"][slot], entry[2:], entry[1], tick)
+    node["det_events"] |= _e2e_event(slot, status)
+    if rx_rate(s["rx_tab"][slot], s["rx"][slot], tick):
+        node["det_events"] |= 1 << (slot * E2E_BLOCK + E2E_RATE)
+    return status
+
+
+@njit
 def _plant_rx(s, n_rx, k):
     """Check the buffered frames received during tick k; count the TCU's replies."""
     buf = s["rxbuf"]
     node = s["node"]
     for f in range(n_rx):
         slot = buf[f, 0]
-        status = rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], k)
-        node["det_events"] |= _e2e_event(slot, status)
-        if rx_rate(s["rx_tab"][slot], s["rx"][slot], k):
-            node["det_events"] |= 1 << (slot * E2E_BLOCK + E2E_RATE)
+        status = _check_frame(s, node, slot, buf[f], k)
         if slot == P_COMMAND:
             if _usable(status):
                 # the alive counter says which TCU step this command came from, across lost frames
@@ -432,10 +440,7 @@ def _tcu_rx(s, n_rx, j):
     node = s["node"]
     for f in range(n_rx):
         slot = buf[f, 0]
-        status = rx_check(s["rx_tab"][slot], s["rx"][slot], buf[f, 2:], buf[f, 1], j)
-        node["det_events"] |= _e2e_event(slot, status)
-        if rx_rate(s["rx_tab"][slot], s["rx"][slot], j):
-            node["det_events"] |= 1 << (slot * E2E_BLOCK + E2E_RATE)
+        _check_frame(s, node, slot, buf[f], j)
 
 
 @njit

@@ -16,3 +16,11 @@ def faulted(tmp_path: Path, faults: str, base: str = "upshift-2-3", name: str = 
     path = Path(tmp_path) / f"{name}.toml"
     path.write_text(text + "\n" + faults)
     return load_scenario(path)
+
+
+def fault_toml(target, kind, t0, t1=None, **params) -> str:
+    """One [[faults]] table: `target`, `kind`, t_start `t0`, t_end `t1` (none: to the end) and the
+    kind's parameters."""
+    lines = [f'target = "{target}"', f'kind = "{kind}"', f"t_start = {t0}"] + ([f"t_end = {t1}"] if t1 else [])
+    lines += [f"{k} = {v!r}".replace("'", '"') for k, v in params.items()]
+    return "[[faults]]\n" + "\n".join(lines) + "\n"

@@ -6,16 +6,14 @@ import json
 
 import can
 
+from tests.nodes.faultcase import fault_toml
 from tests.nodes.test_hil_processes import AMT, GROUP, _run, pytestmark  # noqa: F401  (root + unshare)
 
 BASE = ('name = "two-process-faults"\nduration_s = 1.5\n[initial]\ngear = 2\nw_e = 380.0\n[clutch]\nwear = "b"\n'
         '[[events]]\nt = 0.0\npedal = 0.5\n[[events]]\nt = 0.5\nshift_to = 3\n')
 
 
-def _fault(target, kind, t0, t1=None, **kw):
-    lines = [f'target = "{target}"', f'kind = "{kind}"', f"t_start = {t0}"] + ([f"t_end = {t1}"] if t1 else [])
-    lines += [f"{k} = {v!r}".replace("'", '"') for k, v in kw.items()]
-    return "[[faults]]\n" + "\n".join(lines) + "\n"
+_fault = fault_toml
 
 
 def _go(tmp_path, faults, mode):

@@ -12,7 +12,7 @@ from hil.runs.faultreport import OUTCOMES, bound_s, fault_report, format_fault_t
 from hil.sim.rig import build_tcu_side
 from hil.sim.scenario import load_scenario
 from hil.sim.signals import SIGNALS_DTYPE
-from tests.nodes.faultcase import faulted
+from tests.nodes.faultcase import fault_toml, faulted
 
 VIRTUAL = BusSpec("virtual", "amt-hil-report")
 MATRIX = load_dbc()
@@ -79,15 +79,7 @@ def test_a_babbling_tcu_is_caught_by_the_foreign_frame_detector_on_its_first_tic
     # ids none of the plant's receive ports: the highest priority, an undefined one, and the
     # plant's own PLANT_Speeds (on the virtual bus a node never gets its own frames back, so
     # this one came from someone else)
-    sc = faulted(tmp_path, f"""
-[[faults]]
-target = "tcu"
-kind = "flood"
-t_start = 0.3
-t_end = 0.32
-flood_id = {flood_id}
-frames_per_tick = 4
-""", replace=SHORT)
+    sc = faulted(tmp_path, fault_toml("tcu", "flood", 0.3, 0.32, flood_id=flood_id, frames_per_tick=4), replace=SHORT)
     rep = _report(sc)
     (flood,) = rep["faults"]
     assert flood["injected"] == 20 and flood["detected"] and flood["outcome"] == "detected_safe"
@@ -102,14 +94,7 @@ def test_a_sender_of_valid_frames_faster_than_its_cycle_is_caught_by_the_rate_ch
     # twice a cycle, each frame valid with its counter one up: E2E sees only OK frames; the
     # lock-step TCU steps on the plant's frames, so a faster PLANT_Speeds makes it send its
     # TCU_Command twice a tick, which the plant's rate check sees
-    sc = faulted(tmp_path, f"""
-[[faults]]
-target = "{target}"
-kind = "fast_cycle"
-factor = 2
-t_start = 0.3
-t_end = 0.36
-""", replace=SHORT)
+    sc = faulted(tmp_path, fault_toml(target, "fast_cycle", 0.3, 0.36, factor=2), replace=SHORT)
     r, rep = _run(sc)
     (e,) = rep["faults"]
     assert e["detected"] and e["outcome"] == "detected_safe", e
