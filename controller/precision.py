@@ -74,3 +74,21 @@ def _as_float_typed(x):
     if isinstance(x, QType):
         return q_as_float(x)
     return lambda x: np.float64(x)
+
+
+def nested_record(r):
+    """`r`, a TCU record held inside another record (a HIL node's state), typed in its number
+    format: itself for a float record; a fixed-point record's QRecord (controller.qtype types
+    a nested field as plain int32s otherwise). Jitted code only; no run-time cost."""
+    return r
+
+
+@overload(nested_record, inline="always")
+def _nested_record_typed(r):
+    from numba.np.numpy_support import as_struct_dtype
+
+    from controller.qtype import q_record, qfields_of  # the fixed-point variant's
+
+    if isinstance(r, types.Record) and qfields_of(as_struct_dtype(r)):
+        return lambda r: q_record(r)
+    return lambda r: r

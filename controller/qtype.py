@@ -933,3 +933,46 @@ def value_of(record, name: str):
         scale = np.array([2.0 ** -f for _, f in q[3]]).reshape(np.shape(record[name]))
         return np.asarray(record[name], dtype=np.float64) * scale
     return np.asarray(record[name], dtype=np.float64) * 2.0 ** -q[1]
+
+
+# -- glue: fixed-point records inside other records, raws in and out (not in a step) -----------
+
+@intrinsic
+def q_record(typingctx, r):
+    """A fixed-point record nested in another record (a HIL node's state) as its QRecord: numba
+    types a nested field from its dtype as a plain Record (int32 fields), not through
+    `typeof` as it does a record passed in. The same pointer; only the type changes."""
+    if not isinstance(r, types.Record) or isinstance(r, QRecord):
+        return None
+    q = QRecord.from_dtype(numpy_support.as_struct_dtype(r))
+
+    def codegen(context, builder, sig, args):
+        return args[0]
+
+    return q(r), codegen
+
+
+def q_raw(x):
+    """The int64 raw of a Q value (jitted code only)."""
+    raise TypeError("q_raw: jitted code only")
+
+
+@overload(q_raw, inline="always")
+def _q_raw_typed(x):
+    if isinstance(x, QType):
+        return lambda x: _raw(x)
+    return None
+
+
+def q_of_raw(like, raw):
+    """The Q value of `like`'s format whose raw is the int64 `raw` (jitted code only): a value
+    scaled into that format in integers (hil.can.qscale)."""
+    raise TypeError("q_of_raw: jitted code only")
+
+
+@overload(q_of_raw, inline="always")
+def _q_of_raw_typed(like, raw):
+    if isinstance(like, QType) and isinstance(raw, types.Integer):
+        mk = _maker(QType(like.m, like.f))
+        return lambda like, raw: mk(raw)
+    return None

@@ -6,9 +6,8 @@
   states, inputs and outputs; integer fields stay as they are. numba compiles `tcu_step` once
   per record dtype, so the logic is the float64 TCU's, written once (controller.precision).
 - ``fixed``: the integer TCU: the same step compiled on fixed-point records (controller.qtype;
-  records from controller.fixedrecords, made by `to_variant` from reset float64 ones). It runs
-  in the in-process loop; the CAN nodes are not wired to it, so `check_variant(..., nodes=True)`
-  refuses it with that reason.
+  records from controller.fixedrecords, made by `to_variant` from reset float64 ones). In the
+  HIL's TCU node it reads and writes the DBC's raw integers (hil.nodes.tcuio).
 
 Which variant ran is a run's `tcu_variant` (metrics.json, `amt-hil sim/run --tcu`).
 """
@@ -24,14 +23,10 @@ DEFAULT_VARIANT = "float64"
 FLOAT_TYPES = {"float64": np.float64, "float32": np.float32}
 
 
-def check_variant(variant: str, where: str = "", nodes: bool = False) -> str:
-    """`variant` if it is one of VARIANTS and built for where it runs (`nodes`: the HIL's CAN
-    nodes; else the in-process loop), else ParamError naming the choices."""
+def check_variant(variant: str, where: str = "") -> str:
+    """`variant` if it is one of VARIANTS, else ParamError naming the choices."""
     if variant not in VARIANTS:
         raise ParamError(f"{where}tcu variant {variant!r}: use one of {', '.join(VARIANTS)}")
-    if nodes and variant not in FLOAT_TYPES:
-        raise ParamError(f"{where}tcu variant {variant!r} runs in `amt-hil sim` (in process) only: the CAN nodes "
-                         "are not wired to the fixed-point TCU yet; use float64 or float32 for `amt-hil run`")
     return variant
 
 

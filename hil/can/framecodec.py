@@ -17,8 +17,9 @@ and test_e2e.py check them byte for byte against cantools and the Python classes
 - `tx_state()`, `rx_state()`: the sender's and receiver's state records (`TX_STATE`,
   `RX_STATE`): the values to send or last received, the frame bytes, the alive counter, every
   E2E count.
-- jitted: `tx_frame(tab, tx)` encodes `tx["values"]` into `tx["data"]` and protects it;
-  `rx_check(tab, rx, data, n, tick_ms)` checks a frame of `n` bytes and decodes it if usable;
+- jitted: `tx_frame(tab, tx)` encodes `tx["values"]` (or `tx["raws"]`, the raw integers, with
+  `tx["from_raws"]` 1) into `tx["data"]` and protects it; `rx_check(tab, rx, data, n, tick_ms)`
+  checks a frame of `n` bytes and decodes it if usable, into `rx["values"]` and `rx["raws"]`;
   `rx_poll(tab, rx, tick_ms)` (timeout), `rx_valid`, `rx_fault_flags`.
 
 A bit of a signal lands in the frame byte by byte (a table of (byte, bit, raw bit, count)
@@ -73,6 +74,8 @@ FRAME_TAB = np.dtype([
     # per signal
     ("scale", np.float64, (MAX_SIGNALS,)), ("offset", np.float64, (MAX_SIGNALS,)),
     ("lo", np.float64, (MAX_SIGNALS,)), ("hi", np.float64, (MAX_SIGNALS,)), ("default", np.float64, (MAX_SIGNALS,)),
+    # the range in raw integers: what clamping `lo` and `hi` encodes (`tx["raws"]` are clamped to it)
+    ("raw_lo", np.int64, (MAX_SIGNALS,)), ("raw_hi", np.int64, (MAX_SIGNALS,)),
     ("bits", np.int64, (MAX_SIGNALS,)), ("signed", np.int64, (MAX_SIGNALS,)), ("identity", np.int64, (MAX_SIGNALS,)),
     ("n_chunks", np.int64, (MAX_SIGNALS,)), ("chunks", np.int64, (MAX_SIGNALS, MAX_CHUNKS, 4)),
     ("n_choices", np.int64, (MAX_SIGNALS,)), ("choices", np.int64, (MAX_SIGNALS, MAX_CHOICES)),
@@ -80,6 +83,8 @@ FRAME_TAB = np.dtype([
 
 TX_STATE = np.dtype([
     ("values", np.float64, (MAX_SIGNALS,)),  # physical values to send, table order
+    # or their raw integers, when `from_raws` is 1 (a fixed-point sender: no float on its path)
+    ("raws", np.int64, (MAX_SIGNALS,)), ("from_raws", np.int64),
     ("data", np.uint8, (MAX_BYTES,)),        # the last protected frame
     ("counter", np.int64), ("n_sent", np.int64),
     ("n_clamped", np.int64, (MAX_SIGNALS,)), ("n_nonfinite", np.int64, (MAX_SIGNALS,)),
@@ -87,6 +92,7 @@ TX_STATE = np.dtype([
 
 RX_STATE = np.dtype([
     ("values", np.float64, (MAX_SIGNALS,)),  # the last usable decoded values, table order
+    ("raws", np.int64, (MAX_SIGNALS,)),      # and their raw integers (a fixed-point receiver's)
     ("has_values", np.int64), ("n_fresh", np.int64),  # usable frames since the consumer last looked
     ("status", np.int64), ("counter", np.int64), ("synced", np.int64), ("last_ok_tick", np.int64),
     ("timed_out", np.int64),
@@ -179,6 +185,7 @@ def message_table(msg, e2e=None, order=(), skip=E2E_SIGNALS, where: str = "") ->
         t["lo"][i] = lay.minimum
         t["hi"][i] = lay.maximum
         t["default"][i] = lay.default
+        t["raw_lo"][i], t["raw_hi"][i] = (int(np.rint((v - lay.offset) / lay.scale)) for v in (lay.minimum, lay.maximum))
         t["bits"][i] = lay.length
         t["signed"][i] = int(lay.signed)
         t["identity"][i] = int(lay.identity)
@@ -248,11 +255,16 @@ def _raw_of(tab, i, v):
 
 @njit
 def encode_values(tab, tx):
-    """`tx["values"]` into `tx["data"]` (E2E fields 0), clamping as MessageCodec.encode does."""
+    """`tx["values"]` into `tx["data"]` (E2E fields 0), clamping as MessageCodec.encode does;
+    `tx["raws"]` instead when `tx["from_raws"]` is 1, clamped to the raws clamping the range
+    gives (a value-table entry exempt, as there)."""
     data = tx["data"]
     for b in range(MAX_BYTES):
         data[b] = 0
     for i in range(tab["n_sig"]):
+        if tx["from_raws"] == 1:
+            _put(tab, data, i, _clamped_raw(tab, tx, i))
+            continue
         v = tx["values"][i]
         lo = tab["lo"][i]
         hi = tab["hi"][i]
@@ -263,11 +275,26 @@ def encode_values(tab, tx):
             elif not (tab["n_choices"][i] > 0 and math.isfinite(v) and _in_choices(tab, i, _raw_of(tab, i, v))):
                 tx["n_clamped"][i] += 1
                 v = lo if v < lo else hi
-        raw = _raw_of(tab, i, v) & ((1 << tab["bits"][i]) - 1)
-        for c in range(tab["n_chunks"][i]):
-            byte = tab["chunks"][i, c, 0]
-            n = tab["chunks"][i, c, 3]
-            data[byte] = data[byte] | (((raw >> tab["chunks"][i, c, 2]) & ((1 << n) - 1)) << tab["chunks"][i, c, 1])
+        _put(tab, data, i, _raw_of(tab, i, v))
+
+
+@njit
+def _clamped_raw(tab, tx, i):
+    r = tx["raws"][i]
+    if not (tab["raw_lo"][i] <= r <= tab["raw_hi"][i]) and not (tab["n_choices"][i] > 0 and _in_choices(tab, i, r)):
+        tx["n_clamped"][i] += 1
+        r = tab["raw_lo"][i] if r < tab["raw_lo"][i] else tab["raw_hi"][i]
+    return r
+
+
+@njit
+def _put(tab, data, i, raw):
+    """Signal i's raw integer into its bits of `data`."""
+    raw &= (1 << tab["bits"][i]) - 1
+    for c in range(tab["n_chunks"][i]):
+        byte = tab["chunks"][i, c, 0]
+        n = tab["chunks"][i, c, 3]
+        data[byte] = data[byte] | (((raw >> tab["chunks"][i, c, 2]) & ((1 << n) - 1)) << tab["chunks"][i, c, 1])
 
 
 @njit
@@ -313,8 +340,9 @@ def tx_frame(tab, tx):
 
 
 @njit
-def decode_values(tab, data, out):
-    """The data signals of frame `data` into `out` (MessageCodec.decode, table order)."""
+def decode_values(tab, data, out, raws):
+    """The data signals of frame `data` into `out` (MessageCodec.decode, table order) and
+    their raw integers into `raws`."""
     for i in range(tab["n_sig"]):
         raw = 0
         for c in range(tab["n_chunks"][i]):
@@ -323,6 +351,7 @@ def decode_values(tab, data, out):
         bits = tab["bits"][i]
         if tab["signed"][i] == 1 and raw >= (1 << (bits - 1)):
             raw -= 1 << bits
+        raws[i] = raw
         if tab["identity"][i] == 1:
             out[i] = raw
         else:
@@ -437,7 +466,7 @@ def _classify(tab, rx, data, n, tick_ms):
     rx["last_ok_tick"] = tick_ms
     rx["timed_out"] = 0
     rx["status"] = status
-    decode_values(tab, data, rx["values"])
+    decode_values(tab, data, rx["values"], rx["raws"])
     rx["has_values"] = 1
     rx["n_fresh"] += 1
     return status

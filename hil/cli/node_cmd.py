@@ -151,7 +151,7 @@ def cmd_node(args) -> int:
 
     from controller.variants import check_variant
 
-    check_variant(args.tcu, "--tcu: ", nodes=True)
+    check_variant(args.tcu, "--tcu: ")
     spec = parse_bus(args.bus)
     matrix = load_dbc(args.dbc or DEFAULT_DBC)
     scenario = load_scenario(args.scenario) if args.scenario else None
@@ -221,6 +221,8 @@ def cmd_node(args) -> int:
         bus.shutdown()
     s = summary(node, reason, wall, node.n_unknown)
     s.update({"bus": str(spec), "scenario": info, "frames_seen": watch.n_frames, "tcu_variant": side.variant})
+    if node.overflows() is not None:
+        s["tcu_overflows"] = node.overflows()
     print(summary_line(s), flush=True)
     if log is not None:
         tmp = log.with_name(f".{log.name}.partial")

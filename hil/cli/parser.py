@@ -34,7 +34,7 @@ def add_tcu_arg(p) -> None:
 
     p.add_argument("--tcu", default=DEFAULT_VARIANT, choices=VARIANTS,
                    help="the TCU's number format: float64 (reference), float32 (the same step on float32 records), "
-                        "fixed (the integer TCU, controller.qtype: `amt-hil sim` only so far; `run` refuses it with the reason); default float64")
+                        "fixed (the integer TCU, controller.qtype; on the bus it reads and writes the DBC's raw integers); default float64")
 
 
 def print_written(folder, files) -> None:

@@ -49,7 +49,7 @@ def cmd_run(args) -> int:
     from hil.sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    check_variant(args.tcu, "--tcu: ", nodes=True)
+    check_variant(args.tcu, "--tcu: ")
     print_notes(scenario)
     spec = parse_bus(args.bus)
     trace = None if args.no_trace else Path(args.trace or Path(args.out) / DEFAULT_TRACE)
@@ -86,7 +86,9 @@ def cmd_run(args) -> int:
             raise RunError(f"{reason}; kept {kept}/ with the complete trace so far and incomplete.json") from None
         from hil.runs.faultreport import fault_report, format_fault_table
 
-        report = fault_report(scenario, result.signals, result.injected, matrix, rig.tcu.tcu_p)
+        report = fault_report(scenario, result.signals, result.injected, matrix, rig.tcu.design_p)
+        if result.tcu_overflows is not None:
+            record["tcu_overflows"] = result.tcu_overflows
         metrics = folder.commit(scenario, result.signals, result.sim_wall_s, {**record, "hil": result.hil, **report}, toml)
     print(format_table(metrics))
     if scenario.faults or report["false_alarms"]["count"]:

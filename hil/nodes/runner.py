@@ -59,6 +59,8 @@ class HilResult:
     hil: dict
     trace: Path | None
     injected: list | None = None  # per [[faults]] entry: what the nodes did (hil.nodes.inject), in file order
+    # a fixed-point TCU's saturating stores (controller.fixedrecords.overflow_counts); None for a float one
+    tcu_overflows: dict | None = None
 
     @property
     def realtime_factor(self) -> float:
@@ -266,7 +268,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
         plant = PlantNode(matrix, buses[0], build_plant_side(scenario), n)
         if mode == "lockstep":
             plant.lock_step()
-        tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario, variant=tcu_variant, nodes=True), n)
+        tcu = TcuNode(matrix, buses[1], build_tcu_side(scenario, variant=tcu_variant), n)
         plant.install_faults(scenario.faults, matrix)
         tcu.install_faults(scenario.faults, matrix, n)
         timing = _Timing(n)
@@ -285,7 +287,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
         hil["tcu_own_clock_steps"] = tcu.n_own_steps
         injected = _combine(len(scenario.faults), plant.fault_results(), tcu.fault_results(),
                             gate.results() if gate else [])
-        return sig, wall, hil, injected
+        return sig, wall, hil, injected, tcu.overflows()
     finally:
         recorder.close()
         for b in buses:
@@ -315,7 +317,7 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
     matrix = load_dbc(dbc_path)
     bus = open_bus(spec)
     try:
-        tcu = TcuNode(matrix, bus, build_tcu_side(scenario, variant=tcu_variant, nodes=True), n + 16)
+        tcu = TcuNode(matrix, bus, build_tcu_side(scenario, variant=tcu_variant), n + 16)
         tcu.step_warm = None
         # the log and the fault table are files mapped in memory: what a killed node did is kept
         tcu.install_faults(scenario.faults, matrix, n, _mapped(Path(workdir) / "tcu_faults.npy", fault_table(len(scenario.faults))),
@@ -330,7 +332,8 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
             os._exit(3)
         tcu.poll(0.0)
         (Path(workdir) / "tcu_counts.json").write_text(json.dumps({
-            "counts": tcu.counts(), "invalid": tcu.n_invalid_steps, "steps": tcu.j, "own_steps": tcu.n_own_steps}))
+            "counts": tcu.counts(), "invalid": tcu.n_invalid_steps, "steps": tcu.j, "own_steps": tcu.n_own_steps,
+            "overflows": tcu.overflows()}))
     finally:
         bus.shutdown()
 
@@ -499,7 +502,7 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
             psig, pcmd, prtt = np.load(w / "plant_sig.npy"), np.load(w / "plant_cmd_step.npy"), np.load(w / "plant_rtt.npy")
         log_all = np.load(w / "tcu_log.npy")
         if tcu.name in sup.killed:  # the steps a killed TCU made: those the plant heard of
-            tcu_state = {"counts": {}, "invalid": 0}
+            tcu_state = {"counts": {}, "invalid": 0, "overflows": None}
             tcu_log = log_all[: int(pcmd.max()) + 1 if len(pcmd) and pcmd.max() >= 0 else 0]
         else:
             tcu_state = json.loads((w / "tcu_counts.json").read_text())
@@ -517,7 +520,7 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
                            tcu_state["invalid"], len(sig), recorder, withheld(ptab) + withheld(ttab))
         hil["tcu_own_clock_steps"] = int(tcu_state.get("own_steps", 0))
         injected = _combine(len(scenario.faults), table_results(ptab), table_results(ttab), sup.results())
-        return sig, state["wall"], hil, injected
+        return sig, state["wall"], hil, injected, tcu_state["overflows"]
     finally:
         stop.set()
         for it in sup.items:  # a stopped process cannot be terminated
@@ -543,8 +546,6 @@ def run_hil(scenario, spec: BusSpec, mode: str, trace=None, dbc_path=DEFAULT_DBC
     if mode not in MODES:
         raise ValueError(f"--mode {mode!r}: use {' or '.join(MODES)}")
     matrix = load_dbc(dbc_path)
-    if spec.cross_process:
-        sig, wall, hil, injected = _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant)
-    else:
-        sig, wall, hil, injected = _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant)
-    return HilResult(scenario, sig, wall, hil, Path(trace) if trace else None, injected)
+    run = _run_two_processes if spec.cross_process else _run_in_process
+    sig, wall, hil, injected, overflows = run(scenario, spec, mode, matrix, trace, tcu_variant)
+    return HilResult(scenario, sig, wall, hil, Path(trace) if trace else None, injected, overflows)

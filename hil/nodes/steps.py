@@ -38,6 +38,8 @@ from blocks.detectors import (
     E2E_TIMEOUT,
 )
 from blocks.jit import njit
+from controller.precision import as_float, nested_record
+from controller.qtype import qfields_of
 from controller.status import (
     FLT_GEAR_MISMATCH,
     FLT_INPUT_IMPLAUSIBLE,
@@ -72,6 +74,8 @@ from hil.can.framecodec import (
     tx_state,
 )
 from hil.can.interface import INTERFACE
+from hil.can.qscale import q_scaling
+from hil.nodes.tcuio import received, send
 from hil.sim.cosim import DRIVER_PERIOD_TICKS, record_plant, run_ticks
 from hil.sim.rig import build_rig
 from hil.sim.scenario import load_scenario
@@ -169,7 +173,7 @@ _DTYPES: dict = {}
 def _node_state(fields, matrix, tx_names, rx_names):
     tx_tab, tx_period = _ports(matrix, tx_names)
     rx_tab, _ = _ports(matrix, rx_names)
-    dtype = np.dtype([(n, r.dtype) for n, r in fields] + [
+    dtype = np.dtype([(n, r.dtype, np.shape(r)) for n, r in fields] + [
         ("tx_tab", FRAME_TAB, (len(tx_names),)), ("tx", TX_STATE, (len(tx_names),)),
         ("rx_tab", FRAME_TAB, (len(rx_names),)), ("rx", RX_STATE, (len(rx_names),)),
         ("rxbuf", np.uint8, (MAX_RX, RX_ENTRY)),
@@ -206,14 +210,45 @@ def plant_node_state(matrix, side, n_ticks: int):
 
 
 def tcu_node_state(matrix, side):
+    """The TCU node's state: the TCU's records (copied from `side`, of any variant), its ports
+    and counters; for a fixed-point TCU also each port's Q scaling (hil.can.qscale), and its
+    senders in raw mode. Returns the one-element array."""
     check_bindings()
     node = np.zeros(1, TCU_NODE_DTYPE)[0]
-    fields = [("tp", side.tcu_p), ("tdw", side.tcu_dw), ("tu", side.tcu_u), ("ty", side.tcu_y), ("node", node)]
+    q_rx = np.stack([_q_port(matrix, name, side.tcu_u.dtype) for name in TCU_RX])
+    q_tx = np.stack([_q_port(matrix, name, side.tcu_y.dtype) for name in TCU_TX])
+    fields = [("tp", side.tcu_p), ("tdw", side.tcu_dw), ("tu", side.tcu_u), ("ty", side.tcu_y), ("node", node),
+              ("q_rx", q_rx), ("q_tx", q_tx)]
     st, period = _node_state(fields, matrix, TCU_TX, TCU_RX)
-    n = st[0]["node"]
-    n["last_target"] = -1
-    n["tx_period"][:] = period
+    s = st[0]
+    s["node"]["last_target"] = -1
+    s["node"]["tx_period"][:] = period
+    s["tx"]["from_raws"] = int(bool(qfields_of(side.tcu_y.dtype)))
     return st
+
+
+def _q_port(matrix, name, dtype):
+    """Port `name`'s Q scaling for TCU records of `dtype`: each bound field's fraction bits
+    (None for a float record's fields and for integer fields, which must be DBC signals of
+    factor 1 and offset 0: their raw is their value)."""
+    q = qfields_of(dtype)
+    where = f"{matrix.path}: message {name}: "
+    tab = frame_table(matrix, name, _signal_order(name))
+    sigs = _signal_order(name)
+    fracs = []
+    for i, field in enumerate(BINDINGS[name]):
+        if field in q:
+            fracs.append(q[field][1])
+            continue
+        fracs.append(None)
+        is_int = field not in dtype.names or dtype.fields[field][0].kind in "iu"
+        if is_int and tab["identity"][i] != 1:
+            raise ValueError(f"{where}signal {sigs[i]}: the TCU takes it as an integer ({field}); "
+                             "it needs factor 1 and offset 0")
+    try:
+        return q_scaling(tab, fracs, sigs)
+    except ValueError as e:
+        raise ValueError(f"{where}{e}") from None
 
 
 def rx_offset(st) -> int:
@@ -450,40 +485,49 @@ def tcu_node_rx(st, n_rx):
 
 
 @njit
-def tcu_node_tick(st, n_rx, log):
-    s = st[0]
-    node = s["node"]
-    j = node["j"]
-    _tcu_rx(s, n_rx, j)
-    tu = s["tu"]
-    ty = s["ty"]
+def _tcu_inputs(s, j):
+    """The TCU's inputs from its receive ports' latest usable frames (those not valid keep
+    their last values); returns 1 if every input is valid, and the ports' fault bits."""
+    tu = nested_record(s["tu"])
     rx = s["rx"]
     tabs = s["rx_tab"]
+    sc = s["q_rx"]
     valid = 1
     faults = 0
     for i in range(len(TCU_RX)):
         rx_tick(tabs[i], rx[i], j)
         if rx_valid(tabs[i], rx[i], j):
-            v = rx[i]["values"]
+            r, q = rx[i], sc[i]
             if i == T_SPEEDS:
-                tu["w_e_meas_rad_s"] = v[0]
-                tu["w_c_meas_rad_s"] = v[1]
-                tu["w_w_meas_rad_s"] = v[2]
+                tu["w_e_meas_rad_s"] = received(tu["w_e_meas_rad_s"], r, q, 0)
+                tu["w_c_meas_rad_s"] = received(tu["w_c_meas_rad_s"], r, q, 1)
+                tu["w_w_meas_rad_s"] = received(tu["w_w_meas_rad_s"], r, q, 2)
             elif i == T_ACTUATION:
-                tu["x_c_meas_mm"] = v[0]
-                tu["T_e_est_nm"] = v[1]
-                tu["gear_meas"] = int(v[2])
-                # PlantFlags (v[3]): the TCU's inputs have no field for it
+                tu["x_c_meas_mm"] = received(tu["x_c_meas_mm"], r, q, 0)
+                tu["T_e_est_nm"] = received(tu["T_e_est_nm"], r, q, 1)
+                tu["gear_meas"] = received(tu["gear_meas"], r, q, 2)
+                # PlantFlags (3): the TCU's inputs have no field for it
             else:
-                tu["pedal"] = v[0]
-                tu["gear_request"] = int(v[1])
+                tu["pedal"] = received(tu["pedal"], r, q, 0)
+                tu["gear_request"] = received(tu["gear_request"], r, q, 1)
         else:
             valid = 0
         faults |= rx_fault_flags(rx[i])
     tu["inputs_valid"] = valid
+    return valid, faults
+
+
+@njit
+def tcu_node_tick(st, n_rx, log):
+    s = st[0]
+    node = s["node"]
+    j = node["j"]
+    _tcu_rx(s, n_rx, j)
+    valid, faults = _tcu_inputs(s, j)
     if valid == 0:
         node["n_invalid_steps"] += 1
-    status = tcu_step(s["tp"], s["tdw"], tu, ty)
+    ty = nested_record(s["ty"])
+    status = tcu_step(nested_record(s["tp"]), nested_record(s["tdw"]), nested_record(s["tu"]), ty)
     node["shift_count"] = ty["shift_count"] & 0xFF  # completed lock-ups
     fault_flags = _status_faults(faults, ty)
     node["fault_latch"] |= fault_flags
@@ -492,43 +536,50 @@ def tcu_node_tick(st, n_rx, log):
     due = 0
     if j % node["tx_period"][T_STATUS] == 0:
         # what happened on any step since the last frame goes out, not only this step's
-        v = s["tx"][T_STATUS]["values"]
-        v[0] = ty["gear"]
-        v[1] = ty["phase"]
-        v[2] = ty["target_gear"]
-        v[3] = ty["x_kiss_est_mm"]
-        v[4] = node["fault_latch"]
-        v[5] = node["shift_count"]
-        v[6] = node["status_latch"]
+        tx, q = s["tx"][T_STATUS], s["q_tx"][T_STATUS]
+        send(tx, q, 0, ty["gear"])
+        send(tx, q, 1, ty["phase"])
+        send(tx, q, 2, ty["target_gear"])
+        send(tx, q, 3, ty["x_kiss_est_mm"])
+        send(tx, q, 4, node["fault_latch"])
+        send(tx, q, 5, node["shift_count"])
+        send(tx, q, 6, node["status_latch"])
         node["fault_latch"] = 0
         node["status_latch"] = 0
-        tx_frame(s["tx_tab"][T_STATUS], s["tx"][T_STATUS])
+        tx_frame(s["tx_tab"][T_STATUS], tx)
         due |= 1 << T_STATUS
     if j % node["tx_period"][T_COMMAND] == 0:
-        v = s["tx"][T_COMMAND]["values"]
-        v[0] = ty["T_e_ref_nm"]
-        v[1] = ty["x_c_ref_mm"]
-        v[2] = ty["T_s_ref_nm"]
-        v[3] = ty["gear_cmd"]
-        v[4] = ty["phase"]
-        tx_frame(s["tx_tab"][T_COMMAND], s["tx"][T_COMMAND])
+        tx, q = s["tx"][T_COMMAND], s["q_tx"][T_COMMAND]
+        send(tx, q, 0, ty["T_e_ref_nm"])
+        send(tx, q, 1, ty["x_c_ref_mm"])
+        send(tx, q, 2, ty["T_s_ref_nm"])
+        send(tx, q, 3, ty["gear_cmd"])
+        send(tx, q, 4, ty["phase"])
+        tx_frame(s["tx_tab"][T_COMMAND], tx)
         due |= 1 << T_COMMAND
     if j < len(log):
         row = log[j]
         row["phase"] = ty["phase"]
         row["target_gear"] = ty["target_gear"]
-        row["w_e_ref"] = ty["w_e_ref_rad_s"]
-        row["w_c_ref"] = ty["w_c_ref_rad_s"]
-        row["T_c_hat"] = ty["T_c_hat_nm"]
-        row["x_kiss_est"] = ty["x_kiss_est_mm"]
+        row["w_e_ref"] = as_float(ty["w_e_ref_rad_s"])
+        row["w_c_ref"] = as_float(ty["w_c_ref_rad_s"])
+        row["T_c_hat"] = as_float(ty["T_c_hat_nm"])
+        row["x_kiss_est"] = as_float(ty["x_kiss_est_mm"])
         row["tcu_status"] = status
         row["inputs_valid"] = valid
         row["fault_flags"] = fault_flags
-        row["loop_info"][:, :] = ty["loop_info"]
+        _log_loops(row["loop_info"], ty["loop_info"])
         row["detectors"] = node["det_events"] | _e2e_states(s, len(TCU_RX)) | ty["detectors"]
     node["det_events"] = 0
     node["j"] = j + 1
     return due << TX_SHIFT
+
+
+@njit
+def _log_loops(out, li):
+    for a in range(li.shape[0]):
+        for b in range(li.shape[1]):
+            out[a, b] = as_float(li[a, b])
 
 
 def compile_all(scenario_name: str = "upshift-2-3", tcu_variant: str = "float64") -> None:

@@ -263,3 +263,13 @@ class TcuNode:
 
     def counts(self) -> dict:
         return self.ports.counts()
+
+    def overflows(self) -> dict | None:
+        """A fixed-point TCU's saturating stores so far (controller.fixedrecords.overflow_counts);
+        None for a float TCU."""
+        if self.side.variant != "fixed":
+            return None
+        from controller.fixedrecords import overflow_counts
+
+        s = self.st[0]
+        return overflow_counts({"dw": s["tdw"], "u": s["tu"], "y": s["ty"]})

@@ -113,13 +113,12 @@ def build_plant_side(scenario, where: str | None = None) -> PlantSide:
     return PlantSide(plant_p, plant_dw, plant_u, plant_y, drv_p, drv_dw, drv_y)
 
 
-def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VARIANT, nodes: bool = False) -> TcuSide:
-    """TCU records of `variant` (float64 | float32 | fixed; `nodes`: for the HIL's CAN nodes,
-    which take the float ones) for `scenario` (its overrides and kiss-point belief), reset to
-    its start. The fixed-point records are the float64 ones reset and then converted
+def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VARIANT) -> TcuSide:
+    """TCU records of `variant` (float64 | float32 | fixed) for `scenario` (its overrides and
+    kiss-point belief), reset to its start. The fixed-point records are the float64 ones reset and then converted
     (controller.variants.to_variant)."""
     where = _where(scenario, where)
-    check_variant(variant, where, nodes)
+    check_variant(variant, where)
     overrides = tcu_overrides_of(scenario)
     if variant not in FLOAT_TYPES:
         p, dw, u, y = make_variant_records(DEFAULT_VARIANT, overrides, where=where)

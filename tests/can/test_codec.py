@@ -231,12 +231,20 @@ def compiled_encode(tab, values):
     return bytes(tx["data"][: tab["length"]]), tx
 
 
-def compiled_decode(tab, frame):
+def compiled_decode(tab, frame, raws=False):
     data = np.zeros(8, np.uint8)
     data[: len(frame)] = np.frombuffer(frame, np.uint8)
-    out = np.zeros(8)
-    decode_values(tab, data, out)
-    return tuple(out[: tab["n_sig"]])
+    out, raw = np.zeros(8), np.zeros(8, np.int64)
+    decode_values(tab, data, out, raw)
+    return tuple(int(r) for r in raw[: tab["n_sig"]]) if raws else tuple(out[: tab["n_sig"]])
+
+
+def compiled_encode_raws(tab, raws):
+    tx = tx_state(tab)
+    tx["from_raws"] = 1
+    tx["raws"][: len(raws)] = raws
+    encode_values(tab, tx)
+    return bytes(tx["data"][: tab["length"]]), tx
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -258,6 +266,47 @@ def test_compiled_decode_equals_cantools_for_random_frames(name, frame):
     codec = CODECS[name]
     ref = codec.message.decode(frame, decode_choices=False)
     assert compiled_decode(TABLES[name], frame) == tuple(ref[n] for n in codec.names)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@settings(max_examples=200, deadline=None)
+@given(frame=st.binary(min_size=8, max_size=8))
+def test_compiled_decode_gives_the_raw_integers_cantools_gives_unscaled(name, frame):
+    """The raws a fixed-point receiver reads (hil.nodes.tcuio): cantools' decode(scaling=False)."""
+    codec = CODECS[name]
+    ref = codec.message.decode(frame, decode_choices=False, scaling=False)
+    assert compiled_decode(TABLES[name], frame, raws=True) == tuple(ref[n] for n in codec.names)
+
+
+def unscaled_frame(message, raws) -> bytes:
+    names = [s.name for s in message.signals if s.name not in E2E_SIGNALS]
+    return message.encode({**dict(zip(names, raws)), "Crc": 0, "AliveCounter": 0}, scaling=False, strict=True)
+
+
+def _raw_range(layout):
+    lo, hi = ((v - layout.offset) / layout.scale for v in (layout.minimum, layout.maximum))
+    return int(np.rint(lo)), int(np.rint(hi))
+
+
+@pytest.mark.parametrize("name", NAMES)
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_compiled_encode_of_raw_integers_equals_cantools_unscaled(name, data):
+    """A fixed-point sender's raws, in range: the frame cantools encodes with scaling=False;
+    out of range: clamped to the raws the range's clamping gives, and counted."""
+    codec = CODECS[name]
+    inside = tuple(data.draw(st.integers(*_raw_range(s)), label=s.name) for s in codec.layouts)
+    frame, tx = compiled_encode_raws(TABLES[name], inside)
+    assert frame == unscaled_frame(codec.message, inside) and tx_counts(codec.names, tx) == {}
+    i = data.draw(st.integers(0, len(inside) - 1), label="signal out of range")
+    lo, hi = _raw_range(codec.layouts[i])
+    wild = list(inside)
+    wild[i] = data.draw(st.one_of(st.integers(hi + 1, hi + 10**6), st.integers(lo - 10**6, lo - 1)), label="raw")
+    frame, tx = compiled_encode_raws(TABLES[name], wild)
+    clamped = list(inside)
+    clamped[i] = hi if wild[i] > hi else lo
+    assert frame == unscaled_frame(codec.message, clamped)
+    assert tx_counts(codec.names, tx) == {f"{codec.names[i]}.clamped": 1}
 
 
 @pytest.mark.parametrize("name", NAMES)

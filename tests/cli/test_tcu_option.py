@@ -1,5 +1,6 @@
 """`--tcu float64|float32|fixed` on `amt-hil sim` and `amt-hil run`: metrics.json says which
-TCU ran; a variant that is not built is refused in one line, before any output."""
+TCU ran (and a fixed-point one's overflows); an unknown variant is refused in one line, before
+any output."""
 import json
 import subprocess
 import sys
@@ -31,20 +32,20 @@ def test_float32_runs_and_metrics_say_so(tmp_path, cmd):
     assert (out64 / "scenario.toml").read_text().split("\n", 3)[3] == (out32 / "scenario.toml").read_text().split("\n", 3)[3]
 
 
-def test_the_fixed_point_tcu_runs_in_process_and_metrics_say_so_with_its_overflows(tmp_path):
-    r = amt("sim", "upshift-2-3", "--out", str(tmp_path / "fx"), "--tcu", "fixed")
+@pytest.mark.parametrize("cmd", ["sim", "run"])
+def test_the_fixed_point_tcu_runs_and_metrics_say_so_with_its_overflows(tmp_path, cmd):
+    """In process (`sim`) and behind its CAN node (`run`: the DBC's raw integers in and out)."""
+    extra = ["--no-trace"] if cmd == "run" else []
+    r = amt(cmd, "upshift-2-3", "--out", str(tmp_path / "fx"), "--tcu", "fixed", *extra)
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "fx" / "metrics.json").read_text())
     assert m["tcu_variant"] == "fixed" and m["all_shifts_completed"]
     assert m["tcu_overflows"] == {"total": 0, "by_signal": {}}
+    assert m["false_alarms"]["count"] == 0 if cmd == "run" else "false_alarms" not in m
 
 
 @pytest.mark.parametrize("cmd", ["sim", "run"])
-def test_unbuilt_or_unknown_variants_are_refused_in_one_line(tmp_path, cmd):
-    if cmd == "run":  # the CAN nodes are not wired to the fixed-point TCU yet
-        r = amt(cmd, "upshift-2-3", "--out", str(tmp_path / "o"), "--tcu", "fixed")
-        assert r.returncode == 2
-        assert r.stderr.strip().count("\n") == 0 and "--tcu: tcu variant 'fixed' runs in `amt-hil sim`" in r.stderr
+def test_unknown_variants_are_refused_in_one_line(tmp_path, cmd):
     r = amt(cmd, "upshift-2-3", "--out", str(tmp_path / "o"), "--tcu", "float16")
     assert r.returncode == 2 and "invalid choice: 'float16'" in r.stderr
     assert not (tmp_path / "o").exists()

@@ -121,13 +121,11 @@ def test_float32_step_follows_float64_open_loop_through_a_shift_start():
     assert (err < 1e-4).all(), err
 
 
-def test_unknown_or_unbuilt_variants_are_refused_with_the_choices():
+def test_unknown_variants_are_refused_with_the_choices():
     assert VARIANTS == ("float64", "float32", "fixed")
     with pytest.raises(ParamError, match="use one of float64, float32, fixed"):
         check_variant("float16")
-    assert check_variant("fixed") == "fixed"  # in process (controller.qtype)
-    with pytest.raises(ParamError, match="runs in `amt-hil sim` \\(in process\\) only"):
-        check_variant("fixed", nodes=True)
+    assert check_variant("fixed") == "fixed"
 
 
 def test_the_stale_cache_guard_hashes_module_constants_and_overloads():
