@@ -7,14 +7,13 @@
   (2500 ticks) fed to a real `TcuNode` (ports, E2E checks, decode, step, encode, as
   `amt-hil replay` does), one round = the whole trace.
 
-- in the closed loop (every variant, the fixed-point one included): the rig's in-process
-  stepping loop of `upshift-2-3` (`hil.sim.cosim.run_ticks`, plant + driver + TCU), one round a
-  whole run; beside float64 in the same run, the difference is the step's (and the boundary
-  conversions') cost.
+- in the closed loop: the rig's in-process stepping loop of `upshift-2-3`
+  (`hil.sim.cosim.run_ticks`, plant + driver + TCU), one round a whole run; beside float64 in
+  the same run, the difference is the step's (and the boundary conversions') cost.
 
-The fixed-point variant has no row through the node (the CAN nodes are not wired to it:
-docs/controller.md 10.3) nor in the loop above, which passes the records as arrays. Timings
-only; nothing here passes or fails on speed.
+Every row runs float64, float32 and the fixed-point TCU (its inputs converted to its formats
+before the timing, as its node does on the way in). Timings only; nothing here passes or fails
+on speed.
 
 Run: .venv/bin/python -m pytest bench/test_bench_variants.py --benchmark-only \
          --benchmark-columns=min,median,mean,max,rounds --benchmark-group-by=group
@@ -22,17 +21,18 @@ Run: .venv/bin/python -m pytest bench/test_bench_variants.py --benchmark-only \
 from __future__ import annotations
 
 import numba
+import numpy as np
 import pytest
 
 from blocks.jit import JIT_OPTIONS
+from controller.precision import nested_record
 from controller.tcu import tcu_reset, tcu_step
-from controller.variants import make_variant_records
+from controller.variants import VARIANTS
 from hil.runs.ranges import run_logged
 from hil.sim.rig import build_tcu_side
 from hil.sim.scenario import load_scenario
 
 N_TICKS = 1400
-BUILT = ("float64", "float32")
 
 
 # the float64 TCU's inputs of a closed-loop upshift-2-3, the same for every variant
@@ -44,21 +44,37 @@ US = run_logged(load_scenario("upshift-2-3"))[1][:N_TICKS]
 # argument field by field on every call and numpy copies a structured record field by field,
 # about 20 us each for the TCU's records, four of them a round (80 us, 57 ns a tick, more than
 # the steps themselves); an array argument costs well under 1 us. So a round times the steps.
+# (An array's element is typed as a plain record: `nested_record` gives a fixed-point one its
+# Q formats, and is the record itself for a float one.)
 @numba.njit(**{**JIT_OPTIONS, "cache": False})
 def _jitted_loop(p, dw0, dw, us, y):
     dw[0] = dw0[0]
-    tcu_reset(p[0], dw[0], y[0], 2)
+    pr, dwr, yr = nested_record(p[0]), nested_record(dw[0]), nested_record(y[0])
+    tcu_reset(pr, dwr, yr, 2)
     acc = 0
     for k in range(us.shape[0]):
-        acc |= tcu_step(p[0], dw[0], us[k], y[0])
+        acc |= tcu_step(pr, dwr, nested_record(us[k]), yr)
     return acc
 
 
-@pytest.mark.parametrize("variant", BUILT)
+def _inputs(u_dtype, variant):
+    """The recorded float64 inputs as records of `u_dtype`."""
+    if variant != "fixed":
+        return US.astype(u_dtype)
+    from controller.qtype import to_fixed
+
+    out = np.zeros(len(US), u_dtype)
+    for k in range(len(US)):
+        out[k] = to_fixed(US[k], u_dtype)
+    return out
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_tcu_step_in_a_jitted_loop(benchmark, variant):
     benchmark.group = f"TCU step by variant: {N_TICKS} ticks in a jitted loop (upshift-2-3 inputs)"
-    p, dw0, u, y0 = make_variant_records(variant)
-    us = US.astype(u.dtype)
+    side = build_tcu_side(load_scenario("upshift-2-3"), variant=variant)
+    p, dw0, y0 = side.tcu_p, side.tcu_dw, side.tcu_y
+    us = _inputs(side.tcu_u.dtype, variant)
     dw, y = dw0.base.copy(), y0.base.copy()
 
     def run():
@@ -84,7 +100,7 @@ def plant_frames(tmp_path_factory):
     return matrix, split_trace(matrix, read_trace(trace)).plant
 
 
-@pytest.mark.parametrize("variant", BUILT)
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_tcu_node_on_a_recorded_trace(benchmark, plant_frames, variant):
     from hil.runs.replay import drive_tcu
 
@@ -98,7 +114,7 @@ def test_tcu_node_on_a_recorded_trace(benchmark, plant_frames, variant):
     benchmark.extra_info["per_step_us"] = benchmark.stats.stats.median / node.j * 1e6
 
 
-@pytest.mark.parametrize("variant", ("float64", "float32", "fixed"))
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_closed_loop_by_variant(benchmark, variant):
     from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_rig, run_ticks
     from hil.sim.rig import build_rig

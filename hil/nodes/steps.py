@@ -606,3 +606,8 @@ def compile_all(scenario_name: str = "upshift-2-3", tcu_variant: str = "float64"
 def compile_float32() -> None:
     """`compile_all` with the float32 TCU (the vcan VM's warm-up target for its runs)."""
     compile_all(tcu_variant="float32")
+
+
+def compile_fixed() -> None:
+    """`compile_all` with the fixed-point TCU (the vcan VM's warm-up target for its runs)."""
+    compile_all(tcu_variant="fixed")

@@ -41,12 +41,16 @@ N_TICKS = 400
 REPLY_TIMEOUT_S = 10.0
 
 
+def _short_run(d, *extra):
+    (d / "short.toml").write_text(SHORT)
+    assert main(["run", str(d / "short.toml"), "--out", str(d / "run"), "--trace", str(d / "run" / "trace.log"),
+                 *extra]) == 0
+    return d / "run" / "trace.log"
+
+
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
-    d = tmp_path_factory.mktemp("node")
-    (d / "short.toml").write_text(SHORT)
-    assert main(["run", str(d / "short.toml"), "--out", str(d / "run"), "--trace", str(d / "run" / "trace.log")]) == 0
-    return d / "run" / "trace.log"
+    return _short_run(tmp_path_factory.mktemp("node"))
 
 
 class _Stdout(io.StringIO):
@@ -63,16 +67,17 @@ class _Stdout(io.StringIO):
         return n
 
 
-def test_a_node_played_the_plant_frames_of_a_trace_replies_as_in_the_run(short_run, tmp_path):
+def _play(trace, log, *extra):
+    """Play the PLANT frames of `trace` to `amt-hil node tcu` (in a thread, on a private
+    virtual bus) as the plant does in lock step; (what the TCU frames compare like, its stdout)."""
     matrix = load_dbc(DEFAULT_DBC)
-    split = split_trace(matrix, read_trace(short_run))
+    split = split_trace(matrix, read_trace(trace))
     trigger = matrix.messages["PLANT_Actuation"].frame_id
     cmd_id = matrix.messages["TCU_Command"].frame_id
     names = {m.frame_id: m.name for m in matrix.messages.values()}
-    channel = f"node-test-{os.getpid()}"
-    log = tmp_path / "node.json"
+    channel = f"node-test-{os.getpid()}-{len(extra)}"
     # no --scenario: the TCU's defaults (those of the run) and the gear of the first PLANT_Actuation
-    argv = ["node", "tcu", "--bus", f"virtual:{channel}", "--max-steps", str(N_TICKS), "--log", str(log)]
+    argv = ["node", "tcu", "--bus", f"virtual:{channel}", "--max-steps", str(N_TICKS), "--log", str(log), *extra]
     result = {}
     out = _Stdout()
     with contextlib.redirect_stdout(out), can.Bus(interface="virtual", channel=channel, receive_own_messages=False) as bus:
@@ -94,7 +99,12 @@ def test_a_node_played_the_plant_frames_of_a_trace_replies_as_in_the_run(short_r
         node.join(30)
         assert not node.is_alive()
     assert result["rc"] == 0
-    cmp = compare_frames(matrix, split.tcu, got)
+    return compare_frames(matrix, split.tcu, got), out
+
+
+def test_a_node_played_the_plant_frames_of_a_trace_replies_as_in_the_run(short_run, tmp_path):
+    log = tmp_path / "node.json"
+    cmp, out = _play(short_run, log)
     assert cmp["mismatches"] == 0 and cmp["first_divergence"] is None
     assert cmp["frames"]["TCU_Command"]["identical_bytes"] == N_TICKS
     assert cmp["frames"]["TCU_Status"]["identical_bytes"] == N_TICKS // 10
@@ -107,6 +117,17 @@ def test_a_node_played_the_plant_frames_of_a_trace_replies_as_in_the_run(short_r
     assert s["scenario"] == {"used": "defaults", "name": "defaults", "file": None, "initial_gear": 2}
     assert s["frames"]["TCU_Command"]["sent"] == 400 and s["frames"]["PLANT_Actuation"]["ok"] == 400
     assert s["steps_with_invalid_inputs"] == 0 and s["unknown_frames"] == 0
+    assert s["tcu_variant"] == "float64" and "tcu_overflows" not in s
+
+
+def test_a_fixed_point_node_replies_to_a_fixed_point_run_byte_for_byte(tmp_path):
+    """The fixed-point TCU reset by the node to the first frame's gear (its records converted
+    from the float64 defaults) is the run's, frame for frame."""
+    trace = _short_run(tmp_path, "--tcu", "fixed")
+    cmp, _ = _play(trace, tmp_path / "node.json", "--tcu", "fixed")
+    assert cmp["mismatches"] == 0 and cmp["frames"]["TCU_Command"]["identical_bytes"] == N_TICKS
+    s = json.loads((tmp_path / "node.json").read_text())
+    assert s["tcu_variant"] == "fixed" and s["tcu_overflows"] == {"total": 0, "by_signal": {}}
 
 
 def test_the_node_stops_on_sigterm_with_its_summary(tmp_path):
