@@ -1,5 +1,5 @@
-"""The float32 TCU against the float64 reference, closed loop on the float64 plant, in every
-built-in scenario and over a sample of the envelope campaign (issue 9's bounds,
+"""The float32 and the fixed-point TCU against the float64 reference, closed loop on the float64
+plant, in every built-in scenario and over a sample of the envelope campaign (issue 9's bounds,
 hil.runs.backtoback).
 
 Some of these closed loops are ill-conditioned: a sensor-noise-driven lock-up detection or a
@@ -8,8 +8,9 @@ here, not assumed: the float64 TCU whose parameters alone are perturbed at float
 (rounded through float32, and scaled by 1 +- 2^-24 with two sign patterns: relative changes
 below 6e-8) is run three times, and the largest distance from the reference is the scenario's
 floor.
-The rule: every bound holds within (bound + 2 x floor); the runs where float32 exceeds even
-that are listed in KNOWN_OVER with what they measured (docs/controller.md section 10)."""
+The rule: every bound holds within (bound + 2 x floor); the runs where a variant exceeds even
+that are listed in KNOWN_OVER with what they measured (docs/controller.md section 10). The
+fixed-point TCU must also never saturate (zero overflows in every run)."""
 from __future__ import annotations
 
 import numpy as np
@@ -27,13 +28,16 @@ BOUNDS = {"transition_ticks_max": PHASE_TICKS, "duration_rel": REL_TOL, "energy_
           "slip_accel_abs_rad_s2": SLIP_ACC_TOL, "jerk_rel": JERK_REL_TOL}
 N_CAMPAIGN = 18  # two variants of each of the envelope's nine bases
 
-# measured (commit of this file) where float32 is beyond bound + 2 x floor: {run: {metric: ceiling}}
-KNOWN_OVER = {
+# measured (commit of this file) where a variant is beyond bound + 2 x floor: {run: {metric: ceiling}}
+KNOWN_OVER = {"float32": {
     "robust-downshift": {"slip_accel_abs_rad_s2": 3.2},  # 2.85 (floor 0.39)
     "envelope-0": {"slip_accel_abs_rad_s2": 1.5},     # 1.31 (floor 0.06)
     "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9: its floor, 3.7 before main's plausibility checks, now covers it
     "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41 (floor 0.07)
-}
+}, "fixed": {
+    "envelope-5": {"slip_accel_abs_rad_s2": 32.0},    # 28.6 (floor 0.41): lock-up 5 ticks apart in a 3->2 downshift
+}}
+VARIANTS = tuple(KNOWN_OVER)
 
 
 def _campaign_scenarios():
@@ -73,13 +77,21 @@ def _floor(ref, sc) -> dict:
 
 
 def run_all():
-    """{run: (float32 vs float64, the run's conditioning floor)}."""
+    """{run: {"float32": float32 vs float64, "fixed": fixed point vs float64, "floor": the run's
+    conditioning floor, "overflows": the fixed-point TCU's saturating stores}}."""
+    from controller.fixedrecords import overflow_counts
+
     scenarios = {n: load_scenario(n) for n in builtin_names()} | _campaign_scenarios()
     out = {}
     for name, sc in scenarios.items():
         ref = run_rig(build_rig(sc)).signals
-        f32 = run_rig(build_rig(sc, tcu_variant="float32")).signals
-        out[name] = (compare(ref, f32), _floor(ref, sc))
+        r = {"floor": _floor(ref, sc)}
+        for v in VARIANTS:
+            rig = build_rig(sc, tcu_variant=v)
+            r[v] = compare(ref, run_rig(rig).signals)
+        ts = rig.tcu
+        r["overflows"] = overflow_counts({"dw": ts.tcu_dw, "u": ts.tcu_u, "y": ts.tcu_y})
+        out[name] = r
     return out
 
 
@@ -88,35 +100,44 @@ def results():
     return run_all()
 
 
-def test_float32_takes_the_same_phases_and_shifts_as_float64_everywhere(results):
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_the_variant_takes_the_same_phases_and_shifts_as_float64_everywhere(results, variant):
     assert len(results) == len(builtin_names()) + N_CAMPAIGN
-    for name, (c, _) in results.items():
+    for name, r in results.items():
+        c = r[variant]
         assert c["phase_sequence_equal"], name
         assert not [b for b in c["broken"] if "shifts in the reference" in b or "in the reference," in b], name
 
 
-def test_float32_meets_the_bounds_within_each_scenarios_own_conditioning(results):
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_the_variant_meets_the_bounds_within_each_scenarios_own_conditioning(results, variant):
     over = {}
-    for name, (c, floor) in results.items():
+    for name, r in results.items():
+        c, floor = r[variant], r["floor"]
         for key, bound in BOUNDS.items():
             if c[key] > bound + 2.0 * floor[key]:
                 over.setdefault(name, {})[key] = c[key]
+    known = KNOWN_OVER[variant]
     for name, metrics in over.items():
-        assert name in KNOWN_OVER, f"{name}: float32 beyond bound + 2 x floor: {metrics}"
+        assert name in known, f"{name}: {variant} beyond bound + 2 x floor: {metrics}"
         for key, v in metrics.items():
-            assert key in KNOWN_OVER[name] and v <= KNOWN_OVER[name][key], f"{name}: {key} = {v}"
+            assert key in known[name] and v <= known[name][key], f"{name}: {key} = {v}"
     # the issue's bounds hold outright in most runs, the nominal built-ins among them
-    clean = [n for n, (c, _) in results.items() if not c["broken"]]
+    clean = [n for n, r in results.items() if not r[variant]["broken"]]
     assert {"upshift-2-3", "downshift-5-4", "launch", "upshift-2-3-high-wear", "robust-kiss"} <= set(clean)
     assert len(clean) >= 14, clean
 
 
+def test_the_fixed_point_tcu_never_saturates_in_the_sample(results):
+    assert {n: r["overflows"]["total"] for n, r in results.items() if r["overflows"]["total"]} == {}
+
+
 def test_some_runs_are_ill_conditioned_for_any_arithmetic(results):
     """The float64 reference itself, with parameters perturbed by 6e-8, breaks the bounds there."""
-    floor_broken = {n for n, (_, f) in results.items() if f["broken"]}
+    floor_broken = {n for n, r in results.items() if r["floor"]["broken"]}
     assert {"robust-estimate", "robust-downshift", "robust-lag-noise", "envelope-17"} <= floor_broken
     assert len(floor_broken) >= 15
-    c, f = results["envelope-17"]
+    c, f = results["envelope-17"]["float32"], results["envelope-17"]["floor"]
     assert c["transition_ticks_max"] > 1000 and f["transition_ticks_max"] > 1000  # a launch decision, either way
 
 
