@@ -4,11 +4,15 @@ A fixed-point record is the float64 TCU record with every float field an int32 Q
 its format in the field's numpy title (controller.qtype.fixed_dtype). The fraction bits come
 from the generated table (controller.qformats, made by hil.runs.ranges with the rule below):
 
-- a field the table has: its format;
+- a field the table has: its format (every parameter, the derived ones included: their
+  ranges are measured over the sample's parameter sets, hil.runs.ranges);
 - the bias fit's five sums (`bias_acc`, ranges 1e2 to 1e7 apart): one format per element;
-- a nested array (loop telemetry): the finest format that holds all its elements' entries;
-- a derived parameter the table lacks (kp3, ki3_dt, i3_lim, inv_*, ...): the table's rule on
-  its value (widened by MARGIN).
+- a nested array (loop telemetry): the finest format that holds all its elements' entries.
+
+So every parameter set gets the same formats, and a campaign's fixed-point variants share one
+compiled step. A parameter set with a value its format cannot hold (a calibration beyond the
+table's range, a derived constant beyond the sample's) is refused when its records are made
+(`to_fixed_records`), not saturated.
 
 The rule (`int_bits`, MARGIN, FRAC_MAX) is defined here, in the controller, so that both the
 generator (hil.runs.ranges) and the records use the one rule.
@@ -29,10 +33,9 @@ def int_bits(a: float) -> int:
     return 0 if a <= 0 else max(-(FRAC_MAX - 31), math.ceil(math.log2(a * (1 + 1e-12))))
 
 
-def fixed_fracs(dtype, prefixes, record=None) -> dict:
+def fixed_fracs(dtype, prefixes) -> dict:
     """{float field of `dtype`: fraction bits (a list for per-element formats)}, looked up in the
-    generated table under `prefixes` ("p", "dw", "u", "y"), by the rules of the module doc;
-    `record` (the float64 values) sizes a derived parameter the table lacks."""
+    generated table under `prefixes` ("p", "dw", "u", "y"), by the rules of the module doc."""
     from controller.qformats import FORMATS
 
     out = {}
@@ -52,29 +55,54 @@ def fixed_fracs(dtype, prefixes, record=None) -> dict:
         wide = [v for v in subs if v[0] != v[1]]  # a measured [0, 0] says nothing about the range
         if wide:
             out[name] = 31 - max(int_bits(max(abs(v[0]), abs(v[1]))) for v in wide)
-        elif record is not None:
-            out[name] = 31 - int_bits(MARGIN * float(np.max(np.abs(record[name]))))
+        else:
+            raise KeyError(f"controller/qformats.py has no format for {'/'.join(prefixes)}.{name}: "
+                           "regenerate it (python -m hil.runs.ranges --write)")
     return out
 
 
 def fixed_dtypes(p64):
     """(parameter, state, input, output) dtypes of the fixed-point TCU whose float64 parameter
-    record is `p64` (its values size the derived parameters)."""
+    record is `p64` (the same for every parameter set)."""
     from controller.qtype import fixed_dtype
     from controller.tcu import TCU_DW, TCU_U, TCU_Y
 
-    return (fixed_dtype(p64.dtype, fixed_fracs(p64.dtype, ("p",), p64)),
+    return (fixed_dtype(p64.dtype, fixed_fracs(p64.dtype, ("p",))),
             fixed_dtype(TCU_DW, fixed_fracs(TCU_DW, ("dw", "y"))),
             fixed_dtype(TCU_U, fixed_fracs(TCU_U, ("u",))),
             fixed_dtype(TCU_Y, fixed_fracs(TCU_Y, ("y",))))
 
 
-def to_fixed_records(p64, dw, u, y):
+def to_fixed_records(p64, dw, u, y, where: str = ""):
     """The fixed-point records holding float64 records' values (rounded to nearest, saturated):
-    a TCU reset in float64 and converted, as a calibration tool flashes an integer ECU."""
+    a TCU reset in float64 and converted, as a calibration tool flashes an integer ECU. A
+    parameter its format cannot hold is a ParamError naming it (`where`: the file)."""
     from controller.qtype import to_fixed
 
-    return tuple(to_fixed(r, dt) for r, dt in zip((p64, dw, u, y), fixed_dtypes(p64)))
+    dts = fixed_dtypes(p64)
+    check_fits(p64, dts[0], where)
+    return tuple(to_fixed(r, dt) for r, dt in zip((p64, dw, u, y), dts))
+
+
+def check_fits(p64, p_dtype, where: str = "") -> None:
+    """ParamError if a float parameter of `p64` is beyond its fixed-point format's range."""
+    from controller.params import ParamError
+    from controller.qtype import qfields_of
+
+    for name, (m, f, _, elems) in qfields_of(p_dtype).items():
+        vals = np.ravel(np.asarray(p64[name], dtype=np.float64))
+        for v, (me, _) in zip(vals, elems or [(m, f)] * len(vals)):
+            if not abs(v) < 2.0 ** me:
+                kind = "derived parameter" if name not in _table_params() else "parameter"
+                raise ParamError(f"{where}tcu.{name} = {v:g}: the fixed-point TCU's {kind} holds |x| < 2^{me} "
+                                 f"(controller/qformats.py, sized on the range sample: hil.runs.ranges); "
+                                 "run it in float64 or float32, or widen the sample and regenerate the table")
+
+
+def _table_params() -> set:
+    from controller.params import TCU
+
+    return {prm.name for prm in TCU.params}
 
 
 def overflow_counts(records: dict) -> dict:

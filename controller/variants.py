@@ -50,7 +50,7 @@ def make_variant_records(variant: str, overrides: dict | None = None, where: str
     return p, state_record(dw_dt), state_record(u_dt), state_record(y_dt)
 
 
-def to_variant(variant: str, p, dw, u, y):
+def to_variant(variant: str, p, dw, u, y, where: str = ""):
     """Float64 records, reset, in `variant`: themselves for float64, rounded into float32, or
     rounded and saturated into the fixed-point formats (controller.fixedrecords), as a
     calibration tool computes in double precision and flashes the ECU's format."""
@@ -60,7 +60,7 @@ def to_variant(variant: str, p, dw, u, y):
         return tuple(cast_record(r, dt) for r, dt in zip((p, dw, u, y), variant_dtypes(variant)))
     from controller.fixedrecords import to_fixed_records
 
-    return to_fixed_records(p, dw, u, y)
+    return to_fixed_records(p, dw, u, y, where)
 
 
 def variant_of(p) -> str:

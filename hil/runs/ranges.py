@@ -7,10 +7,14 @@ add the design ranges, propose a format per signal with a stated margin.
   outputs are logged; `measured` is {name: (min, max)} over all runs, for every field (array
   fields per row where the rows are different quantities: loop_info per loop and part, the
   bias fit's five sums), plus intermediates the laws form from them (`INTERMEDIATES`: the
-  inverse clutch table's index, the slip and its error, the bias fit's variance product).
+  inverse clutch table's index, the slip and its error, the bias fit's variance product), and
+  the derived parameters (`tcu_init`'s constants: gains times the tick, reciprocals, per-gear
+  inertias) of each run's parameter set, an array as one quantity.
 - `propose(measured)`: per signal a range, the measured one widened by `MARGIN` around zero,
   joined with the design range where there is one (the DBC's range of a CAN signal, the
-  parameter table's [lo, hi] of a parameter); its Q format has the integer bits that range
+  parameter table's [lo, hi] of a parameter; a derived parameter has only its measured range:
+  a parameter set whose derived constant leaves its format is refused when the fixed-point
+  records are made, controller.fixedrecords); its Q format has the integer bits that range
   needs and the rest of an int32's 31 bits as fraction. Integer fields stay integers.
 - `qformats_source(formats)`: controller/qformats.py, the table the fixed-point code reads and
   docs/controller.md shows (`controller.qformats.markdown`), regenerated with
@@ -135,14 +139,23 @@ def measure(scenarios) -> dict:
         lo[name] = min(lo.get(name, a), a)
         hi[name] = max(hi.get(name, b), b)
 
+    derived = derived_parameters()
     for sc in scenarios.values():
         p, u, dw, y = run_logged(sc)
+        for name in derived:
+            fold(f"p.{name}", p[name])
         logs = {"u": u, "dw": dw, "y": y}
         for rec, (name, field, idx) in cols:
             fold(name, _col(logs[rec], field, idx))
         for name, v in _intermediates(p, u, dw).items():
             fold(name, v)
     return {k: (lo[k], hi[k]) for k in lo}
+
+
+def derived_parameters() -> tuple[str, ...]:
+    """The float fields of the TCU's parameter record that `tcu_init` derives (not in the
+    parameter table)."""
+    return tuple(n for n, t, _ in TCU.derived if np.dtype(t).kind == "f")
 
 
 def _dbc_ranges() -> dict:
@@ -190,7 +203,7 @@ def propose(measured: dict) -> dict:
     out = {}
     for name, (a, b) in sorted(measured.items()):
         lo, hi = MARGIN * min(a, 0.0), MARGIN * max(b, 0.0)
-        src = f"measured x{MARGIN:g}"
+        src = f"measured x{MARGIN:g}" if not name.startswith("p.") else f"derived parameter, measured x{MARGIN:g}"
         if name in dbc:
             dlo, dhi, dsrc, _ = dbc[name]
             lo, hi = min(lo, dlo), max(hi, dhi)
@@ -199,7 +212,7 @@ def propose(measured: dict) -> dict:
             out[name] = (float(math.floor(a)), float(math.ceil(b)), "int", 0, "integer, measured")
             continue
         out[name] = (lo, hi, *_fmt(lo, hi), src)
-    # the parameters: the table's own range (derived constants are not swept: the default design)
+    # the parameters: the table's own range (the derived ones: measured, above)
     for prm in TCU.params:
         if prm.dtype is np.int64:
             continue

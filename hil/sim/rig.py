@@ -123,7 +123,7 @@ def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VA
     if variant not in FLOAT_TYPES:
         p, dw, u, y = make_variant_records(DEFAULT_VARIANT, overrides, where=where)
         tcu_reset(p, dw, y, scenario.initial_gear)
-        return TcuSide(*to_variant(variant, p, dw, u, y), variant, p)
+        return TcuSide(*to_variant(variant, p, dw, u, y, where), variant, p)
     tcu_p, tcu_dw, tcu_u, tcu_y = make_variant_records(variant, overrides, where=where)
     design_p = tcu_p if variant == DEFAULT_VARIANT else make_variant_records(DEFAULT_VARIANT, overrides, where=where)[0]
     tcu_reset(tcu_p, tcu_dw, tcu_y, scenario.initial_gear)

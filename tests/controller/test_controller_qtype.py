@@ -44,6 +44,23 @@ P_DT, DW_DT, U_DT, Y_DT = fixed_dtypes(P64)  # the rig's (controller.fixedrecord
 PQ = qt.to_fixed(P64, P_DT)
 
 
+def test_every_parameter_set_gets_the_tables_formats_and_one_they_cannot_hold_is_refused():
+    """The formats come from the table alone (a campaign's variants share one compiled step); a
+    calibration whose derived constant leaves its measured range x2 is refused by name, not
+    saturated."""
+    from controller.fixedrecords import to_fixed_records
+    from controller.params import ParamError
+    from controller.tcu import TCU_Y
+
+    p2 = make_tcu_params({"b3_1_s": 90.0})  # kp3 = b3 J_e: 18, inside Q5's 32
+    assert fixed_dtypes(p2) == fixed_dtypes(P64)
+    recs = (np.zeros(1, TCU_DW)[0], np.zeros(1, TCU_U)[0], np.zeros(1, TCU_Y)[0])
+    assert to_fixed_records(p2, *recs)[0]["kp3"] == round(p2["kp3"] * 2**26)
+    with pytest.raises(ParamError, match=r"^my.toml: tcu.kp3 = 90: the fixed-point TCU's derived parameter holds "
+                                         r"\|x\| < 2\^5 \(controller/qformats.py"):
+        to_fixed_records(make_tcu_params({"b3_1_s": 450.0}), *recs, where="my.toml: ")
+
+
 def test_every_float_field_of_the_records_has_a_format():
     for fdt, dt in ((P_DT, P64.dtype), (DW_DT, TCU_DW), (U_DT, TCU_U)):
         q = qt.qfields_of(fdt)
