@@ -107,8 +107,8 @@ def _table_params() -> set:
 
 def overflow_counts(records: dict) -> dict:
     """What the fixed-point TCU's saturating stores clamped, from its records' `q_overflow`
-    counters ({"dw": record, ...}): {"total": n, "by_signal": {"dw.i3": n, ...}} (nonzero only).
-    Array elements saturate without a counter (controller.qtype)."""
+    counters ({"dw": record, ...}): {"total": n, "by_signal": {"dw.i3": n, ...}} (nonzero only;
+    an array field's elements count together, "dw.bias_acc")."""
     from controller.qtype import overflow_slots
 
     by = {}

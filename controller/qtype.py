@@ -44,9 +44,9 @@ metadata is not compared and would not). numba types the record as a `QRecord`: 
 `r["i3"]` is a QType(9, 22) (the int32 loaded, sign-extended); a write `r["i3"] = v` rescales v
 to the field's format (rounded), saturates it to int32 with `fixedpoint.sat32` and counts each
 clamp in the record's own `q_overflow` counters (one per scalar Q field, `overflow_slots`). A
-nested array field has one format for all its elements (its elements are `QStore`s: int32 in
-memory, int64 in registers); a write to an element saturates (fixedpoint.q_clamp) but has no
-counter (an array element is stored without its record at hand).
+nested array field is a `QArray` (one format for all its elements) or a `QVec` (a format per
+element): the int32 array and the record's counters together, so that a write to an element
+rounds, saturates and counts in the field's one slot as a scalar field's store does.
 """
 from __future__ import annotations
 
@@ -119,34 +119,10 @@ class QType(types.Type):
         return None
 
 
-class QStore(QType):
-    """A Q element of a nested array field: int32 in memory, int64 once loaded."""
-
-    _suffix = "s"
-    bitwidth = 32  # numba's NestedArray takes its strides from its dtype's bitwidth
-
-
 @register_model(QType)
 class _QModel(models.PrimitiveModel):
     def __init__(self, dmm, fe_type):
         super().__init__(dmm, fe_type, ir.IntType(64))
-
-
-@register_model(QStore)
-class _QStoreModel(models.PrimitiveModel):
-    _i32 = ir.IntType(32)
-
-    def __init__(self, dmm, fe_type):
-        super().__init__(dmm, fe_type, ir.IntType(64))
-
-    def get_data_type(self):
-        return self._i32
-
-    def as_data(self, builder, value):
-        return builder.trunc(value, self._i32)  # in range: the cast into QStore saturated it
-
-    def from_data(self, builder, value):
-        return builder.sext(value, self.be_type)
 
 
 class QDiv(types.Type):
@@ -571,9 +547,7 @@ def _float_raw(v, scale, lo, hi):
 
 
 def _bounds(q: QType):
-    """The raws of q's range (int32 for a stored element)."""
-    if isinstance(q, QStore):
-        return float(INT32_MIN), float(INT32_MAX)
+    """The raws of q's range."""
     big = float((1 << min(q.m + q.f, WIDTH)) - 1)
     return -big, big
 
@@ -627,12 +601,9 @@ def q_bound(q: QType, int_bits):
 @lower_cast(QType, QType)
 def _cast_q_q(context, builder, fromty, toty, val):
     d = fromty.f - toty.f
-    if isinstance(toty, QStore):
-        def impl(x):
-            return q_clamp(_rescale(x, d), INT32_MIN, INT32_MAX)
-    else:
-        def impl(x):
-            return _rescale(x, d)
+
+    def impl(x):
+        return _rescale(x, d)
     return context.compile_internal(builder, impl, types.int64(types.int64), [val])
 
 
@@ -685,8 +656,9 @@ class QRecord(types.Record):
     """A record whose titled int32 fields are Q raws (formats from the titles)."""
 
     def __init__(self, fields, size, aligned, qfields):
-        self.qfields = dict(qfields)  # name -> (m, f, overflow slot or -1 for an array)
+        self.qfields = dict(qfields)  # name -> (m, f, overflow slot, element formats or None)
         super().__init__(fields, size, aligned)
+        self.plain = types.Record(fields, size, aligned)  # the same memory as numba types it: int32s
         self.name = self.name.replace("Record(", "QRecord(", 1)
 
     @classmethod
@@ -700,10 +672,11 @@ class QRecord(types.Record):
         if q is None:
             return super().typeof(key)
         t = super().typeof(key)
-        if q[3] is not None:
-            return QVec(q[3])
         if isinstance(t, types.NestedArray):
-            return types.NestedArray(QStore(q[0], q[1]), t.shape)
+            ovf = super().typeof(OVERFLOW_FIELD)
+            if q[3] is not None:
+                return QVec(q[3], t, ovf, q[2])
+            return QArray(QType(q[0], q[1]), t, ovf, q[2])
         return QType(q[0], q[1])
 
 
@@ -711,18 +684,18 @@ register_model(QRecord)(models.RecordModel)
 
 
 def qfields_of(dtype: np.dtype) -> dict:
-    """{field: (m, f, overflow slot, element formats)} of a fixed-point dtype: slot -1 for an
-    array field; element formats a tuple of (m, f) for an array whose elements have formats of
-    their own (a title "bias_acc Q9.22|Q16.15|..."), else None (m, f: the first's)."""
+    """{field: (m, f, overflow slot, element formats)} of a fixed-point dtype: one slot of
+    `q_overflow` per Q field (an array's elements share theirs); element formats a tuple of
+    (m, f) for an array whose elements have formats of their own (a title "bias_acc
+    Q9.22|Q16.15|..."), else None (m, f: the first's)."""
     out, slot = {}, 0
     for name in dtype.names:
         title = dtype.fields[name][2] if len(dtype.fields[name]) == 3 else None
         hit = _TITLE.match(title) if title else None
         if hit and hit.group(1) == name:
-            is_array = dtype.fields[name][0].subdtype is not None
             fmts = tuple((int(a), int(b)) for a, b in _FORMAT.findall(hit.group(2)))
-            out[name] = (*fmts[0], -1 if is_array else slot, fmts if len(fmts) > 1 else None)
-            slot += 0 if is_array else 1
+            out[name] = (*fmts[0], slot, fmts if len(fmts) > 1 else None)
+            slot += 1
     return out
 
 
@@ -736,13 +709,74 @@ def _typeof_record(val, c):
 _I32 = ir.IntType(32)
 
 
+class _QElements(types.Type):
+    """A nested array field of Q elements: the int32 array in the record and the record's
+    `q_overflow`, so that a store into an element saturates and counts in the field's slot as
+    a store into a scalar field does."""
+
+    def __init__(self, name, data: types.NestedArray, ovf: types.NestedArray, slot: int):
+        self.data, self.ovf, self.slot = data, ovf, int(slot)
+        super().__init__(name=f"{name}@{slot}{data.shape}")
+
+
+class QArray(_QElements):
+    """A nested array whose elements share one format: `a[i]` / `a[i, j]` a QType."""
+
+    def __init__(self, q: QType, data, ovf, slot):
+        self.q = q
+        super().__init__(f"QArray({q})", data, ovf, slot)
+
+
+class QVec(_QElements):
+    """A 1-d nested array whose elements have formats of their own (the bias fit's five sums: a
+    count, a torque sum, a sum of squares ...), indexed by a constant (each element read in
+    its format), or set by a run-time int (a ladder over the elements)."""
+
+    def __init__(self, elems, data, ovf, slot):
+        self.elems = tuple((int(m), int(f)) for m, f in elems)
+        super().__init__("QVec(" + ",".join(f"Q{m}.{f}" for m, f in self.elems) + ")", data, ovf, slot)
+
+
+@register_model(QArray)
+@register_model(QVec)
+class _QElementsModel(models.StructModel):
+    def __init__(self, dmm, fe_type):
+        super().__init__(dmm, fe_type, [("data", fe_type.data), ("ovf", fe_type.ovf)])
+
+
+@intrinsic
+def _data(typingctx, v):
+    if not isinstance(v, _QElements):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return cgutils.create_struct_proxy(sig.args[0])(context, builder, value=args[0]).data
+
+    return v.data(v), codegen
+
+
+@intrinsic
+def _overflows(typingctx, v):
+    if not isinstance(v, _QElements):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return cgutils.create_struct_proxy(sig.args[0])(context, builder, value=args[0]).ovf
+
+    return v.ovf(v), codegen
+
+
 @lower_getattr_generic(QRecord)
 def _qrecord_getattr(context, builder, typ, val, attr):
     q = typ.qfields.get(attr)
-    if q is not None and q[3] is not None:
-        return cgutils.get_record_member(builder, val, typ.offset(attr), _I32)  # a QVec: its data
-    if q is None or q[2] < 0:
-        return record_getattr(context, builder, typ, val, attr)  # numba's (nested arrays too)
+    if q is None:
+        return record_getattr(context, builder, typ, val, attr)  # numba's
+    elem = typ.typeof(attr)
+    if isinstance(elem, _QElements):  # the int32 array and the counters, as numba reads them
+        out = cgutils.create_struct_proxy(elem)(context, builder)
+        out.data = record_getattr(context, builder, typ.plain, val, attr)
+        out.ovf = record_getattr(context, builder, typ.plain, val, OVERFLOW_FIELD)
+        return out._getvalue()
     ptr = cgutils.get_record_member(builder, val, typ.offset(attr), _I32)
     raw = builder.load(ptr, align=None if typ.aligned else 1)
     return builder.sext(raw, ir.IntType(64))
@@ -752,7 +786,7 @@ def _qrecord_getattr(context, builder, typ, val, attr):
 def _qrecord_setattr(context, builder, sig, args, attr):
     typ, valty = sig.args
     q = typ.qfields.get(attr)
-    if q is None or q[2] < 0:
+    if q is None or isinstance(typ.typeof(attr), _QElements):
         return record_setattr(context, builder, sig, args, attr)
     target, val = args
     v = context.cast(builder, val, valty, typ.typeof(attr))  # to the field's format, rounded
@@ -767,44 +801,13 @@ def _qrecord_setattr(context, builder, sig, args, attr):
     builder.store(builder.trunc(s, _I32), ptr, align=None if typ.aligned else 1)
 
 
-class QVec(types.Type):
-    """A nested array field whose elements have formats of their own (the bias fit's five
-    sums: a count, a torque sum, a sum of squares ...): int32 in memory, indexed by a constant
-    (each element read in its format), or by a run-time int (a ladder over the elements)."""
-
-    def __init__(self, elems):
-        self.elems = tuple((int(m), int(f)) for m, f in elems)
-        super().__init__(name="QVec(" + ",".join(f"Q{m}.{f}" for m, f in self.elems) + ")")
-
-
-@register_model(QVec)
-class _QVecModel(models.PrimitiveModel):
-    def __init__(self, dmm, fe_type):
-        super().__init__(dmm, fe_type, ir.PointerType(ir.IntType(32)))
-
-
-@intrinsic
-def _vec_load(typingctx, v, i):
-    def codegen(context, builder, sig, args):
-        return builder.sext(builder.load(builder.gep(args[0], [args[1]])), ir.IntType(64))
-
-    return types.int64(v, i), codegen
-
-
-@intrinsic
-def _vec_store(typingctx, v, i, raw):
-    def codegen(context, builder, sig, args):
-        builder.store(builder.trunc(args[2], _I32), builder.gep(args[0], [args[1]]))
-        return context.get_dummy_value()
-
-    return types.void(v, i, raw), codegen
-
-
+_WIDE = float(2 ** WIDTH)
 _CONVERTERS: dict = {}
 
 
 def _converter(t, to: QType):
-    """A jitted function: a value of type t as the int32 raw of format `to` (saturated)."""
+    """A jitted function: a value of type t as the raw of format `to`, int64, not yet
+    saturated to int32 (the element store saturates and counts)."""
     key = (t, to)
     if key in _CONVERTERS:
         return _CONVERTERS[key]
@@ -812,28 +815,52 @@ def _converter(t, to: QType):
         d = t.f - to.f
 
         def conv(x):
-            return q_clamp(_rescale(_raw(x), d), INT32_MIN, INT32_MAX)
+            return _rescale(_raw(x), d)
     elif isinstance(t, QDiv):
         n = narrow31(to)
         divide, d = _divider(t, n), n.f - to.f
 
         def conv(x):
-            return q_clamp(_rescale(divide(x), d), INT32_MIN, INT32_MAX)
+            return _rescale(divide(x), d)
     elif isinstance(t, types.Float):
         scale = 2.0 ** to.f
-        lo, hi = float(INT32_MIN), float(INT32_MAX)
 
         def conv(x):
-            return _float_raw(x, scale, lo, hi)
+            return _float_raw(x, scale, -_WIDE, _WIDE)
     elif isinstance(t, types.Integer):
         f = to.f
 
         def conv(x):
-            return q_clamp(_rescale(np.int64(x), -f), INT32_MIN, INT32_MAX)
+            return _rescale(np.int64(x), -f)
     else:
         raise NumbaTypeError(f"fixed point: {t} stored into a {to} element")
     _CONVERTERS[key] = numba.njit(conv)
     return _CONVERTERS[key]
+
+
+def _is_index(i):
+    return isinstance(i, types.Integer) or (isinstance(i, types.BaseTuple) and all(isinstance(x, types.Integer) for x in i))
+
+
+@overload(operator.getitem)
+def _qarray_getitem(v, i):
+    if isinstance(v, QArray) and _is_index(i):
+        mk = _maker(v.q)
+        return lambda v, i: mk(np.int64(_data(v)[i]))
+    return None
+
+
+@overload(operator.setitem)
+def _qarray_setitem(v, i, x):
+    if isinstance(v, QArray) and _is_index(i):
+        conv, slot = _converter(x, v.q), v.slot
+        return lambda v, i, x: _store(_data(v), i, sat32(conv(x), _overflows(v), slot))
+    return None
+
+
+@numba.njit(inline="always")
+def _store(data, i, raw):
+    data[i] = raw  # in int32 range: sat32 clamped it
 
 
 @overload(operator.getitem, prefer_literal=True)
@@ -842,7 +869,7 @@ def _qvec_getitem(v, i):
         return None
     if isinstance(i, types.IntegerLiteral):
         mk = _maker(QType(*v.elems[i.literal_value]))
-        return lambda v, i: mk(_vec_load(v, i))
+        return lambda v, i: mk(np.int64(_data(v)[i]))
     raise NumbaTypeError(f"fixed point: {v}[{i}]: elements of different formats need a constant index")
 
 
@@ -850,15 +877,17 @@ def _qvec_getitem(v, i):
 def _qvec_setitem(v, i, x):
     if not isinstance(v, QVec):
         return None
+    slot = v.slot
     if isinstance(i, types.IntegerLiteral):
         conv = _converter(x, QType(*v.elems[i.literal_value]))
-        return lambda v, i, x: _vec_store(v, i, conv(x))
+        return lambda v, i, x: _store(_data(v), i, sat32(conv(x), _overflows(v), slot))
     if isinstance(i, types.Integer):  # a ladder: each element's conversion under its index
-        ns = {"_vec_store": _vec_store}
+        ns = {"_store": _store, "_data": _data, "_overflows": _overflows, "sat32": sat32}
         lines = ["def impl(v, i, x):"]
         for k, e in enumerate(v.elems):
             ns[f"c{k}"] = _converter(x, QType(*e))
-            lines += [f"    {'if' if k == 0 else 'elif'} i == {k}:", f"        _vec_store(v, {k}, c{k}(x))"]
+            lines += [f"    {'if' if k == 0 else 'elif'} i == {k}:",
+                      f"        _store(_data(v), {k}, sat32(c{k}(x), _overflows(v), {slot}))"]
         exec("\n".join(lines), ns)
         return ns["impl"]
     return None
@@ -870,9 +899,10 @@ def fixed_dtype(dtype: np.dtype, fracs: dict) -> np.dtype:
     """`dtype` with each float field named in `fracs` ({field: fraction bits}) stored as int32
     Q(31 - f).f raws (a nested array: one format for its elements, or a list: one per element),
     titled with its format; the
-    other fields as they are; plus `q_overflow`, one int32 counter per scalar Q field."""
+    other fields as they are; plus `q_overflow`, one int32 counter per Q field (an array's
+    elements share theirs)."""
     names, formats, titles = [], [], []
-    n_scalar = 0
+    n_q = 0
     for name in dtype.names:
         sub = dtype.fields[name][0]
         base, shape = sub.subdtype if sub.subdtype else (sub, ())
@@ -884,20 +914,20 @@ def fixed_dtype(dtype: np.dtype, fracs: dict) -> np.dtype:
                 titles.append(f"{name} " + "|".join(f"Q{31 - int(f)}.{int(f)}" for f in fr))
             else:
                 titles.append(f"{name} Q{31 - int(fr)}.{int(fr)}")
-            n_scalar += 0 if shape else 1
+            n_q += 1
         else:
             names.append(name)
             formats.append(sub)
             titles.append(None)
     names.append(OVERFLOW_FIELD)
-    formats.append((np.int32, (max(1, n_scalar),)))
+    formats.append((np.int32, (max(1, n_q),)))
     titles.append(None)
     return np.dtype({"names": names, "formats": formats, "titles": titles})
 
 
 def overflow_slots(dtype: np.dtype) -> dict:
     """{field: index into the record's q_overflow}."""
-    return {k: v[2] for k, v in qfields_of(dtype).items() if v[2] >= 0}
+    return {k: v[2] for k, v in qfields_of(dtype).items()}
 
 
 def to_q_raw(v: float, f: int) -> int:

@@ -577,8 +577,8 @@ def tcu_node_tick(st, n_rx, log):
 
 @njit
 def _log_loops(out, li):
-    for a in range(li.shape[0]):
-        for b in range(li.shape[1]):
+    for a in range(out.shape[0]):
+        for b in range(out.shape[1]):
             out[a, b] = as_float(li[a, b])
 
 

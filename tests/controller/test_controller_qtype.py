@@ -237,10 +237,40 @@ def test_array_elements_with_their_own_formats_bit_for_bit():
             got = _vec(r, i)
             want = [min(max(a + (x << 8), INT32_MIN), INT32_MAX), nearest_up(Fraction(b * x, 1 << 22)), c]
             want[i] = [x << 8, nearest_up(Fraction(x, 1 << 2)), nearest_up(Fraction(x, 1 << 14))][i]
+            stores = [a + (x << 8), nearest_up(Fraction(b * x, 1 << 22)), want[i]]
             want = [min(max(w, INT32_MIN), INT32_MAX) for w in want]
             assert [int(w) for w in r["v"]] == want, (a, b, c, x, i)
             assert got == want[2]
+            # every clamped element store counted in the field's one slot
+            clamps = sum(not INT32_MIN <= w <= INT32_MAX for w in stores)
+            assert r["q_overflow"][qt.overflow_slots(VEC_DT)["v"]] == clamps, (a, b, c, x, i)
     np.testing.assert_allclose(qt.value_of(r, "v"), np.array(r["v"], float) * [2.0 ** -30, 2.0 ** -20, 2.0 ** -8])
+
+
+ARR_DT = qt.fixed_dtype(np.dtype([("m", "f8", (2, 3)), ("x", "f8")]), {"m": 20, "x": 22})
+
+
+@numba.njit
+def _arr(r, i, j):
+    m = r["m"]
+    m[i, j] = m[i, j] + r["x"] * r["x"]  # Q11.20 + Q18.44: stored rounded at 20 bits, saturated
+    m[0, 0] = 0.25  # a float constant, converted
+    return qt._raw(m[1, 2])
+
+
+def test_array_elements_of_one_format_bit_for_bit_and_counted():
+    slot = qt.overflow_slots(ARR_DT)["m"]
+    r = np.zeros(1, ARR_DT)[0]
+    for start, x, (i, j) in ((5 << 20, 3 << 21, (1, 2)), (-(1 << 29), -(1 << 22), (0, 1)), (INT32_MAX - 7, 1 << 22, (1, 0))):
+        r["m"][i, j] = start
+        r["x"] = x
+        n0 = int(r["q_overflow"][slot])
+        _arr(r, i, j)
+        want = start + nearest_up(Fraction(x * x, 1 << 24))
+        assert int(r["m"][i, j]) == min(max(want, INT32_MIN), INT32_MAX)
+        assert int(r["q_overflow"][slot]) - n0 == int(not INT32_MIN <= want <= INT32_MAX)
+        assert int(r["m"][0, 0]) == 1 << 18
+    assert int(r["q_overflow"][slot]) == 1  # the last one, INT32_MAX - 7 + 1.0: clamped once
 
 
 # -- two laws of controller.laws, unchanged ---------------------------------------------------
