@@ -35,7 +35,7 @@ KNOWN_OVER = {"float32": {
     "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9: its floor, 3.7 before main's plausibility checks, now covers it
     "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41 (floor 0.07)
 }, "fixed": {
-    "envelope-5": {"slip_accel_abs_rad_s2": 32.0},    # 28.6 (floor 0.41): lock-up 5 ticks apart in a 3->2 downshift
+    "envelope-5": {"slip_accel_abs_rad_s2": 32.0},    # 28.6 (floor 2.67): lock-up 5 ticks apart in a 3->2 downshift
 }}
 VARIANTS = tuple(KNOWN_OVER)
 
