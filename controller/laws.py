@@ -15,7 +15,7 @@ from blocks.jit import njit
 from controller.clutch_model import nominal_torque_nm, offset_mm
 from controller.kiss import kiss_watch
 from controller.pi import pi_bumpless, pi_step
-from controller.precision import lit
+from controller.precision import bound, lit, within
 from controller.references import (
     slip_decel,
     sync_ramp,
@@ -23,7 +23,6 @@ from controller.references import (
 )
 from controller.saturation import clamp, rate_limit
 from controller.status import ST_LOCKUP_TIMEOUT, ST_NOKILL, ST_OPEN_TIMEOUT
-
 
 LOOPS = ("c3", "slip", "sync")  # loop_info rows: engine speed (C1 + C3), slip (clutch), synchronizer
 
@@ -155,6 +154,7 @@ def law_synchronization(p, dw, u, entry):
     ts_hi = p["k_sync_land_nm_s"] * (to_go if to_go > zero else zero)
     if ts_hi > p["T_s_max_nm"]:
         ts_hi = p["T_s_max_nm"]
+    ts_hi = within(ts_hi, zero, p["T_s_max_nm"])  # a gain >= 0 times a distance >= 0, capped
     ts, i = pi_step(p["kp5"], p["ki5_dt"], e, ff, dw["i5"], zero, ts_hi, p["i5_lim"])
     loop_info(dw, 2, p["kp5"] * e, dw["i5"], ff, ts)
     dw["i5"] = i
@@ -434,7 +434,12 @@ def law_closing(p, dw, u, entry):
         # clutch's torque arrives when the plan needs it (a first-order loop follows
         # x + tau_x dx/dt without lag)
         x = dw["x_shift_kiss_mm"] + offset_mm(p, Tc_ref)
-        lead = p["x_lead_gain"] * p["tau_x_s"] * (x - dw["x_slow_mm"]) * p["inv_dt"]
+        # the lead before its 1/dt is held below 2^-3 mm: a lead of 2^-3 / dt = 125 mm is past
+        # either end of the travel (x < 44 mm: a kiss point <= 12 plus a travel < 32; x_full <= 12),
+        # where x + lead is clamped alike;
+        # typed with the 7 integer bits of a travel's difference, the next product would round it
+        # to 2^-24 mm, which the 1/dt makes 6e-5 mm of bearing command
+        lead = bound(p["x_lead_gain"] * p["tau_x_s"] * (x - dw["x_slow_mm"]), -3) * p["inv_dt"]
         dw["x_slow_mm"] = x
         if entry:
             lead = zero

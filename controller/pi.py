@@ -9,7 +9,7 @@ from it; the integrator itself is clamped to +-i_lim. The bounds (lo, hi) may ch
 so a rate limit on the output is handled as a moving saturation and cannot wind up the loop.
 """
 from blocks.jit import njit
-from controller.precision import lit
+from controller.precision import lit, within
 from controller.saturation import clamp
 
 
@@ -28,7 +28,7 @@ def _saturate(u_raw, d, integ, lo, hi, i_lim):
         u = lo
         if d < zero:
             d = zero
-    return u, clamp(integ + d, -i_lim, i_lim)
+    return within(u, lo, hi), clamp(integ + d, -i_lim, i_lim)  # u is a clamp of u_raw
 
 
 @njit

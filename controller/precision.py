@@ -59,6 +59,24 @@ def _bound_typed(x, int_bits):
     return lambda x, int_bits: x
 
 
+def within(x, a, b):
+    """`x`, which lies between `a` and `b` (either order: a clamp's or a rate limit's result,
+    a blend of the two). Identity for a float; in fixed point (controller.qtype) x is carried
+    in the wider of a's and b's integer parts from here on, saturated to it: typing joins the
+    formats of every branch a clamp may return, so its result would keep the integer bits of
+    the value it clamped (governed_torque_nm's came out Q20.42 for a torque below 2^10) and
+    the next product would round its fraction away."""
+    return x
+
+
+@overload(within, inline="always")
+def _within_typed(x, a, b):
+    from controller.qtype import QType, q_within  # the fixed-point prototype's bounds
+
+    if isinstance(x, QType):
+        return q_within(x, a, b)
+    return lambda x, a, b: x
+
 
 def as_float(x):
     """`x` as a float64: the rig's glue between a TCU of any variant and float64 records (the

@@ -624,6 +624,22 @@ def q_bound(q: QType, int_bits):
     return lambda x, int_bits: mk(q_clamp(_rescale(_raw(x), d), -big, big))
 
 
+def q_within(q: QType, a, b):
+    """The implementation of precision.within(x: q, a, b): x in the wider of a's and b's
+    integer parts (no wider than q's), its fraction kept within WIDTH, saturated to that range
+    (fixedpoint.q_clamp, no counter). A clamp returns one of its bounds or a value its
+    comparisons put between them, and those compare on the coarser grid, so x may pass a bound
+    by half an LSB of that bound's grid: still inside the bound's format, which holds the bound
+    with a whole LSB to spare. An int bound counts as its own bits (`_operand`)."""
+    qa, qb = _operand(a), _operand(b)
+    if qa is None or qb is None:
+        raise NumbaTypeError(f"fixed point: within({q}, {a}, {b}): a float bound in the fixed-point step")
+    m = min(max(qa.m, qb.m), q.m)
+    r = QType(m, min(q.f, WIDTH - m))
+    d, mk, big = q.f - r.f, _maker(r), (1 << (m + r.f)) - 1
+    return lambda x, a, b: mk(q_clamp(_rescale(_raw(x), d), -big, big))
+
+
 @lower_cast(QType, QType)
 def _cast_q_q(context, builder, fromty, toty, val):
     d = fromty.f - toty.f

@@ -13,7 +13,7 @@
 import math
 
 from blocks.jit import njit
-from controller.precision import bound, lit
+from controller.precision import bound, lit, within
 from controller.saturation import clamp
 
 
@@ -33,8 +33,12 @@ def sync_ramp(w0, w_tgt, k, inv_n, inv_t):
     one = lit(f, 1.0)
     if f >= one:
         return w_tgt, lit(f, 0.0)
-    return (w0 + (w_tgt - w0) * f * f * (lit(f, 3.0) - lit(f, 2.0) * f),
-            (w_tgt - w0) * lit(f, 6.0) * f * (one - f) * inv_t)
+    # the reference blends w0 into w_tgt (the smoothstep is within [0, 1]): it is a speed between
+    # the two, and the synchronizer's error w_ref - w_c is the next product's factor
+    # the slope's shape 6 f (1 - f) peaks at 3/2, so before the 1/t_sync it is below 3/2 times a
+    # speed difference (< 2^14 as typed): 2^15, not the 2^20 typing gives the three factors
+    return (within(w0 + (w_tgt - w0) * f * f * (lit(f, 3.0) - lit(f, 2.0) * f), w0, w_tgt),
+            bound((w_tgt - w0) * lit(f, 6.0) * f * (one - f), 15) * inv_t)
 
 
 @njit
@@ -67,7 +71,10 @@ def slip_decel(r_prev, s, s_target, rho, r_max, r_end, inv_tail, dt):
     room = s - s_target
     if room < zero:
         room = zero
-    land = math.sqrt(r_end * r_end + lit(rho, 2.0) * rho * room)
+    # the root only matters below r <= r_max <= 5000 < 2^13 (parameter table): its argument
+    # held below 2^26 changes no decision, and the root comes out Q13.18 (typed, the argument's
+    # 35 integer bits would leave the root 13 fraction bits)
+    land = math.sqrt(bound(r_end * r_end + lit(rho, 2.0) * rho * room, 26))
     if r > land:
         r = land
     tail = r_end + room * inv_tail
