@@ -1,8 +1,9 @@
 """The fixed-point TCU's records and the rule that sizes their Q formats.
 
-A fixed-point record is the float64 TCU record with every float field an int32 Q-format raw,
-its format in the field's numpy title (controller.qtype.fixed_dtype). The fraction bits come
-from the generated table (controller.qformats, made by hil.runs.ranges with the rule below):
+A fixed-point record is the float64 TCU record with every float field an int32 Q-format raw
+(an int64 with GUARD more fraction bits for a state that accumulates its increments:
+`guard_bits`), its format in the field's numpy title (controller.qtype.fixed_dtype). The
+fraction bits come from the generated table (controller.qformats, made by hil.runs.ranges with the rule below):
 
 - a field the table has: its format;
 - the bias fit's five sums (`bias_acc`, ranges 1e2 to 1e7 apart): one format per element;
@@ -57,14 +58,43 @@ def fixed_fracs(dtype, prefixes, record=None) -> dict:
     return out
 
 
+# the states that accumulate their own increment every tick: the PI integrators, the observers'
+# and filters' states (the table's INTEGRATORS and FILTERS), the references the trackers and
+# the slip plan integrate (controller.references.track's value and slope, the slip reference)
+# and the commands a rate limit steps from their last value (bearing, clutch torque, hill torque).
+# Each tick's increment is rounded into the state, and with a constant increment (a ramp) the
+# rounding is the same every tick: stored at the int32 their range leaves, w_e_ref_rad_s
+# (Q11.20) drifts 0.16 LSB a tick along the -0.09 rad/s a tick of a go-to-slipping ramp, which
+# the engine speed loop turns into torque. Measured on the float64 TCU with its states stored on
+# their grids after every step (hil.runs.qcheck's rounding): w_e_ref_rad_s's alone moves
+# robust-estimate's lock-up 2 ticks (slip acceleration 42 rad/s^2 off), robust-lag-noise's 6,
+# as the fixed-point step did; with GUARD more bits on the integrators, the filters and the
+# trackers' references all ten distinct built-ins meet issue 9's bounds. These states are int64
+# in the fixed-point records (fixedpoint.GUARD past the table's format; docs/controller.md 10.3).
+GUARDED = ("T_e_ref_nm", "T_slope", "w_e_ref_rad_s", "w_e_slope", "s_ref_rad_s", "x_c_ref_mm", "T_c_ref_nm",
+           "T_hill_nm")
+
+
+def guard_bits(dtype) -> dict:
+    """{scalar float state of `dtype`: GUARD} for the states that accumulate their increments
+    (GUARDED, and the table's INTEGRATORS and FILTERS)."""
+    from controller.fixedpoint import GUARD
+    from controller.qformats import FILTERS, INTEGRATORS
+
+    names = set(GUARDED) | set(INTEGRATORS) | set(FILTERS)
+    return {n: GUARD for n in dtype.names if n in names and not dtype.fields[n][0].subdtype
+            and dtype.fields[n][0].kind == "f"}
+
+
 def fixed_dtypes(p64):
     """(parameter, state, input, output) dtypes of the fixed-point TCU whose float64 parameter
-    record is `p64` (its values size the derived parameters)."""
+    record is `p64` (its values size the derived parameters); the states that accumulate their
+    increments carry GUARD more fraction bits, in an int64 (`guard_bits`)."""
     from controller.qtype import fixed_dtype
     from controller.tcu import TCU_DW, TCU_U, TCU_Y
 
     return (fixed_dtype(p64.dtype, fixed_fracs(p64.dtype, ("p",), p64)),
-            fixed_dtype(TCU_DW, fixed_fracs(TCU_DW, ("dw", "y"))),
+            fixed_dtype(TCU_DW, fixed_fracs(TCU_DW, ("dw", "y")), guard_bits(TCU_DW)),
             fixed_dtype(TCU_U, fixed_fracs(TCU_U, ("u",))),
             fixed_dtype(TCU_Y, fixed_fracs(TCU_Y, ("y",))))
 

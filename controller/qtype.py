@@ -37,9 +37,11 @@ sums, products and merges it grows far past the value's range (law_closing's bea
 came out Q29.33, its lead term Q41.21): the next product then rounds away the fraction. Where
 that happens the source says the range: `precision.bound(x, int_bits)` (identity in float).
 
-Records: a fixed-point record is a numpy structured record whose float fields are int32 raws;
-each such field's numpy title says its format ("i3 Q9.22": a title is part of the dtype, so
-numba's dispatcher, which caches a record's type by its dtype, tells two formats apart; dtype
+Records: a fixed-point record is a numpy structured record whose float fields are int32 raws
+(or int64 raws: a state that accumulates its own increments keeps guard bits past what its
+range leaves in an int32, `fixed_dtype`'s `guard`, read and stored whole, saturated to its
+format's range and counted alike); each such field's numpy title says its format ("i3 Q9.22":
+a title is part of the dtype, so numba's dispatcher, which caches a record's type by its dtype, tells two formats apart; dtype
 metadata is not compared and would not). numba types the record as a `QRecord`: a read
 `r["i3"]` is a QType(9, 22) (the int32 loaded, sign-extended); a write `r["i3"] = v` rescales v
 to the field's format (rounded), saturates it to int32 with `fixedpoint.sat32` and counts each
@@ -750,6 +752,25 @@ def _typeof_record(val, c):
 
 
 _I32 = ir.IntType(32)
+_I64 = ir.IntType(64)
+
+
+def _wide(typ, attr) -> bool:
+    """Whether a scalar Q field of record type `typ` is stored in an int64 (`fixed_dtype`'s
+    guarded states) rather than an int32."""
+    return types.Record.typeof(typ, attr).bitwidth == 64
+
+
+@njit
+def sat_range(x, lo, hi, overflows, i):
+    """`x` clamped to [lo, hi] (an int64 field's format); `overflows[i]` counts each clamp."""
+    if x > hi:
+        overflows[i] += 1
+        return hi
+    if x < lo:
+        overflows[i] += 1
+        return lo
+    return x
 
 
 @lower_getattr_generic(QRecord)
@@ -759,6 +780,9 @@ def _qrecord_getattr(context, builder, typ, val, attr):
         return cgutils.get_record_member(builder, val, typ.offset(attr), _I32)  # a QVec: its data
     if q is None or q[2] < 0:
         return record_getattr(context, builder, typ, val, attr)  # numba's (nested arrays too)
+    if _wide(typ, attr):  # an int64 field: the raw as it is
+        ptr = cgutils.get_record_member(builder, val, typ.offset(attr), _I64)
+        return builder.load(ptr, align=None if typ.aligned else 1)
     ptr = cgutils.get_record_member(builder, val, typ.offset(attr), _I32)
     raw = builder.load(ptr, align=None if typ.aligned else 1)
     return builder.sext(raw, ir.IntType(64))
@@ -775,6 +799,15 @@ def _qrecord_setattr(context, builder, sig, args, attr):
     ovf_ty = types.Record.typeof(typ, OVERFLOW_FIELD)
     ovf = record_getattr(context, builder, typ, target, OVERFLOW_FIELD)
     slot = q[2]
+    if _wide(typ, attr):  # an int64 field: saturated to its format's range, counted alike
+        big = (1 << (q[0] + q[1])) - 1
+
+        def store_wide(x, overflows):
+            return sat_range(x, -big, big, overflows, slot)
+        s = context.compile_internal(builder, store_wide, types.int64(types.int64, ovf_ty), [v, ovf])
+        ptr = cgutils.get_record_member(builder, target, typ.offset(attr), _I64)
+        builder.store(s, ptr, align=None if typ.aligned else 1)
+        return
 
     def store(x, overflows):
         return sat32(x, overflows, slot)
@@ -882,11 +915,14 @@ def _qvec_setitem(v, i, x):
 
 # -- building fixed-point records (tools and tests, not the step) -----------------------------
 
-def fixed_dtype(dtype: np.dtype, fracs: dict) -> np.dtype:
+def fixed_dtype(dtype: np.dtype, fracs: dict, guard: dict | None = None) -> np.dtype:
     """`dtype` with each float field named in `fracs` ({field: fraction bits}) stored as int32
     Q(31 - f).f raws (a nested array: one format for its elements, or a list: one per element),
-    titled with its format; the
-    other fields as they are; plus `q_overflow`, one int32 counter per scalar Q field."""
+    titled with its format; a scalar field named in `guard` ({field: g}) as an int64
+    Q(31 - f).(f + g) raw instead (a state that accumulates its own increments: g guard bits
+    past what its range leaves in an int32); the other fields as they are; plus `q_overflow`,
+    one int32 counter per scalar Q field."""
+    guard = guard or {}
     names, formats, titles = [], [], []
     n_scalar = 0
     for name in dtype.names:
@@ -895,11 +931,12 @@ def fixed_dtype(dtype: np.dtype, fracs: dict) -> np.dtype:
         if name in fracs and base.kind == "f":
             fr = fracs[name]
             names.append(name)
-            formats.append((np.int32, shape) if shape else np.int32)
+            g = int(guard.get(name, 0)) if not shape and not isinstance(fr, (list, tuple)) else 0
+            formats.append((np.int32, shape) if shape else (np.int64 if g else np.int32))
             if isinstance(fr, (list, tuple)):  # one format per element (flattened order)
                 titles.append(f"{name} " + "|".join(f"Q{31 - int(f)}.{int(f)}" for f in fr))
             else:
-                titles.append(f"{name} Q{31 - int(fr)}.{int(fr)}")
+                titles.append(f"{name} Q{31 - int(fr)}.{int(fr) + g}")
             n_scalar += 0 if shape else 1
         else:
             names.append(name)
@@ -916,9 +953,20 @@ def overflow_slots(dtype: np.dtype) -> dict:
     return {k: v[2] for k, v in qfields_of(dtype).items() if v[2] >= 0}
 
 
-def to_q_raw(v: float, f: int) -> int:
-    """The int32 raw of v with f fraction bits: rounded to nearest (fixedpoint.to_q), saturated."""
-    return min(max(to_q(float(v), f), INT32_MIN), INT32_MAX)
+def to_q_raw(v: float, f: int, bits: int = 31) -> int:
+    """The raw of v with f fraction bits: rounded to nearest (fixedpoint.to_q), saturated to
+    int32 (`bits` 31), or to +-(2^bits - 1) (an int64 field: its format's m + f)."""
+    if bits == 31:
+        return min(max(to_q(float(v), f), INT32_MIN), INT32_MAX)
+    big = (1 << bits) - 1
+    return min(max(to_q(float(v), f), -big), big)
+
+
+def raw_for(dtype: np.dtype, name: str, v: float) -> int:
+    """The raw that scalar Q field `name` of fixed-point `dtype` stores for the value v: rounded
+    to nearest, saturated to the field's int32, or to its format's range in an int64."""
+    m, f = qfields_of(dtype)[name][:2]
+    return to_q_raw(v, f, m + f if dtype.fields[name][0] == np.int64 else 31)
 
 
 def to_fixed(record, dtype: np.dtype):
@@ -934,7 +982,8 @@ def to_fixed(record, dtype: np.dtype):
             out[name] = np.array([to_q_raw(v, f) for v, (_, f) in zip(vals, q[name][3])]).reshape(np.shape(record[name]))
         elif name in q:
             f = q[name][1]
-            out[name] = np.vectorize(lambda v: to_q_raw(v, f))(record[name])
+            bits = q[name][0] + f if dtype.fields[name][0] == np.int64 else 31
+            out[name] = np.vectorize(lambda v: to_q_raw(v, f, bits))(record[name])
         else:
             out[name] = record[name]
     return out

@@ -21,11 +21,12 @@ import pytest
 from numba.core.errors import TypingError
 
 from controller import qtype as qt
-from controller.fixedpoint import INT32_MAX, INT32_MIN
+from controller.fixedpoint import GUARD, INT32_MAX, INT32_MIN
 from controller.fixedrecords import fixed_dtypes
 from controller.laws import engine_speed_law, governed_torque_nm
 from controller.precision import bound, lit
 from controller.qformats import FORMATS
+from controller.saturation import clamp
 from controller.tcu import TCU_DW, TCU_U, make_tcu_params, tcu_step
 from tests.controller.test_controller_float32 import native_lines
 
@@ -50,7 +51,11 @@ def test_every_float_field_of_the_records_has_a_format():
         floats = [n for n in dt.names if (dt.fields[n][0].subdtype or (dt.fields[n][0],))[0].kind == "f"]
         assert floats and set(floats) <= set(q)
         assert numba.typeof(np.zeros(1, fdt)[0]).__class__ is qt.QRecord
-    assert qt.qfields_of(DW_DT)["i3"][:2] == (9, 22)  # the table's Q9.22
+    # the table's Q9.22, with GUARD more fraction bits in an int64: an integrator
+    # (controller.fixedrecords.guard_bits); a state that does not accumulate keeps its int32
+    assert qt.qfields_of(DW_DT)["i3"][:2] == (9, 22 + GUARD) and DW_DT.fields["i3"][0] == np.int64
+    assert qt.qfields_of(DW_DT)["w_e_ref_rad_s"][:2] == (11, 20 + GUARD)  # the tracker's reference
+    assert qt.qfields_of(DW_DT)["T_c_hat_nm"][:2] == (9, 22) and DW_DT.fields["T_c_hat_nm"][0] == np.int32
     assert qt.qfields_of(DW_DT)["loop_info"][:2] == (11, 20)  # y.loop_info.c3.P's Q11.20
 
 
@@ -81,7 +86,7 @@ def _ops(r, out):
 
 def _oracle(a, b, n):
     """The same, from Python integers: a Q9.22, b Q2.29 (raws), n an int."""
-    fa, fb = 22, 29
+    fa = 22  # b has 29
     add = a * (1 << 7) + b  # at 29 fraction bits, Q10.29
     prod = a * b  # Q11.51: both already fit 31 bits
     sq = nearest_up(Fraction(prod, 1 << 31))  # Q11.51 narrowed to 31 significant bits: Q11.20
@@ -122,6 +127,48 @@ def test_ties_round_toward_plus_infinity_on_narrowing():
         r["a"], r["b"] = a, 1 << 28  # a * b = a 2^28 at 51 fraction bits: a / 2 at the store's 22
         _ops(r, out)
         assert int(r["c"]) == want == nearest_up(Fraction(a, 2))
+
+
+@numba.njit
+def _clamp_wide(r):
+    return clamp(r["a"] * r["n"], lit(r["a"], -2.0), lit(r["a"], 3.0))
+
+
+def test_a_clamps_result_carries_its_bounds_integer_bits():
+    """a Q9.22 times an int is typed Q40.22; clamped into [-2, 3] (constants Q2.29) it is a
+    Q2.22 (precision.within), not the Q40.22 typing joins from the branches, which would leave
+    a 31-bit factor of the next product no fraction at all."""
+    r = np.zeros(1, OPS_DT)[0]
+    for a, n, want in ((3 << 20, 1, 0.75), (1 << 22, 5, 3.0), (-(1 << 22), 7, -2.0), (-(1 << 20), 1, -0.25)):
+        r["a"], r["n"] = a, n
+        assert _clamp_wide(r) == want
+    assert _clamp_wide.nopython_signatures[0].return_type == qt.QType(2, 22)
+
+
+WIDE_DT = qt.fixed_dtype(np.dtype([("x", "f8"), ("y", "f8")]), {"x": 22, "y": 22}, {"x": GUARD})
+
+
+@numba.njit
+def _double(r):
+    r["x"] = r["x"] + r["x"]
+    r["y"] = r["x"]
+
+
+def test_a_guarded_state_is_an_int64_raw_stored_rounded_saturated_and_counted():
+    """x: the Q9.22 of the table with GUARD more fraction bits, an int64 (fixedrecords'
+    guard_bits); a store beyond its range saturates to it and counts, as an int32 field's does."""
+    assert qt.qfields_of(WIDE_DT)["x"][:2] == (9, 22 + GUARD) and WIDE_DT.fields["x"][0] == np.int64
+    slots = qt.overflow_slots(WIDE_DT)
+    r = np.zeros(1, WIDE_DT)[0]
+    r["x"] = qt.raw_for(WIDE_DT, "x", 100.0 + 2.0 ** -30)  # below the int32's 2^-22, kept here
+    _double(r)
+    assert int(r["x"]) == (200 << 30) + 2 and int(r["y"]) == 200 << 22  # y: rounded to its Q9.22
+    big = (1 << (9 + 22 + GUARD)) - 1
+    r["x"] = qt.raw_for(WIDE_DT, "x", 400.0)
+    _double(r)  # 800 > 2^9: saturated, counted; y saturates at the int32's bound, counted
+    assert int(r["x"]) == big and int(r["q_overflow"][slots["x"]]) == 1
+    assert int(r["y"]) == INT32_MAX and int(r["q_overflow"][slots["y"]]) == 1
+    assert qt.value_of(r, "x") == pytest.approx(512.0)
 
 
 DIV_DT = qt.fixed_dtype(np.dtype([("a", "f8"), ("b", "f8"), ("c", "f8"), ("g", "f8")]), {"a": 22, "b": 22, "c": 22, "g": 30})
@@ -261,7 +308,7 @@ def _both(state):
     """(float64 dw, fixed dw) holding the same (quantised) state."""
     dq = np.zeros(1, DW_DT)[0]
     for k, v in state.items():
-        dq[k] = v if k == "entry" else qt.to_q_raw(v, qt.qfields_of(DW_DT)[k][1])
+        dq[k] = v if k == "entry" else qt.raw_for(DW_DT, k, v)
     d64 = np.zeros(1, TCU_DW)[0]
     for k in state:
         d64[k] = qt.value_of(dq, k)
@@ -305,7 +352,7 @@ def test_engine_speed_law_in_fixed_point_carries_its_integrator_like_float64():
             st = {"obs_we": w, "w_e_ref_rad_s": w_ref, "dw_e_ref_rad_s2": 300.0 if k < 1000 else 0.0,
                   "T_c_hat_nm": 40.0 + 30.0 * np.sin(k / 200.0), "entry": int(k == 0)}
             for name, v in st.items():
-                d[name] = v if (name == "entry" or not fixed) else qt.to_q_raw(v, qt.qfields_of(DW_DT)[name][1])
+                d[name] = v if (name == "entry" or not fixed) else qt.raw_for(DW_DT, name, v)
         engine_tick(P64, d64)
         engine_tick(PQ, dq)
         T = float(d64["T_e_ref_nm"])
@@ -423,6 +470,22 @@ def test_fixed_point_tcu_closes_the_loop_like_float64():
     assert res["broken"] == [] and res["n_shifts"] == 1 and res["phase_sequence_equal"]
     assert res["transition_ticks_max"] == 0  # measured: every transition on the same tick
     assert overflows == 0
+
+
+# measured (docs/controller.md 10.3): these missed issue 9's bounds before the clamps carried
+# their bounds' formats and the accumulating states their guard bits (a transition 3 and 5
+# ticks off, slip acceleration at lock-up 83 and 7.6 rad/s^2 off, duration 2.8 %)
+NOW_MET = {"robust-estimate": 0.5, "robust-lag-noise": 0.1}  # slip acceleration bound, rad/s^2 (measured 0.24, 0.012)
+
+
+@pytest.mark.parametrize("name", sorted(NOW_MET))
+def test_fixed_point_tcu_lands_the_lock_up_like_float64(name):
+    res, overflows = closed_loop(name)
+    print(name, "closed loop, fixed point against float64:", res)
+    assert res["broken"] == [] and res["phase_sequence_equal"] and overflows == 0
+    assert res["transition_ticks_max"] == 0  # measured: lock-up on the same tick
+    assert res["slip_accel_abs_rad_s2"] < NOW_MET[name]
+    assert res["duration_rel"] == 0.0 and res["energy_rel"] < 1e-4 and res["jerk_rel"] < 1e-4
 
 
 # -- the compiled code --------------------------------------------------------------------------
