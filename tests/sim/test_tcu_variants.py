@@ -8,9 +8,11 @@ here, not assumed: the float64 TCU whose parameters alone are perturbed at float
 (rounded through float32, and scaled by 1 +- 2^-24 with two sign patterns: relative changes
 below 6e-8) is run three times, and the largest distance from the reference is the scenario's
 floor.
-The rule: every bound holds within (bound + 2 x floor); the runs where a variant exceeds even
-that are listed in KNOWN_OVER with what they measured (docs/controller.md section 10). The
-fixed-point TCU must also never saturate (zero overflows in every run)."""
+The fixed-point TCU's floor is measured the same way at int32's resolution too (parameters
+rounded onto their Q formats' grids, and scaled by 1 +- 2^-31), and it is judged on the larger
+of the two (FLOORS). The rule: every bound holds within (bound + 2 x floor); the runs where a
+variant exceeds even that are listed in KNOWN_OVER with what they measured (docs/controller.md
+section 10). The fixed-point TCU must also never saturate (zero overflows in every run)."""
 from __future__ import annotations
 
 import numpy as np
@@ -35,9 +37,13 @@ KNOWN_OVER = {"float32": {
     "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9: its floor, 3.7 before main's plausibility checks, now covers it
     "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41 (floor 0.07)
 }, "fixed": {
-    "envelope-5": {"slip_accel_abs_rad_s2": 32.0},    # 28.6 (floor 2.67): lock-up 5 ticks apart in a 3->2 downshift
+    "envelope-14": {"slip_accel_abs_rad_s2": 17.5},   # 15.7 (floors 4.56 at float32's resolution, 2e-5 at int32's)
 }}
 VARIANTS = tuple(KNOWN_OVER)
+# the resolutions whose floors judge a variant: a fixed-point value's relative resolution is
+# 2^-31 at the top of its format's range and coarser below it (a value at 1/128 of its range
+# has float32's 2^-24), so the fixed-point TCU is judged on the larger of the two floors
+FLOORS = {"float32": ("float32",), "fixed": ("float32", "fixed")}
 
 
 def _campaign_scenarios():
@@ -48,44 +54,68 @@ def _campaign_scenarios():
             for i in range(N_CAMPAIGN)}
 
 
-def _perturbed_run(sc, how):
-    """The float64 TCU with only its float parameters perturbed at float32's resolution: rounded
-    through float32 (`how` None) or scaled by 1 +- 2^-24 with signs drawn from seed `how`."""
+# a variant's resolution, relative to a value at full scale: float32's 24-bit significand, an
+# int32's 31 bits (a parameter's Q format holds its range in them)
+REL_LSB = {"float32": 2.0 ** -24, "fixed": 2.0 ** -31}
+
+
+def _on_grid(p, variant):
+    """{float parameter: its values rounded into `variant`'s storage}: through float32, or onto
+    its fixed-point format's grid (controller.fixedrecords, as the fixed-point TCU holds it)."""
+    if variant == "float32":
+        return {n: np.asarray(p[n]).astype(np.float32).astype(np.float64) for n in _floats(p)}
+    from controller.fixedrecords import fixed_dtypes
+    from controller.qtype import to_fixed, value_of
+
+    q = to_fixed(p, fixed_dtypes(p)[0])
+    return {n: value_of(q, n) for n in _floats(p)}
+
+
+def _floats(p):
+    return [n for n in p.dtype.names if p.dtype.fields[n][0].base == np.float64]
+
+
+def _perturbed_run(sc, how, variant):
+    """The float64 TCU with only its float parameters perturbed at `variant`'s resolution:
+    rounded into its storage (`how` None) or scaled by 1 +- REL_LSB with signs drawn from seed
+    `how`."""
     rig = build_rig(sc)
     p = rig.tcu.tcu_p
-    rng = np.random.default_rng(how) if how is not None else None
-    for n in p.dtype.names:
-        if p.dtype.fields[n][0].base == np.float64:
+    if how is None:
+        for n, v in _on_grid(p, variant).items():
+            p[n] = v
+    else:
+        rng = np.random.default_rng(how)
+        for n in _floats(p):
             v = np.asarray(p[n])
-            if rng is None:
-                p[n] = v.astype(np.float32).astype(np.float64)
-            else:
-                p[n] = v * (1.0 + 2.0 ** -24 * rng.choice([-1.0, 1.0], size=v.shape))
+            p[n] = v * (1.0 + REL_LSB[variant] * rng.choice([-1.0, 1.0], size=v.shape))
     return run_rig(rig).signals
 
 
 PERTURBATIONS = (None, 1, 2)
 
 
-def _floor(ref, sc) -> dict:
-    """The scenario's conditioning: the largest distance of a perturbed float64 run from the
-    reference, per metric, over PERTURBATIONS; `broken` if any of them breaks a bound."""
-    runs = [compare(ref, _perturbed_run(sc, how)) for how in PERTURBATIONS]
+def _floor(ref, sc, variant) -> dict:
+    """The scenario's conditioning at `variant`'s resolution: the largest distance of a perturbed
+    float64 run from the reference, per metric, over PERTURBATIONS; `broken` if any of them
+    breaks a bound."""
+    runs = [compare(ref, _perturbed_run(sc, how, variant)) for how in PERTURBATIONS]
     out = {k: max(r[k] for r in runs) for k in BOUNDS}
     out["broken"] = [b for r in runs for b in r["broken"]]
     return out
 
 
 def run_all():
-    """{run: {"float32": float32 vs float64, "fixed": fixed point vs float64, "floor": the run's
-    conditioning floor, "overflows": the fixed-point TCU's saturating stores}}."""
+    """{run: {"float32": float32 vs float64, "fixed": fixed point vs float64, "floor": {variant:
+    the run's conditioning floor at its resolution}, "overflows": the fixed-point TCU's
+    saturating stores}}."""
     from controller.fixedrecords import overflow_counts
 
     scenarios = {n: load_scenario(n) for n in builtin_names()} | _campaign_scenarios()
     out = {}
     for name, sc in scenarios.items():
         ref = run_rig(build_rig(sc)).signals
-        r = {"floor": _floor(ref, sc)}
+        r = {"floor": {v: _floor(ref, sc, v) for v in REL_LSB}}
         for v in VARIANTS:
             rig = build_rig(sc, tcu_variant=v)
             r[v] = compare(ref, run_rig(rig).signals)
@@ -113,7 +143,8 @@ def test_the_variant_takes_the_same_phases_and_shifts_as_float64_everywhere(resu
 def test_the_variant_meets_the_bounds_within_each_scenarios_own_conditioning(results, variant):
     over = {}
     for name, r in results.items():
-        c, floor = r[variant], r["floor"]
+        c = r[variant]
+        floor = {k: max(r["floor"][f][k] for f in FLOORS[variant]) for k in BOUNDS}
         for key, bound in BOUNDS.items():
             if c[key] > bound + 2.0 * floor[key]:
                 over.setdefault(name, {})[key] = c[key]
@@ -134,10 +165,10 @@ def test_the_fixed_point_tcu_never_saturates_in_the_sample(results):
 
 def test_some_runs_are_ill_conditioned_for_any_arithmetic(results):
     """The float64 reference itself, with parameters perturbed by 6e-8, breaks the bounds there."""
-    floor_broken = {n for n, r in results.items() if r["floor"]["broken"]}
+    floor_broken = {n for n, r in results.items() if r["floor"]["float32"]["broken"]}
     assert {"robust-estimate", "robust-downshift", "robust-lag-noise", "envelope-17"} <= floor_broken
     assert len(floor_broken) >= 15
-    c, f = results["envelope-17"]["float32"], results["envelope-17"]["floor"]
+    c, f = results["envelope-17"]["float32"], results["envelope-17"]["floor"]["float32"]
     assert c["transition_ticks_max"] > 1000 and f["transition_ticks_max"] > 1000  # a launch decision, either way
 
 
