@@ -5,7 +5,7 @@
   record), one compiled call a round;
 - through the TCU node: the PLANT frames of a recorded lock-step HIL run of `upshift-2-3`
   (2500 ticks) fed to a real `TcuNode` (ports, E2E checks, decode, step, encode, as
-  `amt-hil replay` does), one round = the whole trace.
+  `amt-hil replay` does), one round = the node's start and the whole trace.
 
 - in the closed loop: the rig's in-process stepping loop of `upshift-2-3`
   (`hil.sim.cosim.run_ticks`, plant + driver + TCU), one round a whole run; beside float64 in
@@ -108,8 +108,10 @@ def test_tcu_node_on_a_recorded_trace(benchmark, plant_frames, variant):
     matrix, frames = plant_frames
     sc = load_scenario("upshift-2-3")
     drive_tcu(matrix, build_tcu_side(sc, variant=variant), frames[:30])  # compile / load outside the timing
-    node, _ = benchmark.pedantic(lambda: drive_tcu(matrix, build_tcu_side(sc, variant=variant), frames),
-                                 rounds=5, iterations=1)
+    # the records are made before the timing (for the fixed-point TCU their conversion from the
+    # reset float64 ones takes ~6 ms, a calibration's flashing, not the node's work)
+    node, _ = benchmark.pedantic(lambda side: drive_tcu(matrix, side, frames),
+                                 setup=lambda: ((build_tcu_side(sc, variant=variant),), {}), rounds=5, iterations=1)
     benchmark.extra_info["steps"] = node.j
     benchmark.extra_info["per_step_us"] = benchmark.stats.stats.median / node.j * 1e6
 
