@@ -27,6 +27,7 @@ import numpy as np
 
 from blocks.jit import njit
 from controller.fixedpoint import round_shift
+from hil.can.codec import CodecError
 from hil.can.framecodec import MAX_SIGNALS
 
 PRODUCT_BITS = 62  # an int64 product's magnitude, less a spare bit
@@ -57,7 +58,7 @@ def _shift_for(value: Fraction, mul_bits: int) -> int:
 def q_scaling(tab, fracs, names=()) -> np.void:
     """The scaling record of frame table `tab` for a consumer whose signal i has `fracs[i]`
     fraction bits (None: not a Q value, its raw passes as is); `names`: the signals' names,
-    for the error a factor that cannot be scaled raises (ValueError)."""
+    for the error a factor that cannot be scaled raises (CodecError, one line)."""
     out = np.zeros(1, QSCALE)[0]
     for i in range(int(tab["n_sig"])):
         f = fracs[i] if i < len(fracs) else None
@@ -66,7 +67,7 @@ def q_scaling(tab, fracs, names=()) -> np.void:
         name = names[i] if i < len(names) else f"signal {i}"
         scale, offset, bits = _exact(tab["scale"][i]), _exact(tab["offset"][i]), int(tab["bits"][i])
         if scale <= 0:
-            raise ValueError(f"{name}: factor {float(scale)} (a Q scaling needs a positive one)")
+            raise CodecError(f"{name}: factor {float(scale)} (a Q scaling needs a positive one)")
         s_in = _shift_for(scale * Fraction(2) ** f, PRODUCT_BITS - bits)
         s_out = _shift_for(Fraction(2) ** -f / scale, PRODUCT_BITS - Q_BITS)
         two = Fraction(2)
@@ -75,7 +76,7 @@ def q_scaling(tab, fracs, names=()) -> np.void:
         for what, width in (("in", bits), ("out", Q_BITS)):
             m, add = ints[f"{what}_mul"], ints[f"{what}_add"]
             if m == 0 or m.bit_length() + width > PRODUCT_BITS or abs(add).bit_length() > PRODUCT_BITS:
-                raise ValueError(f"{name}: factor {float(scale)}, offset {float(offset)} and Q.{f}: the {what} "
+                raise CodecError(f"{name}: factor {float(scale)}, offset {float(offset)} and Q.{f}: the {what} "
                                  f"product does not fit {PRODUCT_BITS} bits with a useful multiplier")
         out["is_q"][i] = 1
         out["frac"][i] = f

@@ -49,6 +49,7 @@ from controller.status import (
     ST_REFUSED_SPEED,
 )
 from controller.tcu import tcu_step
+from hil.can.codec import CodecError
 from hil.can.e2e import FAULT_GEAR_MISMATCH, FAULT_IMPLAUSIBLE, FAULT_SAFE_MODE, STATUS_REFUSED
 from hil.can.e2esm import SM_INVALID
 from hil.can.framecodec import (
@@ -243,12 +244,12 @@ def _q_port(matrix, name, dtype):
         fracs.append(None)
         is_int = field not in dtype.names or dtype.fields[field][0].kind in "iu"
         if is_int and tab["identity"][i] != 1:
-            raise ValueError(f"{where}signal {sigs[i]}: the TCU takes it as an integer ({field}); "
+            raise CodecError(f"{where}signal {sigs[i]}: the TCU takes it as an integer ({field}); "
                              "it needs factor 1 and offset 0")
     try:
         return q_scaling(tab, fracs, sigs)
-    except ValueError as e:
-        raise ValueError(f"{where}{e}") from None
+    except CodecError as e:
+        raise CodecError(f"{where}{e}") from None
 
 
 def rx_offset(st) -> int:

@@ -12,7 +12,8 @@ import pytest
 from controller.fixedrecords import fixed_dtypes
 from controller.qtype import qfields_of
 from controller.tcu import make_tcu_params
-from hil.can.dbc import load_dbc
+from hil.can.codec import CodecError
+from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.can.framecodec import frame_table
 from hil.can.qscale import q_from_raw, q_scaling, raw_from_q
 from hil.nodes.steps import BINDINGS, TCU_RX, TCU_TX, _signal_order
@@ -85,5 +86,18 @@ def test_an_offset_is_scaled_too_and_a_factor_that_cannot_be_is_refused():
         assert raw_from_q(sc, 0, q) == nearest_up((Fraction(q, 2**20) + Fraction(25, 2)) * 50)
     assert q_from_raw(sc, 1, -7) == -7  # not a Q signal: its raw as is
     tab["scale"][0] = 0.0
-    with pytest.raises(ValueError, match="EngineSpeed: factor 0.0"):
+    with pytest.raises(CodecError, match="EngineSpeed: factor 0.0"):
         q_scaling(tab, [20, None, None], _signal_order("PLANT_Speeds"))
+
+
+def test_a_dbc_that_scales_a_signal_the_tcu_takes_as_an_integer_is_refused_in_one_line(tmp_path):
+    from hil.nodes.steps import tcu_node_state
+    from hil.sim.rig import build_tcu_side
+    from hil.sim.scenario import load_scenario
+
+    text = DEFAULT_DBC.read_text().replace("SG_ GearEngaged : 12|3@1+ (1,0)", "SG_ GearEngaged : 12|3@1+ (2,0)")
+    (tmp_path / "scaled.dbc").write_text(text)
+    matrix = load_dbc(tmp_path / "scaled.dbc")
+    with pytest.raises(CodecError, match=r"scaled.dbc: message PLANT_Actuation: signal GearEngaged: the TCU takes it as "
+                                         r"an integer \(gear_meas\); it needs factor 1 and offset 0$"):
+        tcu_node_state(matrix, build_tcu_side(load_scenario("upshift-2-3"), variant="fixed"))

@@ -8,8 +8,18 @@ pytestmark = pytest.mark.vcan
 VM_WARM = ["hil.nodes.steps:compile_all", "hil.nodes.steps:compile_float32", "hil.nodes.steps:compile_fixed"]
 
 
+@pytest.fixture(scope="module")
+def reference():
+    """The float64 TCU's run on the virtual bus (everything runs ~15x slower in the VM: once)."""
+    from hil.can.bus import parse_bus
+    from hil.nodes.runner import run_hil
+    from hil.sim.scenario import load_scenario
+
+    return run_hil(load_scenario("upshift-2-3"), parse_bus("virtual"), "lockstep")
+
+
 @pytest.mark.parametrize("variant", ["float32", "fixed"])
-def test_a_tcu_variant_over_vcan_is_that_variant_on_the_virtual_bus(variant):
+def test_a_tcu_variant_over_vcan_is_that_variant_on_the_virtual_bus(variant, reference):
     from hil.can.bus import parse_bus
     from hil.nodes.runner import run_hil
     from hil.runs.backtoback import compare
@@ -19,7 +29,7 @@ def test_a_tcu_variant_over_vcan_is_that_variant_on_the_virtual_bus(variant):
     sc = load_scenario("upshift-2-3")
     vcan = run_hil(sc, parse_bus("socketcan:vcan0"), "lockstep", tcu_variant=variant)
     virt = run_hil(sc, parse_bus("virtual"), "lockstep", tcu_variant=variant)
-    ref = run_hil(sc, parse_bus("virtual"), "lockstep")
+    ref = reference
     assert vcan.hil["processes"] == 2
     for col in ("phase", "w_e", "T_e_ref"):
         np.testing.assert_array_equal(vcan.signals[col], virt.signals[col])
