@@ -1,5 +1,5 @@
 """`amt-hil node tcu --bus BUS [--scenario SCENARIO] [--dbc FILE] [--max-steps N] [--idle-exit S] [--log FILE]
-[--tcu float64|float32]`.
+[--tcu float64|float32|fixed]`.
 
 A TCU node alone on a bus: the controller behind its CAN ports (hil.nodes.tcu_node.TcuNode),
 stepping lock-step on each tick the frames mark (PLANT_Actuation, or the next PLANT_Speeds
