@@ -400,6 +400,12 @@ class _Supervised:
     def pending(self) -> bool:
         return any(not it["done"] for it in self.items)
 
+    def act_on_death(self, k: int) -> set:
+        """The names of the nodes killed as planned, after one more look (a node found dead)."""
+        if self.pending:
+            self.act(k)
+        return self.killed
+
     def act(self, k: int) -> None:
         now = time.monotonic()
         for it in self.items:
@@ -475,10 +481,12 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
             recorder.drain(0.001 if sup.pending and started else SUPERVISE_PERIOD_S)
             if sup.pending and started:
                 sup.act(ticks())
-            if not tcu.is_alive() and tcu.name not in sup.killed:
+            # a node that is gone may have died of its planned kill since the supervisor last
+            # looked (it kills itself on its fault's tick): the supervisor looks once more first
+            if not tcu.is_alive() and tcu.name not in sup.act_on_death(ticks()):
                 raise HilError(f"TCU node died (exit code {tcu.exitcode}) after {ticks()} ticks")
             if not plant.is_alive():
-                if plant.exitcode != 0 and plant.name not in sup.killed:
+                if plant.exitcode != 0 and plant.name not in sup.act_on_death(ticks()):
                     raise HilError(f"PLANT node died (exit code {plant.exitcode}) after {ticks()} ticks")
                 break
             if not started and time.monotonic() - t_start > START_TIMEOUT_S:
