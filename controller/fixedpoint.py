@@ -53,12 +53,19 @@ def round_shift(x, s):
 @njit
 def sat32(x, overflows, i):
     """`x` clamped to int32; `overflows[i]` counts each clamp."""
-    if x > INT32_MAX:
+    return sat_range(x, INT32_MIN, INT32_MAX, overflows, i)
+
+
+@njit
+def sat_range(x, lo, hi, overflows, i):
+    """`x` clamped to [lo, hi] (an int64 field's format, or int32's); `overflows[i]` counts
+    each clamp."""
+    if x > hi:
         overflows[i] += 1
-        return INT32_MAX
-    if x < INT32_MIN:
+        return hi
+    if x < lo:
         overflows[i] += 1
-        return INT32_MIN
+        return lo
     return x
 
 

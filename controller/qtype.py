@@ -82,7 +82,7 @@ from numba.np import numpy_support
 from numba.np.arrayobj import record_getattr, record_setattr
 
 from blocks.jit import njit
-from controller.fixedpoint import INT32_MAX, INT32_MIN, q_clamp, q_div, q_sqrt, round_shift, sat32, to_q
+from controller.fixedpoint import INT32_MAX, INT32_MIN, q_clamp, q_div, q_sqrt, round_shift, sat32, sat_range, to_q
 
 WIDTH = 62  # magnitude bits an intermediate may use: int64 less its sign bit and one spare
 # a sum's integer bits stop growing here: a loop accumulator (`acc += x[j]`) otherwise widens on
@@ -734,18 +734,6 @@ def _wide(typ, attr) -> bool:
     return types.Record.typeof(typ, attr).bitwidth == 64
 
 
-@njit
-def sat_range(x, lo, hi, overflows, i):
-    """`x` clamped to [lo, hi] (an int64 field's format); `overflows[i]` counts each clamp."""
-    if x > hi:
-        overflows[i] += 1
-        return hi
-    if x < lo:
-        overflows[i] += 1
-        return lo
-    return x
-
-
 class _QElements(types.Type):
     """A nested array field of Q elements: the int32 array in the record and the record's
     `q_overflow`, so that a store into an element saturates and counts in the field's slot as
@@ -781,26 +769,22 @@ class _QElementsModel(models.StructModel):
         super().__init__(dmm, fe_type, [("data", fe_type.data), ("ovf", fe_type.ovf)])
 
 
-@intrinsic
-def _data(typingctx, v):
-    if not isinstance(v, _QElements):
-        return None
+def _member(name: str):
+    """An intrinsic that reads member `name` ("data": the int32 array, "ovf": the record's
+    counters) of a QArray or QVec."""
+    @intrinsic
+    def get(typingctx, v):
+        if not isinstance(v, _QElements):
+            return None
 
-    def codegen(context, builder, sig, args):
-        return cgutils.create_struct_proxy(sig.args[0])(context, builder, value=args[0]).data
+        def codegen(context, builder, sig, args):
+            return getattr(cgutils.create_struct_proxy(sig.args[0])(context, builder, value=args[0]), name)
 
-    return v.data(v), codegen
+        return getattr(v, name)(v), codegen
+    return get
 
 
-@intrinsic
-def _overflows(typingctx, v):
-    if not isinstance(v, _QElements):
-        return None
-
-    def codegen(context, builder, sig, args):
-        return cgutils.create_struct_proxy(sig.args[0])(context, builder, value=args[0]).ovf
-
-    return v.ovf(v), codegen
+_data, _overflows = _member("data"), _member("ovf")
 
 
 @lower_getattr_generic(QRecord)
