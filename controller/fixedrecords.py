@@ -58,7 +58,7 @@ def fixed_fracs(dtype, prefixes) -> dict:
         if wide:
             out[name] = 31 - max(int_bits(max(abs(v[0]), abs(v[1]))) for v in wide)
         else:
-            raise KeyError(f"controller/qformats.py has no format for {'/'.join(prefixes)}.{name}: "
+            raise RuntimeError(f"controller/qformats.py has no format for {'/'.join(prefixes)}.{name}: "
                            "regenerate it (python -m hil.runs.ranges --write)")
     return out
 
@@ -116,14 +116,16 @@ def to_fixed_records(p64, dw, u, y, where: str = ""):
 
 
 def check_fits(p64, p_dtype, where: str = "") -> None:
-    """ParamError if a float parameter of `p64` is beyond its fixed-point format's range."""
+    """ParamError if a float parameter of `p64` is beyond its fixed-point format's range (its
+    rounded raw outside int32: a value within half an LSB of 2^m rounds out too)."""
+    from controller.fixedpoint import INT32_MAX, INT32_MIN, to_q
     from controller.params import ParamError
     from controller.qtype import qfields_of
 
     for name, (m, f, _, elems) in qfields_of(p_dtype).items():
         vals = np.ravel(np.asarray(p64[name], dtype=np.float64))
-        for v, (me, _) in zip(vals, elems or [(m, f)] * len(vals)):
-            if not abs(v) < 2.0 ** me:
+        for v, (me, fe) in zip(vals, elems or [(m, f)] * len(vals)):
+            if not (np.isfinite(v) and INT32_MIN <= to_q(float(v), fe) <= INT32_MAX):
                 kind = "derived parameter" if name not in _table_params() else "parameter"
                 raise ParamError(f"{where}tcu.{name} = {v:g}: the fixed-point TCU's {kind} holds |x| < 2^{me} "
                                  f"(controller/qformats.py, sized on the range sample: hil.runs.ranges); "

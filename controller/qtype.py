@@ -914,7 +914,9 @@ def _qvec_setitem(v, i, x):
     if isinstance(i, types.IntegerLiteral):
         conv = _converter(x, QType(*v.elems[i.literal_value]))
         return lambda v, i, x: _store(_data(v), i, sat32(conv(x), _overflows(v), slot))
-    if isinstance(i, types.Integer):  # a ladder: each element's conversion under its index
+    # a ladder: each element's conversion under its index; an index past the elements stores
+    # nothing (a step raises nothing; the one run-time index, the bias fit's reset, runs over them)
+    if isinstance(i, types.Integer):
         ns = {"_store": _store, "_data": _data, "_overflows": _overflows, "sat32": sat32}
         lines = ["def impl(v, i, x):"]
         for k, e in enumerate(v.elems):

@@ -53,7 +53,8 @@ def make_variant_records(variant: str, overrides: dict | None = None, where: str
 def to_variant(variant: str, p, dw, u, y, where: str = ""):
     """Float64 records, reset, in `variant`: themselves for float64, rounded into float32, or
     rounded and saturated into the fixed-point formats (controller.fixedrecords), as a
-    calibration tool computes in double precision and flashes the ECU's format."""
+    calibration tool computes in double precision and flashes the ECU's format. `where`: the
+    file, for a parameter the fixed-point formats refuse (ParamError)."""
     if variant == DEFAULT_VARIANT:
         return p, dw, u, y
     if variant in FLOAT_TYPES:

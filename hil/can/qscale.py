@@ -11,7 +11,8 @@ runs them (the fixed-point TCU's node: hil.nodes.tcuio):
     out:  raw = round_shift(q * out_mul - out_add, out_shift)     out_mul = round(2^(out_shift - f) / scale)
 
 Each multiplier takes every bit the int64 product leaves it (62 less the signal's raw width on
-the way in, less an int32 Q raw's 31 on the way out), or is exact (a factor times 2^f that is
+the way in, less an int32 Q raw's 31 on the way out; with the offset term and the rounding's
+half LSB the sum must stay below 2^63, else the DBC is refused), or is exact (a factor times 2^f that is
 an integer, 1/factor times 2^-f an integer). Its rounding then moves a result by less than
 2^-15 of one LSB for a 16-bit signal, so the conversion is round to nearest (ties toward +inf,
 controller.fixedpoint.round_shift) of the exact value but for a value that close to a tie, and
@@ -73,11 +74,13 @@ def q_scaling(tab, fracs, names=()) -> np.void:
         two = Fraction(2)
         ints = {"in_mul": round(scale * two ** (f + s_in)), "in_add": round(offset * two ** (f + s_in)),
                 "out_mul": round(two ** (s_out - f) / scale), "out_add": round(offset * two ** s_out / scale)}
-        for what, width in (("in", bits), ("out", Q_BITS)):
+        for what, width, s in (("in", bits, s_in), ("out", Q_BITS, s_out)):
             m, add = ints[f"{what}_mul"], ints[f"{what}_add"]
-            if m == 0 or m.bit_length() + width > PRODUCT_BITS or abs(add).bit_length() > PRODUCT_BITS:
+            # what round_shift adds up: the largest product, the offset term and the half LSB
+            total = (abs(m) << width) + abs(add) + (1 << max(s - 1, 0))
+            if m == 0 or total >= 1 << 63:
                 raise CodecError(f"{name}: factor {float(scale)}, offset {float(offset)} and Q.{f}: the {what} "
-                                 f"product does not fit {PRODUCT_BITS} bits with a useful multiplier")
+                                 "conversion does not fit an int64 (product, offset and rounding below 2^63)")
         out["is_q"][i] = 1
         out["frac"][i] = f
         out["in_shift"][i] = s_in

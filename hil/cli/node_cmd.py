@@ -221,8 +221,9 @@ def cmd_node(args) -> int:
         bus.shutdown()
     s = summary(node, reason, wall, node.n_unknown)
     s.update({"bus": str(spec), "scenario": info, "frames_seen": watch.n_frames, "tcu_variant": side.variant})
-    if node.overflows() is not None:
-        s["tcu_overflows"] = node.overflows()
+    overflows = node.overflows()
+    if overflows is not None:
+        s["tcu_overflows"] = overflows
     print(summary_line(s), flush=True)
     if log is not None:
         tmp = log.with_name(f".{log.name}.partial")

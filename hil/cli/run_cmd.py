@@ -68,6 +68,9 @@ def cmd_run(args) -> int:
         check_private_netns()
     with RunFolder(args.out, args.force) as folder:
         rig = build_rig(scenario, tcu_variant=args.tcu)  # the nodes build the same records; this validates them first
+        from hil.nodes.steps import tcu_node_state
+
+        tcu_node_state(matrix, rig.tcu)  # the TCU's ports on this DBC, checked here: in two processes its node builds them
         record, toml = run_record(scenario, rig.plant, rig.tcu, command="run", bus=str(spec), mode=args.mode,
                                   dbc=str(matrix.path), dbc_sha256=matrix.sha256)
         trace_file = (folder.staged(trace) or trace) if trace is not None else None

@@ -234,8 +234,8 @@ def _q_port(matrix, name, dtype):
     factor 1 and offset 0: their raw is their value)."""
     q = qfields_of(dtype)
     where = f"{matrix.path}: message {name}: "
-    tab = frame_table(matrix, name, _signal_order(name))
     sigs = _signal_order(name)
+    tab = frame_table(matrix, name, sigs)
     fracs = []
     for i, field in enumerate(BINDINGS[name]):
         if field in q:

@@ -128,7 +128,8 @@ def sample_scenarios():
 
 
 def measure(scenarios) -> dict:
-    """{signal: (min, max)} over every tick of every scenario's run (float64 TCU)."""
+    """{signal: (min, max)} over every tick of every scenario's run (float64 TCU), and of each
+    run's derived parameters (`p.*`)."""
     cols = [("u", c) for c in _columns("u", TCU_U)] + [("dw", c) for c in _columns("dw", TCU_DW)] + \
         [("y", c) for c in _columns("y", TCU_Y)]
     lo, hi = {}, {}

@@ -85,6 +85,10 @@ def test_an_offset_is_scaled_too_and_a_factor_that_cannot_be_is_refused():
     for q in (0, 12345678, -(2**31)):
         assert raw_from_q(sc, 0, q) == nearest_up((Fraction(q, 2**20) + Fraction(25, 2)) * 50)
     assert q_from_raw(sc, 1, -7) == -7  # not a Q signal: its raw as is
+    tab["offset"][0] = -3e6  # the offset term alone past int64 at this multiplier's shift
+    with pytest.raises(CodecError, match="EngineSpeed: factor 0.02, offset -3000000.0 and Q.20: the in conversion does "
+                                         "not fit an int64"):
+        q_scaling(tab, [20, None, None], _signal_order("PLANT_Speeds"))
     tab["scale"][0] = 0.0
     with pytest.raises(CodecError, match="EngineSpeed: factor 0.0"):
         q_scaling(tab, [20, None, None], _signal_order("PLANT_Speeds"))

@@ -49,3 +49,16 @@ def test_unknown_variants_are_refused_in_one_line(tmp_path, cmd):
     r = amt(cmd, "upshift-2-3", "--out", str(tmp_path / "o"), "--tcu", "float16")
     assert r.returncode == 2 and "invalid choice: 'float16'" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_dbc_the_fixed_point_node_cannot_take_is_refused_in_one_line_before_the_nodes_start(tmp_path):
+    """Checked by `run` itself, also for a bus whose TCU node is a process of its own (it would
+    otherwise die there with a traceback on its stderr)."""
+    from hil.can.dbc import DEFAULT_DBC
+
+    dbc = tmp_path / "scaled.dbc"
+    dbc.write_text(DEFAULT_DBC.read_text().replace("SG_ GearEngaged : 12|3@1+ (1,0)", "SG_ GearEngaged : 12|3@1+ (2,0)"))
+    r = amt("run", "upshift-2-3", "--out", str(tmp_path / "o"), "--dbc", str(dbc), "--no-trace", "--tcu", "fixed")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "scaled.dbc: message PLANT_Actuation: signal GearEngaged" in r.stderr
+    assert not (tmp_path / "o").exists()
