@@ -118,18 +118,42 @@ def to_fixed_records(p64, dw, u, y, where: str = ""):
 def check_fits(p64, p_dtype, where: str = "") -> None:
     """ParamError if a float parameter of `p64` is beyond its fixed-point format's range (its
     rounded raw outside int32: a value within half an LSB of 2^m rounds out too)."""
-    from controller.fixedpoint import INT32_MAX, INT32_MIN, to_q
-    from controller.params import ParamError
     from controller.qtype import qfields_of
 
     for name, (m, f, _, elems) in qfields_of(p_dtype).items():
         vals = np.ravel(np.asarray(p64[name], dtype=np.float64))
         for v, (me, fe) in zip(vals, elems or [(m, f)] * len(vals)):
-            if not (np.isfinite(v) and INT32_MIN <= to_q(float(v), fe) <= INT32_MAX):
-                kind = "derived parameter" if name not in _table_params() else "parameter"
-                raise ParamError(f"{where}tcu.{name} = {v:g}: the fixed-point TCU's {kind} holds |x| < 2^{me} "
-                                 f"(controller/qformats.py, sized on the range sample: hil.runs.ranges); "
-                                 "run it in float64 or float32, or widen the sample and regenerate the table")
+            _check_value(name, float(v), me, fe, where)
+
+
+def check_fits_all(p64s, where: str, label) -> None:
+    """check_fits over an array of float64 parameter records at once (a campaign's variants,
+    derived constants filled in); the ParamError names a failing variant through `label(i)`.
+    Rounding is monotone, so each element's smallest and largest value over the variants (and
+    any non-finite one) decide."""
+    from controller.qtype import qfields_of
+
+    if not len(p64s):
+        return
+    for name, (m, f, _, elems) in qfields_of(fixed_dtypes(p64s[0])[0]).items():
+        vals = np.asarray(p64s[name], dtype=np.float64).reshape(len(p64s), -1)
+        for j, (me, fe) in enumerate(elems or [(m, f)] * vals.shape[1]):
+            col = vals[:, j]
+            odd = np.flatnonzero(~np.isfinite(col))
+            finite = np.where(np.isfinite(col), col, 0.0)
+            for i in (*odd[:1], int(np.argmin(finite)), int(np.argmax(finite))):
+                _check_value(name, float(col[i]), me, fe, f"{where}{label(int(i))}: ")
+
+
+def _check_value(name: str, v: float, m: int, f: int, where: str) -> None:
+    from controller.fixedpoint import INT32_MAX, INT32_MIN, to_q
+    from controller.params import ParamError
+
+    if not (np.isfinite(v) and INT32_MIN <= to_q(v, f) <= INT32_MAX):
+        kind = "derived parameter" if name not in _table_params() else "parameter"
+        raise ParamError(f"{where}tcu.{name} = {v:g}: the fixed-point TCU's {kind} holds |x| < 2^{m} "
+                         f"(controller/qformats.py, sized on the range sample: hil.runs.ranges); "
+                         "run it in float64 or float32, or widen the sample and regenerate the table")
 
 
 def _table_params() -> set:

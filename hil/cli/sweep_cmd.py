@@ -2,7 +2,7 @@
 `amt-hil campaigns`: the built-in ones."""
 from __future__ import annotations
 
-from hil.cli.parser import UsageError
+from hil.cli.parser import UsageError, add_tcu_arg
 
 
 def add_campaigns(sub) -> None:
@@ -65,6 +65,7 @@ def add_sweep(sub) -> None:
     p.add_argument("--chunk", type=_positive, default=None, metavar="N", help="variants per task (default 250)")
     p.add_argument("--resume", action="store_true", help="keep the chunks already in DIR and run the rest")
     p.add_argument("--force", action="store_true", help="replace DIR if it holds a previous sweep")
+    add_tcu_arg(p)
     p.set_defaults(func=cmd_sweep)
 
 
@@ -80,7 +81,7 @@ def cmd_sweep(args) -> int:
         return _fault_sweep(args, fpath)
     campaign = load_campaign(args.campaign).with_overrides(args.variants, args.seed)
     outcome = run_sweep(campaign, args.out, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
-                        resume=args.resume, force=args.force, chunk_size=args.chunk or DEFAULT_CHUNK)
+                        resume=args.resume, force=args.force, chunk_size=args.chunk or DEFAULT_CHUNK, tcu_variant=args.tcu)
     import json
 
     summary = json.loads((outcome.out / "summary.json").read_text())
@@ -104,7 +105,7 @@ def _fault_sweep(args, path) -> int:
     from hil.runs.campaign.spec import builtin_campaigns
 
     fc = load_fault_campaign(path, f"{args.campaign}.toml" if args.campaign in builtin_campaigns() else args.campaign)
-    summary = run_fault_campaign(fc, args.out, jobs=args.jobs, force=args.force)
+    summary = run_fault_campaign(fc, args.out, jobs=args.jobs, force=args.force, tcu_variant=args.tcu)
     print(format_coverage(summary))
     print(f"ran {summary['variants']} fault variants in {summary['wall_s']:.1f} s; wrote {args.out}/: results.parquet, summary.json")
     return 0

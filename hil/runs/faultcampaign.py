@@ -135,7 +135,7 @@ def load_fault_campaign(path: Path, label: str) -> FaultCampaign:
 
 def _run_one(args):
     """One variant: (row dict) of the base with the fault, run on the virtual bus."""
-    base, entry, i = args
+    base, entry, i, tcu_variant = args
     from hil.can.bus import BusSpec
     from hil.can.dbc import load_dbc
     from hil.nodes.runner import run_hil
@@ -144,7 +144,7 @@ def _run_one(args):
     from hil.sim.rig import build_tcu_side
 
     sc = with_faults(base, [entry], base.source)
-    r = run_hil(sc, BusSpec("virtual", f"fc-{os.getpid()}"), "lockstep")
+    r = run_hil(sc, BusSpec("virtual", f"fc-{os.getpid()}"), "lockstep", tcu_variant=tcu_variant)
     rep = fault_report(sc, r.signals, r.injected, load_dbc(), build_tcu_side(sc).tcu_p)
     e = rep["faults"][0]
     m = compute_metrics(r.signals)
@@ -156,7 +156,7 @@ def _run_one(args):
         "first_detector": e["detectors"][0]["name"] if e["detectors"] else None,
         "hazards": ";".join(h["kind"] for h in e["hazards"]),
         "t_safe_s": e["t_safe_s"], "t_recover_s": e["t_recover_s"], "false_alarms": rep["false_alarms"]["count"],
-        "all_shifts_completed": bool(m["all_shifts_completed"]),
+        "all_shifts_completed": bool(m["all_shifts_completed"]), "tcu_overflows": None if r.tcu_overflows is None else r.tcu_overflows["total"],
     }
 
 
@@ -188,18 +188,23 @@ def coverage(rows) -> dict:
             "matrix": {kind: {det: _stats(ts) for det, ts in sorted(d.items())} for kind, d in sorted(matrix.items())}}
 
 
-def run_fault_campaign(fc: FaultCampaign, out, jobs: int | None = None, force: bool = False) -> dict:
-    """Run every variant into `out`; returns the summary (also in out/summary.json)."""
+def run_fault_campaign(fc: FaultCampaign, out, jobs: int | None = None, force: bool = False,
+                       tcu_variant: str = "float64") -> dict:
+    """Run every variant into `out`, the TCU in the number format `tcu_variant`; returns the
+    summary (also in out/summary.json)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from controller.variants import check_variant
+
+    check_variant(tcu_variant, "--tcu: ")
     out = Path(out)
     if out.exists():
         if not force:
             raise FaultCampaignError(f"{out}: exists (use --force to replace it)")
         shutil.rmtree(out)
     jobs = jobs or (os.cpu_count() or 1)
-    tasks = [(fc.bases[bi], entry, i) for i, (bi, entry) in enumerate(fc.variants)]
+    tasks = [(fc.bases[bi], entry, i, tcu_variant) for i, (bi, entry) in enumerate(fc.variants)]
     t0 = time.perf_counter()
     rows = [_run_one(tasks[0])]  # compiles (or loads the cache) here before any worker does
     if len(tasks) > 1:
@@ -216,7 +221,7 @@ def run_fault_campaign(fc: FaultCampaign, out, jobs: int | None = None, force: b
     cols = {k: [r[k] for r in rows] for k in rows[0]}
     pq.write_table(pa.table(cols), stage / "results.parquet")
     summary = {"campaign": fc.name, "description": fc.description, "source": fc.source, "variants": len(rows),
-               "wall_s": round(wall, 3), **coverage(rows),
+               "wall_s": round(wall, 3), "tcu_variant": tcu_variant, **coverage(rows),
                "hazard_runs": sum(r["outcome"] == "undetected_hazard" for r in rows),
                "false_alarm_runs": sum(r["false_alarms"] > 0 for r in rows)}
     (stage / "summary.json").write_text(json.dumps(summary, indent=2))

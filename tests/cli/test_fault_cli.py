@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pyarrow.parquet as pq
+import pytest
 
 AMT = [sys.executable, "-m", "hil.cli"]
 
@@ -67,17 +68,22 @@ params = { bits = 2 }
 """
 
 
-def test_sweep_of_a_fault_campaign_writes_the_coverage_matrix(tmp_path):
+@pytest.mark.parametrize("tcu", ["float64", "fixed"])
+def test_sweep_of_a_fault_campaign_writes_the_coverage_matrix(tmp_path, tcu):
+    """The same coverage whichever TCU runs (the fixed-point one detects the same faults,
+    and never saturates)."""
     path = tmp_path / "tiny.toml"
     path.write_text(CAMPAIGN)
     out = tmp_path / "sweep"
-    r = run("sweep", str(path), "--out", str(out), "--jobs", "1")
+    r = run("sweep", str(path), "--out", str(out), "--jobs", "1", "--tcu", tcu)
     assert r.returncode == 0, r.stderr
     rows = pq.read_table(out / "results.parquet").to_pylist()
+    assert [x["tcu_overflows"] for x in rows] == ([None] * 3 if tcu == "float64" else [0] * 3)
     # crc is deterministic (one run), bitflip draws its bits (one run per seed); dropout is no frame kind
     assert [(x["kind"], x["seed"]) for x in rows] == [("crc", 1), ("bitflip", 1), ("bitflip", 2)]
     assert all(x["detected"] and x["injected"] == 20 and x["first_detector"] == "PLANT_Speeds.crc" for x in rows)
     s = json.loads((out / "summary.json").read_text())
+    assert s["tcu_variant"] == tcu
     assert s["kinds"]["bitflip"]["runs"] == 2 and s["kinds"]["bitflip"]["detected"] == 2
     cell = s["matrix"]["crc"]["PLANT_Speeds.crc"]
     assert cell["n"] == 1 and cell["min"] == cell["max"] == 0.0

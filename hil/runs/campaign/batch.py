@@ -31,6 +31,7 @@ BATCH_MAX_SHIFTS = 32
 class BatchResult:
     shifts: np.ndarray  # (M, BATCH_MAX_SHIFTS) SHIFT_DTYPE
     run: np.ndarray  # (M,) RUN_DTYPE
+    overflows: np.ndarray | None = None  # (M,) the fixed-point TCU's saturating stores; None: a float TCU
 
 
 @njit
@@ -46,6 +47,20 @@ def _run_batch(pp, tp, dp, gear0, w_e0, pedal0, n_ticks, driver_period, pdw, pu,
         run_ticks(pp[i], pdw[i], pu[i], py[i], dp[i], ddw[i], dy[i], tp[i], tdw[i], tu[i], ty[i], sig, 0, n_ticks,
                   driver_period)
         metrics_kernel(sig[:n_ticks], shifts[i], requests, run[i:i + 1])
+
+
+@njit
+def _init_tcu_params(tp):
+    for i in range(len(tp)):
+        tcu_init(tp[i])
+
+
+def tcu_params_of(batch) -> np.ndarray:
+    """A copy of the batch's TCU parameter records with their derived constants, as the loop
+    fills them in (for the checks made before a sweep runs)."""
+    tp = batch.tcu_p.copy()
+    _init_tcu_params(tp)
+    return tp
 
 
 def run_batch(batch) -> BatchResult:

@@ -24,6 +24,7 @@ import signal
 from collections.abc import Iterable, Iterator
 
 from blocks.errors import InputError
+from controller.variants import DEFAULT_VARIANT
 from hil.runs.campaign.worker import run_chunk, warm_up
 
 ENGINES = ("local", "dask")
@@ -44,27 +45,29 @@ def default_jobs() -> int:
 # -- local -----------------------------------------------------------------------------------
 
 _campaign = None
+_tcu = None  # the TCU's number format (controller.variants)
 _warm = None  # (first, seed) until this worker has warmed up
 
 
-def _init_local(campaign, first, seed) -> None:
+def _init_local(campaign, first, seed, tcu_variant) -> None:
     # nothing here may fail: multiprocessing replaces a worker whose initializer raises, for ever
-    global _campaign, _warm
+    global _campaign, _tcu, _warm
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _campaign = campaign
+    _tcu = tcu_variant
     _warm = (first, seed)
 
 
 def _local_task(task):
     global _warm
     if _warm is not None:  # the worker's first task: load the compiled code before the chunk
-        warm_up(_campaign, *_warm)
+        warm_up(_campaign, *_warm, _tcu)
         _warm = None
     chunk, columns, seeds = task
-    return chunk, run_chunk(_campaign, chunk, columns, seeds)
+    return chunk, run_chunk(_campaign, chunk, columns, seeds, _tcu)
 
 
-def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed) -> Iterator:
+def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu_variant: str) -> Iterator:
     """Chunks on `jobs` spawned processes, at most 2 x jobs in flight. A worker that dies (or
     cannot start: e.g. a script without the `if __name__ == "__main__":` guard that spawn
     needs) fails the sweep at once (BrokenProcessPool), where multiprocessing.Pool would wait
@@ -75,7 +78,7 @@ def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed) -> Iterat
 
     pending = iter(tasks)
     pool = ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_init_local,
-                               initargs=(campaign, first, seed))
+                               initargs=(campaign, first, seed, tcu_variant))
     try:
         running = {pool.submit(_local_task, t) for _, t in zip(range(2 * jobs), pending)}
         while running:
@@ -102,13 +105,13 @@ def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed) -> Iterat
 
 # -- dask ------------------------------------------------------------------------------------
 
-def _dask_warm(campaign, first, seed) -> bool:
-    warm_up(campaign, first, seed)
+def _dask_warm(campaign, first, seed, tcu_variant) -> bool:
+    warm_up(campaign, first, seed, tcu_variant)
     return True
 
 
-def _dask_task(campaign, chunk, columns, seeds):
-    return chunk, run_chunk(campaign, chunk, columns, seeds)
+def _dask_task(campaign, chunk, columns, seeds, tcu_variant):
+    return chunk, run_chunk(campaign, chunk, columns, seeds, tcu_variant)
 
 
 def open_dask(jobs: int, scheduler: str | None):
@@ -127,7 +130,8 @@ def open_dask(jobs: int, scheduler: str | None):
     return Client(cluster), cluster
 
 
-def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, scheduler: str | None = None) -> Iterator:
+def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu_variant: str,
+             scheduler: str | None = None) -> Iterator:
     from dask.distributed import as_completed
 
     tasks = list(tasks)
@@ -135,18 +139,19 @@ def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, scheduler:
         return
     client, cluster = open_dask(jobs, scheduler)
     try:
-        client.run(_dask_warm, campaign, first, seed)  # every worker, before any task
+        client.run(_dask_warm, campaign, first, seed, tcu_variant)  # every worker, before any task
         workers = max(1, len(client.scheduler_info().get("workers", {})) or jobs)
         remote = client.scatter(campaign, broadcast=True)
         pending = iter(tasks)
-        in_flight = [client.submit(_dask_task, remote, *t, pure=False) for _, t in zip(range(2 * workers), pending)]
+        in_flight = [client.submit(_dask_task, remote, *t, tcu_variant, pure=False)
+                     for _, t in zip(range(2 * workers), pending)]
         done = as_completed(in_flight)
         for future in done:
             yield future.result()
             future.release()
             nxt = next(pending, None)
             if nxt is not None:
-                done.add(client.submit(_dask_task, remote, *nxt, pure=False))
+                done.add(client.submit(_dask_task, remote, *nxt, tcu_variant, pure=False))
     finally:
         client.close()
         if cluster is not None:
@@ -166,8 +171,9 @@ def check_engine(engine: str, scheduler: str | None) -> None:
             raise EngineError(f"--engine dask needs dask.distributed: {DASK_HINT}") from None
 
 
-def run_engine(engine: str, campaign, tasks, jobs: int, first: dict, seed, scheduler: str | None = None) -> Iterator:
+def run_engine(engine: str, campaign, tasks, jobs: int, first: dict, seed, scheduler: str | None = None,
+               tcu_variant: str = DEFAULT_VARIANT) -> Iterator:
     check_engine(engine, scheduler)
     if engine == "local":
-        return run_local(campaign, tasks, jobs, first, seed)
-    return run_dask(campaign, tasks, jobs, first, seed, scheduler)
+        return run_local(campaign, tasks, jobs, first, seed, tcu_variant)
+    return run_dask(campaign, tasks, jobs, first, seed, tcu_variant, scheduler)

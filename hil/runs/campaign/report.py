@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.variants import DEFAULT_VARIANT
 from hil.runs.campaign.spec import SHIFT_METRICS
 
 UNITS = {
@@ -66,7 +67,7 @@ def _stats(x: np.ndarray, direction: str) -> dict:
     }
 
 
-def summary(campaign, table) -> dict:
+def summary(campaign, table, tcu_variant: str = DEFAULT_VARIANT) -> dict:
     types = shift_types(table)
     passed = _col(table, "pass").astype(bool)
     variant = _col(table, "variant")
@@ -95,10 +96,24 @@ def summary(campaign, table) -> dict:
         "variants": campaign.variants,
         "bases": [b.name for b in campaign.bases],
         "rows": int(table.num_rows),
+        "tcu_variant": tcu_variant,
+        "tcu_overflows": _overflows(table),
         "variant_pass_rate": float(np.mean(list(var_ok.values()))) if var_ok else None,
         "types": per_type,
         "bounds": bounds,
     }
+
+
+def _overflows(table) -> dict | None:
+    """The fixed-point TCU's saturating stores over the runs (a run per variant and base):
+    {"runs": runs with any, "total": stores}; None for a float TCU (the column is null)."""
+    col = table.column("run.tcu_overflows")
+    if col.null_count == len(col):
+        return None
+    runs = {}
+    for v, b, n in zip(table.column("variant").to_pylist(), table.column("base").to_pylist(), col.to_pylist()):
+        runs[(v, b)] = n
+    return {"runs": sum(1 for n in runs.values() if n), "total": int(sum(runs.values()))}
 
 
 def format_summary(s: dict) -> str:
@@ -116,9 +131,12 @@ def format_summary(s: dict) -> str:
     lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))) for r in [head] + rows]
     vp = s["variant_pass_rate"]
     lines.append(
-        f"{s['campaign']}: {s['variants']} variants x {len(s['bases'])} base(s), {s['rows']} rows; "
-        f"variants passing every bound: {'-' if vp is None else f'{100 * vp:.1f}%'}"
+        f"{s['campaign']}: {s['variants']} variants x {len(s['bases'])} base(s), {s['rows']} rows, "
+        f"TCU {s.get('tcu_variant', DEFAULT_VARIANT)}; variants passing every bound: {'-' if vp is None else f'{100 * vp:.1f}%'}"
     )
+    over = s.get("tcu_overflows")
+    if over is not None:
+        lines.append(f"  fixed-point TCU: {over['total']} saturating stores in {over['runs']} runs")
     for name, b in s["bounds"].items():
         if b["pass_rate"] is not None and b["pass_rate"] < 1.0:
             lines.append(f"  bound {name}: {100 * b['pass_rate']:.1f}% of {b['rows']} rows pass")
@@ -144,7 +162,7 @@ def type_folder(shift_type: str) -> str:
     return shift_type.replace("->", "-").replace(" ", "-")
 
 
-def write_worst(campaign, out: Path, table) -> dict:
+def write_worst(campaign, out: Path, table, tcu_variant: str = DEFAULT_VARIANT) -> dict:
     """worst/<type>/<metric>/: the worst variant of each shift type and metric as an
     `amt-hil sim` run folder."""
     from hil.runs.campaign.variants import variant_scenario
@@ -161,7 +179,7 @@ def write_worst(campaign, out: Path, table) -> dict:
             r = {c: table.column(c)[row].as_py() for c in table.column_names}
             values = {f.key: r[f.key] for f in campaign.factors}
             scenario = variant_scenario(campaign, base_index[r["base"]], values, r["noise_seed"], r["variant"])
-            rig = build_rig(scenario)
+            rig = build_rig(scenario, tcu_variant=tcu_variant)
             record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
             record["campaign"] = {
                 "name": campaign.name,
@@ -242,9 +260,9 @@ def write_plots(campaign, out: Path, table) -> list[str]:
     return written
 
 
-def write_reports(campaign, out: Path, table, outcome) -> dict:
-    s = summary(campaign, table)
-    s["worst"] = write_worst(campaign, out, table)
+def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAULT_VARIANT) -> dict:
+    s = summary(campaign, table, tcu_variant)
+    s["worst"] = write_worst(campaign, out, table, tcu_variant)
     s["plots"] = write_plots(campaign, out, table)
     s["timing"] = {"wall_s": outcome.wall_s, "variants_per_s": outcome.variants_per_s}
     path = out / "summary.json"

@@ -9,7 +9,8 @@ Columns, in this order:
   `duration_s`, `energy_J`, `slip_accel_lockup_rad_s2`, `jerk_peak_m_s3`, `w_e_min_rad_s` and
   the phase times `t_slipping_opening` ... `t_slipping_closing` (s), null where undefined;
 - the run's metrics: `run.w_e_min_rad_s`, `run.n_shifts`, `run.all_shifts_completed`,
-  `run.all_requests_served`, `run.tcu_status_any`, `run.plant_status_any`;
+  `run.all_requests_served`, `run.tcu_status_any`, `run.plant_status_any`, and
+  `run.tcu_overflows`: the fixed-point TCU's saturating stores (null for a float TCU);
 - `pass.<scope>.<metric>` per bound (null where it does not apply: another shift kind, or its
   `when` condition does not hold) and `pass`: every bound that applies holds.
 
@@ -71,6 +72,9 @@ def chunk_table(campaign, b: int, start: int, columns: dict, seeds: np.ndarray, 
         x = run[name][vi]
         kind = pa.bool_() if name.startswith("all_") else (pa.float64() if x.dtype.kind == "f" else pa.int64())
         cols[f"run.{name}"] = pa.array(x.astype(bool) if kind == pa.bool_() else x, kind)
+    over = result.overflows
+    cols["run.tcu_overflows"] = pa.array(np.zeros(len(vi), np.int64) if over is None else over[vi], pa.int64(),
+                                         mask=np.full(len(vi), over is None))
     table = pa.table(cols)
     return add_pass_columns(campaign, table)
 

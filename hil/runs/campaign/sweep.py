@@ -29,6 +29,9 @@ import numpy as np
 
 from blocks.errors import InputError
 from blocks.params import ParamError
+from controller.fixedrecords import check_fits_all
+from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_variant
+from hil.runs.campaign.batch import tcu_params_of
 from hil.runs.campaign.design import design_columns, noise_seeds
 from hil.runs.campaign.engines import check_engine, default_jobs, run_engine
 from hil.runs.campaign.variants import Template, VariantBatch
@@ -40,7 +43,8 @@ RESULTS = "results.parquet"
 CHUNK_DIR = "chunks"
 DEFAULT_CHUNK = 250  # variants per task: hundreds, so that a task's overhead is small against its work
 CHECK_BLOCK = 20_000  # variants checked at once (bounds the memory of the vectorised checks)
-_MATCH = ("campaign_sha256", "seed", "variants", "chunk_size", "sources_sha256")
+_MATCH = ("campaign_sha256", "seed", "variants", "chunk_size", "sources_sha256", "tcu_variant")
+_BEFORE = {"tcu_variant": DEFAULT_VARIANT}  # what a manifest written before a key existed meant
 
 
 class SweepError(InputError):
@@ -67,13 +71,13 @@ class SweepOutcome:
         return n / dt if dt > 0 else None
 
 
-def _manifest(campaign, chunk_size: int, n_chunks: int) -> dict:
+def _manifest(campaign, chunk_size: int, n_chunks: int, tcu_variant: str = DEFAULT_VARIANT) -> dict:
     code = code_version()
     return {
         "campaign": campaign.name, "campaign_source": campaign.source, "campaign_sha256": campaign.sha256,
         "method": campaign.method, "seed": campaign.seed, "variants": campaign.variants,
         "bases": [b.name for b in campaign.bases], "factors": [f.key for f in campaign.factors],
-        "chunk_size": chunk_size, "n_chunks": n_chunks, "code": code, "sources_sha256": code["sources_sha256"],
+        "chunk_size": chunk_size, "n_chunks": n_chunks, "tcu_variant": tcu_variant, "code": code, "sources_sha256": code["sources_sha256"],
         "complete": False,
     }
 
@@ -95,9 +99,10 @@ def prepare_out(out: Path, manifest: dict, resume: bool, force: bool) -> None:
                 raise SweepError(f"--resume: {out} holds no {MANIFEST}: not a sweep's folder")
             old = json.loads(have.read_text())
             for k in _MATCH:
-                if old.get(k) != manifest[k]:
-                    why = {"sources_sha256": "the code changed since", "campaign_sha256": "the campaign file changed since"}
-                    raise SweepError(f"--resume: {out} was made with another {k} ({old.get(k)!r}, now {manifest[k]!r}): "
+                if old.get(k, _BEFORE.get(k)) != manifest[k]:
+                    why = {"sources_sha256": "the code changed since", "campaign_sha256": "the campaign file changed since",
+                           "tcu_variant": "its rows are another TCU's"}
+                    raise SweepError(f"--resume: {out} was made with another {k} ({old.get(k, _BEFORE.get(k))!r}, now {manifest[k]!r}): "
                                      f"{why.get(k, 'the chunks would not match')}; use a new --out or --force")
             return
         if not force:
@@ -111,17 +116,23 @@ def prepare_out(out: Path, manifest: dict, resume: bool, force: bool) -> None:
     _write_json(have, manifest)
 
 
-def check_design(campaign, columns: dict) -> None:
-    """Every variant's records through the blocks' cross-checks, vectorised, before any run."""
+def check_design(campaign, columns: dict, tcu_variant: str = DEFAULT_VARIANT) -> None:
+    """Every variant's records through the blocks' cross-checks, vectorised, before any run;
+    for the fixed-point TCU also every parameter, derived ones included, against its format."""
     for b, base in enumerate(campaign.bases):
         template = Template.of(base)
         for s in range(0, campaign.variants, CHECK_BLOCK):
             e = min(s + CHECK_BLOCK, campaign.variants)
             part = {k: v[s:e] for k, v in columns.items()}
             batch = VariantBatch.of(template, part, np.zeros(e - s, np.int64) + 1)
+            where = f"{Path(campaign.source).name}: base '{base.name}': "
+
+            def label(i, s=s):
+                return "variant " + str(s + i) + ": " + ", ".join(f"{k} = {columns[k][s + i]}" for k in columns)
             try:
-                batch.check(f"{Path(campaign.source).name}: base '{base.name}': ",
-                            lambda i, s=s: "variant " + str(s + i) + ": " + ", ".join(f"{k} = {columns[k][s + i]}" for k in columns))
+                batch.check(where, label)
+                if tcu_variant not in FLOAT_TYPES:
+                    check_fits_all(tcu_params_of(batch), where, label)
             except ParamError as e_:
                 raise SweepError(str(e_)) from None
 
@@ -161,8 +172,9 @@ def collect(out: Path, campaign, chunks: list[Chunk]):
 
 def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None = None, scheduler: str | None = None,
               resume: bool = False, force: bool = False, chunk_size: int = DEFAULT_CHUNK, progress: bool | None = None,
-              reports: bool = True) -> SweepOutcome:
-    """Run `campaign` into `out` (see the module docstring); returns what was done."""
+              reports: bool = True, tcu_variant: str = DEFAULT_VARIANT) -> SweepOutcome:
+    """Run `campaign` into `out` (see the module docstring), the TCU in the number format
+    `tcu_variant` (controller.variants); returns what was done."""
     import pyarrow.parquet as pq
 
     out = Path(out)
@@ -172,17 +184,18 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     if not 1 <= jobs <= 512:
         raise SweepError(f"--jobs {jobs}: allowed 1..512")
     check_engine(engine, scheduler)
+    check_variant(tcu_variant, "--tcu: ")
     chunks = plan_chunks(campaign, chunk_size)
     columns = design_columns(campaign)
-    check_design(campaign, columns)
-    prepare_out(out, _manifest(campaign, chunk_size, len(chunks)), resume, force)
+    check_design(campaign, columns, tcu_variant)
+    prepare_out(out, _manifest(campaign, chunk_size, len(chunks), tcu_variant), resume, force)
     todo = [c for c in chunks if c not in _done_chunks(out, chunks)]
 
     first = {k: v[:1] for k, v in columns.items()}
     seed0 = noise_seeds(campaign.seed, 0, 1)
     from hil.runs.campaign.worker import warm_up
 
-    warm_up(campaign, first, seed0)  # compile here, once, before any worker reads the cache
+    warm_up(campaign, first, seed0, tcu_variant)  # compile here, once, before any worker reads the cache
 
     def task(c: Chunk):
         return c, {k: v[c.start:c.stop] for k, v in columns.items()}, noise_seeds(campaign.seed, c.start, c.stop)
@@ -196,7 +209,8 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     n_run = 0
     done_at = []
     try:
-        for chunk, table in run_engine(engine, campaign, (task(c) for c in todo), jobs, first, seed0, scheduler):
+        for chunk, table in run_engine(engine, campaign, (task(c) for c in todo), jobs, first, seed0, scheduler,
+                                       tcu_variant):
             _write_chunk(out, chunk, table)
             n_run += 1
             done_at.append((time.perf_counter() - t0, chunk.stop - chunk.start))
@@ -218,7 +232,7 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     if reports:
         from hil.runs.campaign.report import write_reports
 
-        write_reports(campaign, out, table, outcome)
+        write_reports(campaign, out, table, outcome, tcu_variant)
     manifest = json.loads((out / MANIFEST).read_text())
     manifest.update(complete=True, engine=engine, jobs=jobs, wall_s=round(wall, 3))
     _write_json(out / MANIFEST, manifest)

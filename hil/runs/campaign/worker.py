@@ -6,6 +6,13 @@ of them (`VariantBatch`) and runs them back to back in one compiled call (`run_b
 same function serves the local engine's processes and Dask's workers; `warm_up` loads (or
 compiles) the compiled code before a worker takes work, so that workers never write numba's
 cache at the same time.
+
+A float32 or fixed-point TCU (`tcu_variant`) runs each variant the reference way instead:
+`variant_scenario`, `build_rig(..., tcu_variant)`, `run_ticks`, the same metrics kernel. The
+batch loop takes float64 records only (its TCU is initialised in place from them), and a
+variant's float32 or fixed-point records are made from its float64 ones, checked against the
+formats (a calibration a fixed-point format cannot hold is refused by name), in Python. That
+costs a few ms a variant, against about 1 ms for its run.
 """
 from __future__ import annotations
 
@@ -13,9 +20,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hil.runs.campaign.batch import run_batch
+from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES
+from hil.runs.campaign.batch import BATCH_MAX_SHIFTS, BatchResult, run_batch
 from hil.runs.campaign.results import chunk_table
-from hil.runs.campaign.variants import Template, VariantBatch
+from hil.runs.campaign.variants import Template, VariantBatch, variant_scenario
 
 _templates: dict[tuple[str, int], Template] = {}
 
@@ -44,13 +52,42 @@ def _template(campaign, b: int) -> Template:
     return t
 
 
-def run_chunk(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray):
-    """The rows (pyarrow Table) of `chunk`; `columns` and `seeds` hold its variants' values."""
-    batch = VariantBatch.of(_template(campaign, chunk.base), columns, seeds)
-    return chunk_table(campaign, chunk.base, chunk.start, columns, seeds, run_batch(batch))
+def run_chunk(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_variant: str = DEFAULT_VARIANT):
+    """The rows (pyarrow Table) of `chunk`; `columns` and `seeds` hold its variants' values;
+    the TCU in the number format `tcu_variant`."""
+    if tcu_variant == DEFAULT_VARIANT:
+        result = run_batch(VariantBatch.of(_template(campaign, chunk.base), columns, seeds))
+    else:
+        result = run_one_by_one(campaign, chunk, columns, seeds, tcu_variant)
+    return chunk_table(campaign, chunk.base, chunk.start, columns, seeds, result)
 
 
-def warm_up(campaign, first: dict, seed: np.ndarray) -> None:
+def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_variant: str) -> BatchResult:
+    """The chunk's metrics, variant after variant on the rig (the reference path), the TCU in
+    `tcu_variant`; `overflows` holds the fixed-point TCU's saturating stores per variant."""
+    from controller.fixedrecords import overflow_counts
+    from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, metrics_kernel
+    from hil.sim.cosim import run_rig
+    from hil.sim.rig import build_rig
+
+    m = chunk.stop - chunk.start
+    shifts = np.zeros((m, BATCH_MAX_SHIFTS), SHIFT_DTYPE)
+    requests = np.zeros(MAX_REQUESTS, REQUEST_DTYPE)
+    run = np.zeros(m, RUN_DTYPE)
+    overflows = np.zeros(m, np.int64)
+    for i in range(m):
+        values = {k: v[i] for k, v in columns.items()}
+        sc = variant_scenario(campaign, chunk.base, values, int(seeds[i]), chunk.start + i)
+        rig = build_rig(sc, tcu_variant=tcu_variant)
+        signals = run_rig(rig).signals
+        metrics_kernel(signals, shifts[i], requests, run[i:i + 1])
+        t = rig.tcu
+        if tcu_variant not in FLOAT_TYPES:
+            overflows[i] = overflow_counts({"dw": t.tcu_dw, "u": t.tcu_u, "y": t.tcu_y})["total"]
+    return BatchResult(shifts, run, overflows)
+
+
+def warm_up(campaign, first: dict, seed: np.ndarray, tcu_variant: str = DEFAULT_VARIANT) -> None:
     """Load every compiled function a chunk needs by running one variant (`first`: the factor
     values of one variant, `seed`: its noise seed, both as one-element arrays)."""
-    run_chunk(campaign, Chunk(0, 0, 1), first, seed)
+    run_chunk(campaign, Chunk(0, 0, 1), first, seed, tcu_variant)
