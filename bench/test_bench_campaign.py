@@ -174,6 +174,23 @@ def test_per_variant_overhead_of_a_chunk(benchmark, campaign):
     benchmark.extra_info.update(RESULTS["per-variant overhead"])
 
 
+@pytest.mark.benchmark(group="campaign: a chunk per TCU number format")
+@pytest.mark.parametrize("tcu", ["float64", "float32", "fixed"])
+def test_a_chunk_per_tcu_variant(benchmark, campaign, tcu):
+    """`amt-hil sweep --tcu`: a chunk of 100 variants in-process, float64 on the batch loop,
+    float32 and fixed point variant by variant on the rig (hil.runs.campaign.worker)."""
+    m = 100
+    cols = {k: v[:m] for k, v in design_columns(campaign).items()}
+    seeds = noise_seeds(campaign.seed, 0, m)
+    chunk = Chunk(0, 0, m)
+    run_chunk(campaign, chunk, cols, seeds, tcu)  # compile / load
+    benchmark.pedantic(run_chunk, args=(campaign, chunk, cols, seeds, tcu), rounds=3, iterations=1)
+    rate = m / benchmark.stats.stats.median
+    RESULTS[f"a chunk, TCU {tcu}"] = {"variants_per_s": rate, "realtime_factor": rate * SIM_S,
+                                       "ms_per_variant": 1e3 / rate}
+    benchmark.extra_info.update(RESULTS[f"a chunk, TCU {tcu}"])
+
+
 def teardown_module(module):
     if not RESULTS:
         return
