@@ -42,11 +42,8 @@ def cmd_sim(args) -> int:
             rig = build_rig(scenario, tcu_variant=args.tcu)  # validates the [plant]/[tcu] overrides against the blocks
             record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
             result = run_rig(rig)
-            if rig.tcu.variant == "fixed":
-                from controller.fixedrecords import overflow_counts
-
-                ts = rig.tcu
-                record["tcu_overflows"] = overflow_counts({"dw": ts.tcu_dw, "u": ts.tcu_u, "y": ts.tcu_y})
+            if rig.tcu.overflows() is not None:
+                record["tcu_overflows"] = rig.tcu.overflows()
             metrics = folder.commit(scenario, result.signals, result.sim_wall_s, record, toml, plotter=plotter)
         finally:
             plotter.cancel()

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from blocks.errors import InputError
+from controller.variants import DEFAULT_VARIANT, check_variant
 from hil.sim.faults import KINDS, NODES, SENSORS
 from hil.sim.scenario import ScenarioError, load_scenario, with_faults
 
@@ -189,15 +190,17 @@ def coverage(rows) -> dict:
 
 
 def run_fault_campaign(fc: FaultCampaign, out, jobs: int | None = None, force: bool = False,
-                       tcu_variant: str = "float64") -> dict:
+                       tcu_variant: str = DEFAULT_VARIANT) -> dict:
     """Run every variant into `out`, the TCU in the number format `tcu_variant`; returns the
     summary (also in out/summary.json)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from controller.variants import check_variant
+    from hil.sim.rig import build_tcu_side
 
     check_variant(tcu_variant, "--tcu: ")
+    for base in fc.bases:  # a calibration the fixed-point formats cannot hold: refused before anything runs
+        build_tcu_side(base, variant=tcu_variant)
     out = Path(out)
     if out.exists():
         if not force:
@@ -219,7 +222,9 @@ def run_fault_campaign(fc: FaultCampaign, out, jobs: int | None = None, force: b
         shutil.rmtree(stage)
     stage.mkdir(parents=True)
     cols = {k: [r[k] for r in rows] for k in rows[0]}
-    pq.write_table(pa.table(cols), stage / "results.parquet")
+    table = pa.table(cols).set_column(list(cols).index("tcu_overflows"), "tcu_overflows",
+                                      pa.array(cols["tcu_overflows"], pa.int64()))  # null for a float TCU
+    pq.write_table(table, stage / "results.parquet")
     summary = {"campaign": fc.name, "description": fc.description, "source": fc.source, "variants": len(rows),
                "wall_s": round(wall, 3), "tcu_variant": tcu_variant, **coverage(rows),
                "hazard_runs": sum(r["outcome"] == "undetected_hazard" for r in rows),

@@ -46,6 +46,15 @@ class TcuSide:
     variant: str = DEFAULT_VARIANT
     design_p: np.void | None = None
 
+    def overflows(self) -> dict | None:
+        """The fixed-point TCU's saturating stores so far (controller.fixedrecords.overflow_counts:
+        total and by signal); None for a float TCU, which has none."""
+        if self.variant in FLOAT_TYPES:
+            return None
+        from controller.fixedrecords import overflow_counts
+
+        return overflow_counts({"dw": self.tcu_dw, "u": self.tcu_u, "y": self.tcu_y})
+
 
 @dataclass
 class Rig:

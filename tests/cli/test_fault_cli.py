@@ -91,6 +91,21 @@ def test_sweep_of_a_fault_campaign_writes_the_coverage_matrix(tmp_path, tcu):
     assert "PLANT_Speeds.crc" in r.stdout and "ran 3 fault variants" in r.stdout
 
 
+def test_a_fixed_point_fault_campaign_refuses_a_calibration_its_formats_cannot_hold_before_running(tmp_path):
+    (tmp_path / "stiff.toml").write_text('name = "stiff"\nduration_s = 1.0\n[initial]\ngear = 2\nw_e = 300.0\n'
+                                         '[clutch]\nwear = "b"\n[[events]]\nt = 0.0\npedal = 0.4\n'
+                                         '[tcu]\nb3_1_s = 450.0\n')
+    path = tmp_path / "c.toml"
+    path.write_text(CAMPAIGN.replace('base = ["upshift-2-3"]', f'base = ["{tmp_path / "stiff.toml"}"]'))
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "keep").write_text("x")
+    r = run("sweep", str(path), "--out", str(tmp_path / "o"), "--tcu", "fixed", "--force")
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    assert "tcu.kp3 = 90: the fixed-point TCU's derived parameter holds |x| < 2^5" in lines[0], r.stderr
+    assert (tmp_path / "o" / "keep").exists()  # --force replaced nothing
+
+
 def test_bad_fault_campaigns_are_one_line(tmp_path):
     path = tmp_path / "bad.toml"
     for old, new, reason in ((' = ["crc", "bitflip", "dropout"]', ' = ["crc", "smash"]', "groups[0].kinds: 'smash' is not a fault kind"),

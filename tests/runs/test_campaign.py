@@ -460,9 +460,12 @@ def test_a_fixed_point_sweep_says_so_never_saturates_and_agrees_with_float64(fix
     assert json.loads((ref_out / "summary.json").read_text())["tcu_overflows"] is None
     assert t.column("run.tcu_overflows").to_pylist() == [0] * t.num_rows
     assert ref.column("run.tcu_overflows").null_count == ref.num_rows
-    # the worst cases are the fixed-point TCU's runs
-    for w in (out / "worst").glob("*/*/metrics.json"):
-        assert json.loads(w.read_text())["tcu_variant"] == "fixed", w
+    # the worst cases are the fixed-point TCU's runs, with their overflow counts
+    worst = list((out / "worst").glob("*/*/metrics.json"))
+    assert len(worst) >= 6
+    for w in worst:
+        m = json.loads(w.read_text())
+        assert m["tcu_variant"] == "fixed" and m["tcu_overflows"]["total"] == 0, w
     # the same variants, shifts and outcomes as float64; duration and energy within the issue's
     # 1 % on every row but the one listed with what it measured (22 of the 24 durations are
     # equal to the tick; the one listed locks up 33 ms later: not traced)
@@ -494,8 +497,20 @@ def test_a_calibration_the_fixed_point_formats_cannot_hold_is_refused_before_any
     assert not (tmp_path / "o").exists()
 
 
-def test_resume_refuses_another_tcu_and_reads_an_older_manifest_as_float64(campaign_file, tmp_path):
-    from hil.runs.campaign.sweep import MANIFEST, _manifest, prepare_out
+def test_a_float32_chunk_reports_no_overflow_counts(campaign_file):
+    from hil.runs.campaign.report import summary
+    from hil.runs.campaign.worker import Chunk, run_chunk
+
+    c = load_campaign(campaign_file)
+    part = {k: v[:2] for k, v in design_columns(c).items()}
+    t = run_chunk(c, Chunk(0, 0, 2), part, noise_seeds(c.seed, 0, 2), "float32")
+    assert t.num_rows >= 2 and t.column("run.tcu_overflows").null_count == t.num_rows
+    s = summary(c, t, "float32")
+    assert s["tcu_variant"] == "float32" and s["tcu_overflows"] is None
+
+
+def test_resume_refuses_another_tcu(campaign_file, tmp_path):
+    from hil.runs.campaign.sweep import _manifest, prepare_out
 
     c = load_campaign(campaign_file)
     out = tmp_path / "r"
@@ -504,6 +519,4 @@ def test_resume_refuses_another_tcu_and_reads_an_older_manifest_as_float64(campa
     (out / "chunks" / "x.parquet").write_bytes(b"")  # not empty
     with pytest.raises(SweepError, match=r"made with another tcu_variant \('float64', now 'fixed'\): its rows are another TCU's"):
         prepare_out(out, _manifest(c, 5, 6, "fixed"), resume=True, force=False)
-    old = {k: v for k, v in m.items() if k != "tcu_variant"}  # a sweep made before --tcu existed
-    (out / MANIFEST).write_text(json.dumps(old))
-    prepare_out(out, m, resume=True, force=False)
+    prepare_out(out, m, resume=True, force=False)  # the same TCU resumes

@@ -44,7 +44,6 @@ CHUNK_DIR = "chunks"
 DEFAULT_CHUNK = 250  # variants per task: hundreds, so that a task's overhead is small against its work
 CHECK_BLOCK = 20_000  # variants checked at once (bounds the memory of the vectorised checks)
 _MATCH = ("campaign_sha256", "seed", "variants", "chunk_size", "sources_sha256", "tcu_variant")
-_BEFORE = {"tcu_variant": DEFAULT_VARIANT}  # what a manifest written before a key existed meant
 
 
 class SweepError(InputError):
@@ -99,10 +98,10 @@ def prepare_out(out: Path, manifest: dict, resume: bool, force: bool) -> None:
                 raise SweepError(f"--resume: {out} holds no {MANIFEST}: not a sweep's folder")
             old = json.loads(have.read_text())
             for k in _MATCH:
-                if old.get(k, _BEFORE.get(k)) != manifest[k]:
+                if old.get(k) != manifest[k]:
                     why = {"sources_sha256": "the code changed since", "campaign_sha256": "the campaign file changed since",
                            "tcu_variant": "its rows are another TCU's"}
-                    raise SweepError(f"--resume: {out} was made with another {k} ({old.get(k, _BEFORE.get(k))!r}, now {manifest[k]!r}): "
+                    raise SweepError(f"--resume: {out} was made with another {k} ({old.get(k)!r}, now {manifest[k]!r}): "
                                      f"{why.get(k, 'the chunks would not match')}; use a new --out or --force")
             return
         if not force:

@@ -8,11 +8,11 @@ compiles) the compiled code before a worker takes work, so that workers never wr
 cache at the same time.
 
 A float32 or fixed-point TCU (`tcu_variant`) runs each variant the reference way instead:
-`variant_scenario`, `build_rig(..., tcu_variant)`, `run_ticks`, the same metrics kernel. The
+`variant_scenario`, `build_rig(..., tcu_variant)`, `run_rig`, the same metrics kernel. The
 batch loop takes float64 records only (its TCU is initialised in place from them), and a
-variant's float32 or fixed-point records are made from its float64 ones, checked against the
-formats (a calibration a fixed-point format cannot hold is refused by name), in Python. That
-costs a few ms a variant, against about 1 ms for its run.
+variant's float32 or fixed-point records are made from its float64 ones in Python, checked
+against the formats. Measured (bench/RESULTS.md): 9.6 ms a variant in float32 and 16.7 ms in
+fixed point, against 1.9 ms on the float64 batch loop; the run itself is under 1 ms of it.
 """
 from __future__ import annotations
 
@@ -65,7 +65,6 @@ def run_chunk(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_vari
 def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_variant: str) -> BatchResult:
     """The chunk's metrics, variant after variant on the rig (the reference path), the TCU in
     `tcu_variant`; `overflows` holds the fixed-point TCU's saturating stores per variant."""
-    from controller.fixedrecords import overflow_counts
     from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, metrics_kernel
     from hil.sim.cosim import run_rig
     from hil.sim.rig import build_rig
@@ -74,16 +73,15 @@ def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu
     shifts = np.zeros((m, BATCH_MAX_SHIFTS), SHIFT_DTYPE)
     requests = np.zeros(MAX_REQUESTS, REQUEST_DTYPE)
     run = np.zeros(m, RUN_DTYPE)
-    overflows = np.zeros(m, np.int64)
+    overflows = None if tcu_variant in FLOAT_TYPES else np.zeros(m, np.int64)
     for i in range(m):
         values = {k: v[i] for k, v in columns.items()}
         sc = variant_scenario(campaign, chunk.base, values, int(seeds[i]), chunk.start + i)
         rig = build_rig(sc, tcu_variant=tcu_variant)
         signals = run_rig(rig).signals
         metrics_kernel(signals, shifts[i], requests, run[i:i + 1])
-        t = rig.tcu
-        if tcu_variant not in FLOAT_TYPES:
-            overflows[i] = overflow_counts({"dw": t.tcu_dw, "u": t.tcu_u, "y": t.tcu_y})["total"]
+        if overflows is not None:
+            overflows[i] = rig.tcu.overflows()["total"]
     return BatchResult(shifts, run, overflows)
 
 
