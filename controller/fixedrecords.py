@@ -21,6 +21,7 @@ generator (hil.runs.ranges) and the records use the one rule.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -95,10 +96,15 @@ def fixed_dtypes(p64):
     """(parameter, state, input, output) dtypes of the fixed-point TCU whose float64 parameter
     record is `p64` (the same for every parameter set); the states that accumulate their
     increments carry GUARD more fraction bits, in an int64 (`guard_bits`)."""
+    return _fixed_dtypes(p64.dtype)
+
+
+@functools.lru_cache(maxsize=8)
+def _fixed_dtypes(p_dtype: np.dtype):
     from controller.qtype import fixed_dtype
     from controller.tcu import TCU_DW, TCU_U, TCU_Y
 
-    return (fixed_dtype(p64.dtype, fixed_fracs(p64.dtype, ("p",))),
+    return (fixed_dtype(p_dtype, fixed_fracs(p_dtype, ("p",))),
             fixed_dtype(TCU_DW, fixed_fracs(TCU_DW, ("dw", "y")), guard_bits(TCU_DW)),
             fixed_dtype(TCU_U, fixed_fracs(TCU_U, ("u",))),
             fixed_dtype(TCU_Y, fixed_fracs(TCU_Y, ("y",))))
@@ -120,10 +126,17 @@ def check_fits(p64, p_dtype, where: str = "") -> None:
     rounded raw outside int32: a value within half an LSB of 2^m rounds out too)."""
     from controller.qtype import qfields_of
 
+    from controller.fixedpoint import INT32_MAX, INT32_MIN
+
     for name, (m, f, _, elems) in qfields_of(p_dtype).items():
         vals = np.ravel(np.asarray(p64[name], dtype=np.float64))
-        for v, (me, fe) in zip(vals, elems or [(m, f)] * len(vals)):
-            _check_value(name, float(v), me, fe, where)
+        fmts = elems or [(m, f)] * len(vals)
+        with np.errstate(invalid="ignore", over="ignore"):
+            # to_q's float operations, vectorised (a scaling by 2^f is exact): the element check below names the first bad one
+            raw = np.floor(np.ldexp(vals, np.array([fe for _, fe in fmts], dtype=np.int64)) + 0.5)
+            ok = np.isfinite(raw) & (raw >= INT32_MIN) & (raw <= INT32_MAX)
+        for j in np.flatnonzero(~ok)[:1]:
+            _check_value(name, float(vals[j]), *fmts[j], where)
 
 
 def check_fits_all(p64s, where: str, label) -> None:

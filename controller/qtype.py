@@ -52,6 +52,7 @@ rounds, saturates and counts in the field's one slot as a scalar field's store d
 """
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import re
@@ -705,7 +706,13 @@ def qfields_of(dtype: np.dtype) -> dict:
     """{field: (m, f, overflow slot, element formats)} of a fixed-point dtype: one slot of
     `q_overflow` per Q field (an array's elements share theirs); element formats a tuple of
     (m, f) for an array whose elements have formats of their own (a title "bias_acc
-    Q9.22|Q16.15|..."), else None (m, f: the first's)."""
+    Q9.22|Q16.15|..."), else None (m, f: the first's). Read only: cached per dtype, because
+    numba's typeof asks it for every record argument of every call from Python."""
+    return _qfields_of(dtype)
+
+
+@functools.lru_cache(maxsize=256)
+def _qfields_of(dtype: np.dtype) -> dict:
     out, slot = {}, 0
     for name in dtype.names:
         title = dtype.fields[name][2] if len(dtype.fields[name]) == 3 else None
@@ -984,6 +991,17 @@ def raw_for(dtype: np.dtype, name: str, v: float) -> int:
     return to_q_raw(v, f, m + f if dtype.fields[name][0] == np.int64 else 31)
 
 
+def to_q_raws(vals, f, bits: int = 31) -> np.ndarray:
+    """to_q_raw over an array (int64), `f` a fraction count or one per element. The same
+    float operations as fixedpoint.to_q (a scaling by 2^f is exact either way), vectorised; a
+    non-finite value is refused as to_q refuses it."""
+    v = np.asarray(vals, np.float64)
+    if not np.isfinite(v).all():
+        return np.vectorize(to_q_raw)(v, f, bits).astype(np.int64)
+    lo, hi = (INT32_MIN, INT32_MAX) if bits == 31 else (-((1 << bits) - 1), (1 << bits) - 1)
+    return np.clip(np.floor(np.ldexp(v, f) + 0.5), lo, hi).astype(np.int64)
+
+
 def to_fixed(record, dtype: np.dtype):
     """A new fixed-point record of `dtype` holding `record`'s values (rounded to nearest,
     saturated to int32)."""
@@ -993,12 +1011,11 @@ def to_fixed(record, dtype: np.dtype):
         if name not in dtype.names:
             continue
         if name in q and q[name][3] is not None:
-            vals = np.asarray(record[name], np.float64).ravel()
-            out[name] = np.array([to_q_raw(v, f) for v, (_, f) in zip(vals, q[name][3])]).reshape(np.shape(record[name]))
+            fs = np.array([f for _, f in q[name][3]]).reshape(np.shape(record[name]))
+            out[name] = to_q_raws(record[name], fs)
         elif name in q:
             f = q[name][1]
-            bits = q[name][0] + f if dtype.fields[name][0] == np.int64 else 31
-            out[name] = np.vectorize(lambda v: to_q_raw(v, f, bits))(record[name])
+            out[name] = to_q_raws(record[name], f, q[name][0] + f if dtype.fields[name][0] == np.int64 else 31)
         else:
             out[name] = record[name]
     return out
