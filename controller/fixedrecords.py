@@ -124,9 +124,8 @@ def to_fixed_records(p64, dw, u, y, where: str = ""):
 def check_fits(p64, p_dtype, where: str = "") -> None:
     """ParamError if a float parameter of `p64` is beyond its fixed-point format's range (its
     rounded raw outside int32: a value within half an LSB of 2^m rounds out too)."""
-    from controller.qtype import qfields_of
-
     from controller.fixedpoint import INT32_MAX, INT32_MIN
+    from controller.qtype import qfields_of
 
     for name, (m, f, _, elems) in qfields_of(p_dtype).items():
         vals = np.ravel(np.asarray(p64[name], dtype=np.float64))
