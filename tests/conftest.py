@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -33,6 +34,13 @@ VM_SKIP_REASON = "runs inside the VM (tests/vcan/test_vcan_vm.py)"
 
 os.environ.setdefault("NUMBA_CPU_NAME", "generic")
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
+
+# a suite started in the background by a shell without job control (`cmd &` in a script)
+# inherits SIGINT ignored, and so would every amt-hil process the Ctrl-C tests start (Python
+# leaves an ignored SIGINT ignored): they would run to the end instead of stopping. The tests
+# send what a terminal's Ctrl-C sends, so the suite takes a terminal's disposition.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # property tests draw the same examples on every run and machine, so that a failure CI saw is
 # the one a developer reproduces (and CI is not failed by a draw no one changed anything for);
