@@ -11,6 +11,7 @@ docs/parameters.md, generated from these tables).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +42,9 @@ class Param:
     shape: tuple = ()
 
     def check(self, value, where: str):
+        if not self.shape and isinstance(value, (int, float, np.integer, np.floating)):
+            self._check_scalar(float(value), value, where)
+            return
         arr = np.asarray(value, dtype=np.float64)
         if arr.shape != self.shape:
             raise ParamError(f"{where}{self.name}: expected shape {self.shape or 'scalar'}, got {arr.shape or 'scalar'}")
@@ -51,6 +55,18 @@ class Param:
                 f"{where}{self.name} = {value!r} {self.unit} is out of range [{self.lo:g}, {self.hi:g}] ({self.desc})"
             )
         if self.dtype is np.int64 and np.any(arr != np.round(arr)):
+            raise ParamError(f"{where}{self.name} = {value!r} must be an integer")
+
+    def _check_scalar(self, v: float, value, where: str):
+        # check's tests on a number, in plain floats: numpy's reductions cost a parameter set
+        # of ~200 scalars several ms, which a campaign's variant-by-variant path pays per variant
+        if not math.isfinite(v):
+            raise ParamError(f"{where}{self.name} = {value!r} is not finite")
+        if v < self.lo or v > self.hi:
+            raise ParamError(
+                f"{where}{self.name} = {value!r} {self.unit} is out of range [{self.lo:g}, {self.hi:g}] ({self.desc})"
+            )
+        if self.dtype is np.int64 and not v.is_integer():
             raise ParamError(f"{where}{self.name} = {value!r} must be an integer")
 
 

@@ -38,13 +38,14 @@ def variant_dtypes(variant: str):
     return tuple(retyped(d, f) for d in (TCU.dtype, TCU_DW, TCU_U, TCU_Y))
 
 
-def make_variant_records(variant: str, overrides: dict | None = None, where: str = ""):
-    """(p, dw, u, y) of a float `variant`: validated parameters with derived constants, zeroed
-    records. (The fixed-point records are made from reset float64 ones: `to_variant`.)"""
+def make_variant_records(variant: str, overrides: dict | None = None, where: str = "", p64=None):
+    """(p, dw, u, y) of a float `variant`: validated parameters with derived constants (those of
+    `p64`, a float64 record already made from the same overrides, if given), zeroed records.
+    (The fixed-point records are made from reset float64 ones: `to_variant`.)"""
     from controller.tcu import make_tcu_params
 
     p_dt, dw_dt, u_dt, y_dt = variant_dtypes(variant)
-    p = make_tcu_params(overrides, where)
+    p = make_tcu_params(overrides, where) if p64 is None else p64
     if p_dt != p.dtype:
         p = cast_record(p, p_dt)
     return p, state_record(dw_dt), state_record(u_dt), state_record(y_dt)

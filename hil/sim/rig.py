@@ -133,8 +133,9 @@ def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VA
         p, dw, u, y = make_variant_records(DEFAULT_VARIANT, overrides, where=where)
         tcu_reset(p, dw, y, scenario.initial_gear)
         return TcuSide(*to_variant(variant, p, dw, u, y, where), variant, p)
-    tcu_p, tcu_dw, tcu_u, tcu_y = make_variant_records(variant, overrides, where=where)
-    design_p = tcu_p if variant == DEFAULT_VARIANT else make_variant_records(DEFAULT_VARIANT, overrides, where=where)[0]
+    # the parameter table validated once: float32's records are float64's rounded
+    design_p = make_variant_records(DEFAULT_VARIANT, overrides, where=where)[0]
+    tcu_p, tcu_dw, tcu_u, tcu_y = make_variant_records(variant, overrides, where=where, p64=design_p)
     tcu_reset(tcu_p, tcu_dw, tcu_y, scenario.initial_gear)
     return TcuSide(tcu_p, tcu_dw, tcu_u, tcu_y, variant, design_p)
 

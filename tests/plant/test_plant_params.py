@@ -163,3 +163,35 @@ def test_complex_poles_are_held_to_the_largest_left_half_disk_inside_rk4s_region
     # real poles keep their magnitude, complex ones are scaled to the real-axis criterion
     lam = np.array([-100.0, -3.0 + 4.0j])
     np.testing.assert_allclose(rk4_equivalent_magnitude(lam), [100.0, 5.0 * RK4_REAL_STABILITY / RK4_LEFT_DISK])
+
+
+def test_a_scalar_is_checked_as_the_array_path_checks_it_message_for_message():
+    """Param.check takes numbers in plain floats (the common case, without numpy's reductions):
+    every outcome, accepted or the one-line reason, equals the general path's, at the bounds,
+    just past them, non-finite, non-integer and with numpy scalars and bools."""
+    from blocks.params import Param
+
+    class AsArray:  # the same value, but not a number: check takes its numpy path
+        def __init__(self, v):
+            self.v = v
+
+        def __array__(self, dtype=None, copy=None):
+            return np.asarray(self.v, dtype=dtype)
+
+        def __repr__(self):
+            return repr(self.v)
+
+    def outcome(prm, value):
+        try:
+            prm.check(value, "t.")
+        except ParamError as e:
+            return str(e)
+        return None
+
+    for prm in (Param("a", 1.0, "s", 0.5, 2.0, "a float"), Param("n", 3, "ticks", 1, 10, "a count", dtype=np.int64),
+                Param("z", 0.0, "-", -1.0, 0.0, "a nonpositive one")):
+        for v in (prm.lo, prm.hi, prm.lo - 1e-12, prm.hi + 1e-12, math.nextafter(prm.hi, math.inf), 0.0, -0.0, 1,
+                  3, 2.5, 10, 11, True, False, math.nan, math.inf, -math.inf, np.float64(1.5), np.float32(0.75),
+                  np.int64(4), np.int32(-1), 1e300):
+            assert outcome(prm, v) == outcome(prm, AsArray(v)), (prm.name, v)
+    assert outcome(Param("n", 3, "ticks", 1, 10, "a count", dtype=np.int64), 2.5) == "t.n = 2.5 must be an integer"

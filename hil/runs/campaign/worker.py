@@ -11,8 +11,8 @@ A float32 or fixed-point TCU (`tcu_variant`) runs each variant the reference way
 `variant_scenario`, `build_rig(..., tcu_variant)`, `run_rig`, the same metrics kernel. The
 batch loop takes float64 records only (its TCU is initialised in place from them), and a
 variant's float32 or fixed-point records are made from its float64 ones in Python, checked
-against the formats. Measured (bench/RESULTS.md): 9.6 ms a variant in float32 and 16.7 ms in
-fixed point, against 1.9 ms on the float64 batch loop; the run itself is under 1 ms of it.
+against the formats. Measured (bench/RESULTS.md): 3.8 ms a variant in float32 and 9.4 ms in
+fixed point, against 1.6 ms on the float64 batch loop; the run itself is under 1 ms of it.
 """
 from __future__ import annotations
 
