@@ -1,7 +1,7 @@
 """`amt-hil sweep`: run a campaign into a folder, resumably.
 
     DIR/manifest.json      what made the folder: campaign file hash, seed, variants, chunk size,
-                           code version; a resume must match it
+                           the TCU's number format, code version; a resume must match it
     DIR/chunks/*.parquet   one file per finished chunk (written whole, then renamed)
     DIR/results.parquet    every row, ordered by variant, base (campaign order) and shift
     DIR/summary.json       per shift type: count, pass rate, p50 / p95 / worst of each metric
