@@ -125,16 +125,15 @@ def check_fits(p64, p_dtype, where: str = "") -> None:
     """ParamError if a float parameter of `p64` is beyond its fixed-point format's range (its
     rounded raw outside int32: a value within half an LSB of 2^m rounds out too)."""
     from controller.fixedpoint import INT32_MAX, INT32_MIN
-    from controller.qtype import qfields_of
+    from controller.qtype import q_floats, qfields_of
 
     for name, (m, f, _, elems) in qfields_of(p_dtype).items():
         vals = np.ravel(np.asarray(p64[name], dtype=np.float64))
         fmts = elems or [(m, f)] * len(vals)
-        with np.errstate(invalid="ignore", over="ignore"):
-            # to_q's float operations, vectorised (a scaling by 2^f is exact): the element check below names the first bad one
-            raw = np.floor(np.ldexp(vals, np.array([fe for _, fe in fmts], dtype=np.int64)) + 0.5)
+        raw = q_floats(vals, np.array([fe for _, fe in fmts], dtype=np.int64))
+        with np.errstate(invalid="ignore"):
             ok = np.isfinite(raw) & (raw >= INT32_MIN) & (raw <= INT32_MAX)
-        for j in np.flatnonzero(~ok)[:1]:
+        for j in np.flatnonzero(~ok)[:1]:  # the element check names the first bad one
             _check_value(name, float(vals[j]), *fmts[j], where)
 
 

@@ -984,22 +984,35 @@ def to_q_raw(v: float, f: int, bits: int = 31) -> int:
     return min(max(to_q(float(v), f), -big), big)
 
 
+def _raw_bits(dtype: np.dtype, name: str) -> int:
+    """The magnitude bits scalar Q field `name` of `dtype` saturates to: an int32's 31, or an
+    int64 field's format m + f."""
+    m, f = qfields_of(dtype)[name][:2]
+    return m + f if dtype.fields[name][0] == np.int64 else 31
+
+
 def raw_for(dtype: np.dtype, name: str, v: float) -> int:
     """The raw that scalar Q field `name` of fixed-point `dtype` stores for the value v: rounded
     to nearest, saturated to the field's int32, or to its format's range in an int64."""
-    m, f = qfields_of(dtype)[name][:2]
-    return to_q_raw(v, f, m + f if dtype.fields[name][0] == np.int64 else 31)
+    return to_q_raw(v, qfields_of(dtype)[name][1], _raw_bits(dtype, name))
+
+
+def q_floats(vals, f) -> np.ndarray:
+    """fixedpoint.to_q over an array, unsaturated, as float64s (`f` a fraction count or one per
+    element): the same float operations, vectorised (a scaling by 2^f is exact either way);
+    a non-finite value stays non-finite."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.floor(np.ldexp(np.asarray(vals, np.float64), f) + 0.5)
 
 
 def to_q_raws(vals, f, bits: int = 31) -> np.ndarray:
-    """to_q_raw over an array (int64), `f` a fraction count or one per element. The same
-    float operations as fixedpoint.to_q (a scaling by 2^f is exact either way), vectorised; a
-    non-finite value is refused as to_q refuses it."""
+    """to_q_raw over an array (int64), `f` a fraction count or one per element; a non-finite
+    value is refused as to_q refuses it."""
     v = np.asarray(vals, np.float64)
     if not np.isfinite(v).all():
         return np.vectorize(to_q_raw)(v, f, bits).astype(np.int64)
     lo, hi = (INT32_MIN, INT32_MAX) if bits == 31 else (-((1 << bits) - 1), (1 << bits) - 1)
-    return np.clip(np.floor(np.ldexp(v, f) + 0.5), lo, hi).astype(np.int64)
+    return np.clip(q_floats(v, f), lo, hi).astype(np.int64)
 
 
 def to_fixed(record, dtype: np.dtype):
@@ -1014,8 +1027,7 @@ def to_fixed(record, dtype: np.dtype):
             fs = np.array([f for _, f in q[name][3]]).reshape(np.shape(record[name]))
             out[name] = to_q_raws(record[name], fs)
         elif name in q:
-            f = q[name][1]
-            out[name] = to_q_raws(record[name], f, q[name][0] + f if dtype.fields[name][0] == np.int64 else 31)
+            out[name] = to_q_raws(record[name], q[name][1], _raw_bits(dtype, name))
         else:
             out[name] = record[name]
     return out

@@ -42,8 +42,9 @@ def cmd_sim(args) -> int:
             rig = build_rig(scenario, tcu_variant=args.tcu)  # validates the [plant]/[tcu] overrides against the blocks
             record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
             result = run_rig(rig)
-            if rig.tcu.overflows() is not None:
-                record["tcu_overflows"] = rig.tcu.overflows()
+            overflows = rig.tcu.overflows()
+            if overflows is not None:
+                record["tcu_overflows"] = overflows
             metrics = folder.commit(scenario, result.signals, result.sim_wall_s, record, toml, plotter=plotter)
         finally:
             plotter.cancel()

@@ -191,8 +191,9 @@ def write_worst(campaign, out: Path, table, tcu_variant: str = DEFAULT_VARIANT) 
                 "value": value,
             }
             result = run_rig(rig)
-            if rig.tcu.overflows() is not None:
-                record["tcu_overflows"] = rig.tcu.overflows()
+            overflows = rig.tcu.overflows()
+            if overflows is not None:
+                record["tcu_overflows"] = overflows
             rel = f"worst/{type_folder(ty)}/{metric}"
             with RunFolder(out / rel, force=True) as folder:
                 folder.commit(scenario, result.signals, result.sim_wall_s, record, toml)
