@@ -9,6 +9,7 @@
     amt-hil node tcu --bus BUS             a TCU node alone on a bus, until stopped
     amt-hil campaigns                      list the built-in campaigns
     amt-hil sweep CAMPAIGN --out DIR       a campaign of variants on local cores or a Dask cluster
+    amt-hil backtoback REF VAR --out DIR   two sweeps of one campaign, a TCU variant against float64
 
 Each subcommand is one `add_<name>(subparsers)` function in COMMANDS that registers its parser
 and its handler, in a module of its own (hil/cli/*_cmd.py) that imports what it runs only when
@@ -25,6 +26,7 @@ import sys
 from collections.abc import Callable
 
 from blocks.errors import InputError, RunError
+from hil.cli.backtoback_cmd import add_backtoback
 from hil.cli.info_cmd import add_check, add_scenarios
 from hil.cli.node_cmd import add_node
 from hil.cli.parser import Parser
@@ -37,7 +39,7 @@ PROG = "amt-hil"
 EXIT_OK, EXIT_USAGE, EXIT_INTERRUPTED = 0, 2, 130
 
 # One entry per subcommand, in the order `amt-hil --help` lists them.
-COMMANDS: list[Callable] = [add_scenarios, add_check, add_sim, add_run, add_replay, add_node, add_campaigns, add_sweep]
+COMMANDS: list[Callable] = [add_scenarios, add_check, add_sim, add_run, add_replay, add_node, add_campaigns, add_sweep, add_backtoback]
 
 
 def build_parser() -> Parser:

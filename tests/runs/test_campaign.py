@@ -484,6 +484,10 @@ def test_a_fixed_point_sweep_says_so_never_saturates_and_agrees_with_float64(fix
 
 
 KNOWN_FIXED_OVER = {(2, "short-down", "duration_s"): 0.0316}  # measured: {(variant, base, metric): relative error}
+# measured with amt-hil backtoback: the rows beyond a bound and which (duration 3.2 %, lock-up slip
+# acceleration 71 rad/s^2 apart; a jerk peak 14 % apart)
+KNOWN_FIXED_BEYOND = {(2, "short-down"): ("duration_rel", "slip_accel_abs_rad_s2"), (6, "short-up"): ("jerk_rel",)}
+KNOWN_B2B_BEYOND_METRICS = ("transition_ticks", "duration_rel", "energy_rel", "slip_accel_abs_rad_s2", "jerk_rel")
 
 
 def test_a_calibration_the_fixed_point_formats_cannot_hold_is_refused_before_anything_runs(campaign_file, tmp_path):
@@ -520,3 +524,149 @@ def test_resume_refuses_another_tcu(campaign_file, tmp_path):
     with pytest.raises(SweepError, match=r"made with another tcu_variant \('float64', now 'fixed'\): its rows are another TCU's"):
         prepare_out(out, _manifest(c, 5, 6, "fixed"), resume=True, force=False)
     prepare_out(out, m, resume=True, force=False)  # the same TCU resumes
+
+
+# -- back to back (amt-hil backtoback) --------------------------------------------------------------
+
+def _edited_copy(src, dst, edit_rows=None, edit_manifest=None):
+    """A copy of sweep folder `src` whose results (a dict of columns) and manifest went through
+    the edits given."""
+    import shutil
+
+    import pyarrow as pa
+
+    shutil.copytree(src, dst)
+    if edit_rows:
+        cols = pq.read_table(dst / "results.parquet").to_pydict()
+        edit_rows(cols)
+        pq.write_table(pa.table(cols), dst / "results.parquet")
+    if edit_manifest:
+        m = json.loads((dst / "manifest.json").read_text())
+        edit_manifest(m)
+        (dst / "manifest.json").write_text(json.dumps(m))
+    return dst
+
+
+def test_backtoback_of_a_sweep_against_itself_is_equivalent_everywhere(reference, tmp_path):
+    from hil.runs.campaign.backtoback import compare_sweeps
+
+    out, t = reference
+    r, rows = compare_sweeps(out, out)
+    assert r["runs"] == {"total": 24, "equivalent": 24, "shift_count_differs": 0}
+    assert r["shifts"]["within"] == r["shifts"]["total"] == t.num_rows
+    assert all(v == 0 for v in r["shifts"]["broken_by"].values())
+    for m in ("d.transition_ticks", "d.duration_rel", "d.energy_rel", "d.jerk_rel"):
+        assert set(rows[m]) == {0}, m
+    for ms in r["populations"].values():
+        for s in ms.values():
+            assert s["mean"] == 0 and s["equivalent"] and s["ks_statistic"] == 0
+
+
+def test_backtoback_finds_exactly_the_rows_edited_beyond_a_bound(reference, tmp_path):
+    """A copy of the float64 sweep with three shifts edited: 2 % on a duration, a request two
+    ticks late, 1.5 rad/s^2 on a lock-up's slip acceleration; 0.5 % on a fourth duration (within
+    the bound). The report names the three, and only them, with the numbers put in."""
+    from hil.runs.campaign.backtoback import compare_sweeps
+
+    out, t = reference
+
+    def edit(c):
+        c["duration_s"][0] *= 1.02
+        c["t_request"][3] += 0.002
+        c["slip_accel_lockup_rad_s2"][5] += 1.5
+        c["duration_s"][7] *= 1.005
+
+    var = _edited_copy(out, tmp_path / "edited", edit)
+    r, rows = compare_sweeps(out, var)
+    broken = {i: b for i, b in enumerate(rows["broken"]) if b}
+    assert sorted(broken) == [0, 3, 5], broken
+    assert rows["d.duration_rel"][0] == pytest.approx(0.02) and "duration_rel 0.02 > 0.01" in broken[0]
+    assert rows["d.transition_ticks"][3] == 2 and "2 ticks from the reference's" in broken[3]
+    assert rows["d.slip_accel_abs_rad_s2"][5] == pytest.approx(1.5)
+    assert rows["d.duration_rel"][7] == pytest.approx(0.005) and rows["within"][7]
+    assert r["runs"]["equivalent"] == 24 - len({(rows["variant"][i], rows["base"][i]) for i in broken})
+    assert r["shifts"]["broken_by"] == {"transition_ticks": 1, "same_kind_gears_outcome": 0, "duration_rel": 1,
+                                        "energy_rel": 0, "slip_accel_abs_rad_s2": 1, "jerk_rel": 0}
+    assert r["worst"]["duration_rel"]["value"] == pytest.approx(0.02)
+
+
+def test_the_population_statistics_are_scipys_paired_t_and_two_sample_ks():
+    """The equivalence test (TOST) against the one-sided t tests written out, on a sample whose
+    mean difference is inside the margin and one whose is outside."""
+    from scipy import stats
+
+    from hil.runs.campaign.backtoback import _paired
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(1.0, 2.0, 40)
+    for shift, equivalent in ((0.3, True), (1.2, False)):
+        y = x + shift + rng.normal(0.0, 0.2, 40)
+        s = _paired(x, y, rel=False, bound=1.0)
+        d = y - x
+        se = d.std(ddof=1) / np.sqrt(40)
+        p_lo = stats.t.sf((d.mean() + 1.0) / se, 39)
+        p_hi = stats.t.cdf((d.mean() - 1.0) / se, 39)
+        assert s["tost_p"] == pytest.approx(max(p_lo, p_hi), rel=1e-9)
+        assert s["equivalent"] is equivalent
+        half = stats.t.ppf(0.975, 39) * se
+        assert s["ci95"] == pytest.approx([d.mean() - half, d.mean() + half])
+        assert s["ks_p"] == pytest.approx(stats.ks_2samp(x, y).pvalue)
+
+
+def test_backtoback_cli_fixed_point_against_float64(reference, fixed_sweep, tmp_path):
+    out, ref = reference
+    fixed, _ = fixed_sweep
+    r = subprocess.run(AMT + ["backtoback", str(out), str(fixed), "--out", str(tmp_path / "b")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "fixed against float64: campaign 't', 12 variants x 2 base(s)" in r.stdout
+    rep = json.loads((tmp_path / "b" / "backtoback.json").read_text())
+    assert rep["variant"]["tcu_overflows"] == {"runs": 0, "total": 0}
+    rows = pq.read_table(tmp_path / "b" / "rows.parquet").to_pydict()
+    assert len(rows["variant"]) == ref.num_rows
+    # beyond a bound: the row the sweep test lists (its lock-up 33 ms later), and two more
+    # numbers it does not check, listed here with what they measured
+    beyond = {(v, b): tuple(m for m in KNOWN_B2B_BEYOND_METRICS if rows[f"d.{m}"][i] > rep["bounds"][m])
+              for i, (v, b) in enumerate(zip(rows["variant"], rows["base"])) if not rows["within"][i]}
+    assert beyond == {k: tuple(v) for k, v in KNOWN_FIXED_BEYOND.items()}, beyond
+    i = next(i for i, (v, b) in enumerate(zip(rows["variant"], rows["base"])) if (v, b) == (2, "short-down"))
+    assert rows["d.duration_rel"][i] == pytest.approx(KNOWN_FIXED_OVER[(2, "short-down", "duration_s")], abs=1e-4)
+    assert rep["runs"]["equivalent"] == sum(rows["within"]) == ref.num_rows - len(KNOWN_FIXED_BEYOND)
+    # as populations, the durations and energies of each shift type are equivalent within the
+    # bounds, and the jerk peaks but where the one row beyond its bound (14 %) widens the interval
+    for t, ms in rep["populations"].items():
+        for m in ("duration_rel", "energy_rel", "jerk_rel"):
+            expected = (t, m) != ("upshift 2->3", "jerk_rel")
+            assert ms[m]["n"] == 12 and ms[m]["equivalent"] is expected, (t, m, ms[m])
+    # a second time into the same folder: refused, then --force replaces it
+    again = AMT + ["backtoback", str(out), str(fixed), "--out", str(tmp_path / "b")]
+    r = subprocess.run(again, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "folder exists and is not empty (use --force" in r.stderr
+    assert subprocess.run(again + ["--force"], capture_output=True, text=True, timeout=300).returncode == 0
+
+
+@pytest.mark.parametrize("case, reason", [
+    ("no-manifest", "no manifest.json: not an `amt-hil sweep` folder"),
+    ("incomplete", "complete is not true: the sweep did not finish"),
+    ("other-seed", "manifest.json: seed is 12, "),
+    ("other-code", "the code changed between the two sweeps"),
+    ("fewer-rows", "not the runs of "),
+])
+def test_backtoback_refuses_folders_it_cannot_compare_in_one_line(reference, tmp_path, case, reason):
+    out, _ = reference
+    edits = {
+        "no-manifest": {"edit_manifest": None},
+        "incomplete": {"edit_manifest": lambda m: m.update(complete=False)},
+        "other-seed": {"edit_manifest": lambda m: m.update(seed=12)},
+        "other-code": {"edit_manifest": lambda m: m.update(sources_sha256="0" * 64)},
+        "fewer-rows": {"edit_rows": lambda c: [v.pop() for v in c.values()]},
+    }[case]
+    var = _edited_copy(out, tmp_path / "v", **edits)
+    if case == "no-manifest":
+        (var / "manifest.json").unlink()
+    r = subprocess.run(AMT + ["backtoback", str(out), str(var), "--out", str(tmp_path / "b")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("amt-hil: error: ") and reason in lines[0], r.stderr
+    assert not (tmp_path / "b").exists()

@@ -1,0 +1,296 @@
+"""`amt-hil backtoback REF VAR --out DIR`: a campaign swept with a TCU variant (float32, fixed
+point) against the same campaign swept with the float64 reference, row by row on issue 9's
+bounds and as populations (docs/campaigns.md, "Back to back").
+
+REF and VAR are two finished `amt-hil sweep` folders of the same campaign: the same file,
+seed, variants, bases and code (their manifests say so; the chunking may differ, the rows do
+not depend on it). Rows are joined on (variant, base, shift).
+
+Row by row, each shift against the reference's, with the bounds and definitions of a single
+run's comparison (hil.runs.backtoback): the same kind, gears and outcome; each of the shift's
+phase boundaries (the request, then the end of each of its four phases) within PHASE_TICKS
+ticks; duration and energy within REL_TOL, the slip acceleration at lock-up within
+SLIP_ACC_TOL, the jerk peak within JERK_REL_TOL. A run (variant and base) is equivalent when it
+has the same shifts and every one is within every bound.
+
+As populations, per shift type and metric, over the completed shifts of runs with the same
+shifts: the paired differences (relative for duration, energy and jerk, absolute for the slip
+acceleration) with their mean, standard deviation, 95 % confidence interval of the mean
+(Student t) and the two one-sided tests of equivalence (TOST) with the bound as the margin
+(p < 0.05: the mean difference is within the bound); and both samples' 5/50/95 % quantiles with
+the two-sample Kolmogorov-Smirnov test (scipy.stats). Why both: some closed loops are
+ill-conditioned for any arithmetic (a noise-driven threshold decision at lock-up moves by
+whole ticks when the float64 TCU's parameters move by 6e-8; docs/controller.md 10.2). There the
+run cannot be kept, the population can.
+
+DIR/backtoback.json is the report, DIR/rows.parquet the differences per row; both are written
+into a stage beside DIR and renamed into place.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from blocks.codes import TICK_S
+from blocks.errors import InputError
+from hil.runs.backtoback import JERK_REL_TOL, PHASE_TICKS, REL_TOL, SLIP_ACC_TOL
+from hil.runs.campaign.sweep import MANIFEST, RESULTS
+from hil.runs.metrics import PHASE_FIELDS
+
+REPORT, ROWS = "backtoback.json", "rows.parquet"
+# what two sweeps must share to be compared row by row
+SAME = ("campaign", "campaign_sha256", "method", "seed", "variants", "bases", "factors", "sources_sha256")
+# metric: (results column, relative?, bound)
+METRICS = {
+    "duration_rel": ("duration_s", True, REL_TOL),
+    "energy_rel": ("energy_J", True, REL_TOL),
+    "slip_accel_abs_rad_s2": ("slip_accel_lockup_rad_s2", False, SLIP_ACC_TOL),
+    "jerk_rel": ("jerk_peak_m_s3", True, JERK_REL_TOL),
+}
+SAME_COLUMNS = ("kind", "from_gear", "to_gear", "outcome")
+ALPHA = 0.05
+
+
+class BackToBackError(InputError):
+    """The two folders cannot be compared, or DIR cannot take the report (one line)."""
+
+
+def load_sweep(folder: str | Path) -> tuple[dict, object]:
+    """(manifest, results table) of a finished sweep folder."""
+    import pyarrow.parquet as pq
+
+    d = Path(folder)
+    man = d / MANIFEST
+    if not man.is_file():
+        raise BackToBackError(f"{d}: no {MANIFEST}: not an `amt-hil sweep` folder")
+    try:
+        manifest = json.loads(man.read_text())
+    except (OSError, ValueError) as e:
+        raise BackToBackError(f"{man}: not readable JSON ({e})") from None
+    if not isinstance(manifest, dict) or manifest.get("complete") is not True:
+        raise BackToBackError(f"{man}: complete is not true: the sweep did not finish (`amt-hil sweep --resume` completes it)")
+    try:
+        table = pq.read_table(d / RESULTS)
+    except (OSError, ValueError) as e:
+        raise BackToBackError(f"{d / RESULTS}: not readable ({e})") from None
+    need = ("variant", "base", "shift", *SAME_COLUMNS, "t_request", *PHASE_FIELDS,
+            *(c for c, _, _ in METRICS.values()), "run.tcu_overflows")
+    missing = [c for c in need if c not in table.column_names]
+    if missing:
+        raise BackToBackError(f"{d / RESULTS}: no column {missing[0]!r}: not a campaign's results table")
+    return manifest, table
+
+
+def check_comparable(ref_dir, ref_manifest: dict, var_dir, var_manifest: dict) -> None:
+    for k in SAME:
+        if ref_manifest.get(k) != var_manifest.get(k):
+            why = "the code changed between the two sweeps: run both with one checkout" if k == "sources_sha256" else \
+                "not the same campaign design"
+            raise BackToBackError(f"{Path(var_dir) / MANIFEST}: {k} is {var_manifest.get(k)!r}, "
+                                  f"{Path(ref_dir) / MANIFEST} has {ref_manifest.get(k)!r}: {why}")
+
+
+def _rows(table) -> dict:
+    """{(variant, base, shift): {column: value}} of a results table."""
+    cols = {c: table.column(c).to_pylist() for c in ("variant", "base", "shift", *SAME_COLUMNS, "t_request",
+                                                     *PHASE_FIELDS, *(c for c, _, _ in METRICS.values()))}
+    keys = zip(cols["variant"], cols["base"], cols["shift"])
+    return {k: {c: v[i] for c, v in cols.items()} for i, k in enumerate(keys)}
+
+
+def _num(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _boundaries(r: dict) -> np.ndarray:
+    """The shift's phase boundaries (s): its request, then the end of each phase in turn."""
+    t = [_num(r["t_request"])]
+    for f in PHASE_FIELDS:
+        t.append(t[-1] + (0.0 if r[f] is None else float(r[f])))
+    return np.asarray(t)
+
+
+def _row_diffs(a: dict, b: dict) -> tuple[dict, list[str]]:
+    """The differences of shift b from reference shift a, and the bounds it breaks."""
+    broken = [f"{c} {b[c]!r}, reference {a[c]!r}" for c in SAME_COLUMNS if a[c] != b[c]]
+    gap = np.abs(_boundaries(a) - _boundaries(b))
+    d = {"transition_ticks": round(float(np.nanmax(gap)) / TICK_S) if np.any(~np.isnan(gap)) else math.nan}
+    if d["transition_ticks"] > PHASE_TICKS:
+        broken.append(f"a phase boundary {d['transition_ticks']} ticks from the reference's (bound {PHASE_TICKS})")
+    for key, (col, rel, bound) in METRICS.items():
+        x, y = _num(a[col]), _num(b[col])
+        if math.isnan(x) or math.isnan(y):
+            d[key] = math.nan if math.isnan(x) and math.isnan(y) else math.inf
+        else:
+            d[key] = abs(y - x) / abs(x) if rel and x != 0 else abs(y - x)
+        if d[key] > bound:
+            broken.append(f"{key} {d[key]:.4g} > {bound:g}")
+    return d, broken
+
+
+def _paired(x: np.ndarray, y: np.ndarray, rel: bool, bound: float) -> dict:
+    """Paired differences y - x (relative to |x| if `rel`) as a population against `bound`."""
+    from scipy import stats
+
+    d = (y - x) / np.abs(x) if rel else y - x
+    n = int(d.size)
+    out = {"n": n, "mean": float(d.mean()), "std": float(d.std(ddof=1)) if n > 1 else None,
+           "ci95": None, "tost_p": None, "equivalent": None,
+           "ref_q05_q50_q95": [float(v) for v in np.quantile(x, [0.05, 0.5, 0.95])],
+           "var_q05_q50_q95": [float(v) for v in np.quantile(y, [0.05, 0.5, 0.95])],
+           "ks_statistic": None, "ks_p": None}
+    if n < 2:
+        return out
+    if np.all(d == d[0]):  # no spread: the mean is exact (t is undefined)
+        out.update(ci95=[float(d[0])] * 2, tost_p=0.0 if abs(d[0]) < bound else 1.0)
+    else:
+        se = stats.sem(d)
+        half = float(stats.t.ppf(0.975, n - 1) * se)
+        out["ci95"] = [out["mean"] - half, out["mean"] + half]
+        lo = stats.ttest_1samp(d, -bound, alternative="greater").pvalue
+        hi = stats.ttest_1samp(d, bound, alternative="less").pvalue
+        out["tost_p"] = float(max(lo, hi))
+    out["equivalent"] = out["tost_p"] < ALPHA
+    # the exact distribution is for small samples (scipy falls back, with a warning, past them)
+    ks = stats.ks_2samp(x, y, method="exact" if n <= 100 else "asymp")
+    out.update(ks_statistic=float(ks.statistic), ks_p=float(ks.pvalue))
+    return out
+
+
+def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
+    """(report, rows as columns) of sweep `var_dir` against the reference sweep `ref_dir`."""
+    from hil.runs.campaign.report import _overflows, shift_types
+
+    ref_m, ref_t = load_sweep(ref_dir)
+    var_m, var_t = load_sweep(var_dir)
+    check_comparable(ref_dir, ref_m, var_dir, var_m)
+    a_rows, b_rows = _rows(ref_t), _rows(var_t)
+    runs_a = {(v, b) for v, b, _ in a_rows}
+    if runs_a != {(v, b) for v, b, _ in b_rows}:
+        raise BackToBackError(f"{Path(var_dir) / RESULTS}: not the runs of {Path(ref_dir) / RESULTS} (the tables differ in variants)")
+    type_of = dict(zip(zip(ref_t.column("variant").to_pylist(), ref_t.column("base").to_pylist(),
+                           ref_t.column("shift").to_pylist()), shift_types(ref_t)))
+    n_a = {r: sum(1 for k in a_rows if k[:2] == r) for r in runs_a}
+    n_b = {r: sum(1 for k in b_rows if k[:2] == r) for r in runs_a}
+    cols: dict[str, list] = {k: [] for k in ("variant", "base", "shift", "type", *(f"d.{m}" for m in ("transition_ticks", *METRICS)),
+                                             "within", "broken")}
+    run_ok = {r: n_a[r] == n_b[r] for r in runs_a}
+    broken_by = dict.fromkeys(("transition_ticks", "same_kind_gears_outcome", *METRICS), 0)
+    pairs: dict[str, dict[str, list]] = {}
+    for key, a in a_rows.items():
+        b = b_rows.get(key)
+        if b is None:
+            continue
+        d, broken = _row_diffs(a, b)
+        run_ok[key[:2]] &= not broken
+        if n_a[key[:2]] != n_b[key[:2]]:
+            broken.append(f"{n_b[key[:2]]} shifts in this run, {n_a[key[:2]]} in the reference")
+        for m in ("transition_ticks", *METRICS):
+            broken_by[m] += d[m] > (PHASE_TICKS if m == "transition_ticks" else METRICS[m][2])
+        broken_by["same_kind_gears_outcome"] += any(a[c] != b[c] for c in SAME_COLUMNS)
+        for c, v in zip(("variant", "base", "shift", "type"), (*key, type_of[key])):
+            cols[c].append(v)
+        for m, v in d.items():
+            cols[f"d.{m}"].append(v)
+        cols["within"].append(not broken)
+        cols["broken"].append("; ".join(broken))
+        if a["outcome"] == b["outcome"] == "completed" and n_a[key[:2]] == n_b[key[:2]]:
+            p = pairs.setdefault(type_of[key], {m: [] for m in METRICS})
+            for m, (col, _, _) in METRICS.items():
+                x, y = _num(a[col]), _num(b[col])
+                if not (math.isnan(x) or math.isnan(y)) and not (METRICS[m][1] and x == 0):
+                    p[m].append((x, y))
+    populations = {t: {m: _paired(*(np.asarray(v, float).T if v else (np.zeros(0), np.zeros(0))), METRICS[m][1], METRICS[m][2])
+                       for m, v in ps.items() if v}
+                   for t, ps in sorted(pairs.items())}
+    within = np.asarray(cols["within"], bool)
+    worst = {}
+    for m in ("transition_ticks", *METRICS):
+        v = np.asarray(cols[f"d.{m}"], float)
+        if v.size and np.any(~np.isnan(v)):
+            i = int(np.nanargmax(v))
+            worst[m] = {"variant": cols["variant"][i], "base": cols["base"][i], "shift": cols["shift"][i], "value": float(v[i])}
+    report = {
+        "reference": {"folder": str(ref_dir), "tcu_variant": ref_m.get("tcu_variant")},
+        "variant": {"folder": str(var_dir), "tcu_variant": var_m.get("tcu_variant"), "tcu_overflows": _overflows(var_t)},
+        "campaign": ref_m["campaign"], "seed": ref_m["seed"], "variants": ref_m["variants"], "bases": ref_m["bases"],
+        "bounds": {"transition_ticks": PHASE_TICKS, **{m: b for m, (_, _, b) in METRICS.items()}},
+        "runs": {"total": len(runs_a), "equivalent": sum(run_ok.values()),
+                 "shift_count_differs": sum(1 for r in runs_a if n_a[r] != n_b[r])},
+        "shifts": {"total": int(within.size), "within": int(within.sum()), "broken_by": broken_by},
+        "worst": worst,
+        "populations": populations,
+    }
+    return report, cols
+
+
+def write_report(out: str | Path, report: dict, cols: dict, force: bool = False) -> Path:
+    """DIR/backtoback.json and DIR/rows.parquet, staged beside DIR and renamed into place."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise BackToBackError(f"{out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise BackToBackError(f"{out}: folder exists and is not empty (use --force to replace it)")
+        if not (out / REPORT).is_file():
+            raise BackToBackError(f"{out}: folder exists and does not hold a back-to-back report (no {REPORT}); not replacing it")
+    out.resolve().parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.resolve().parent))
+    try:
+        (stage / REPORT).write_text(json.dumps(_finite(report), indent=2, allow_nan=False) + "\n")
+        pq.write_table(pa.table({k: pa.array(v) for k, v in cols.items()}), stage / ROWS)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(stage, 0o777 & ~mask)
+        if out.is_dir():
+            old = stage.with_suffix(".old")
+            os.rename(out, old)
+            os.rename(stage, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    return out
+
+
+def _finite(x):
+    """JSON has no inf or NaN: null where a difference is undefined, "inf" where one side lacks it."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_finite(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None if math.isnan(x) else "inf"
+    return x
+
+
+def format_report(r: dict) -> str:
+    """The report as the terminal's lines."""
+    ref, var = r["reference"]["tcu_variant"], r["variant"]["tcu_variant"]
+    lines = [f"{var} against {ref}: campaign '{r['campaign']}', {r['variants']} variants x {len(r['bases'])} base(s)",
+             f"runs equivalent on every bound: {r['runs']['equivalent']} of {r['runs']['total']}"
+             f" ({r['runs']['shift_count_differs']} with another number of shifts)",
+             f"shifts within every bound: {r['shifts']['within']} of {r['shifts']['total']}; beyond: "
+             + ", ".join(f"{k} {v}" for k, v in r["shifts"]["broken_by"].items())]
+    over = r["variant"]["tcu_overflows"]
+    if over is not None:
+        lines.append(f"fixed-point overflows: {over['total']} in {over['runs']} run(s)")
+    lines.append(f"{'shift type':<22} {'metric':<22} {'n':>5} {'mean diff':>11} {'95% CI':>23} {'TOST p':>8} {'KS p':>7}")
+    for t, ms in r["populations"].items():
+        for m, s in ms.items():
+            ci = "-" if s["ci95"] is None else f"[{s['ci95'][0]:.3g}, {s['ci95'][1]:.3g}]"
+            tost = "-" if s["tost_p"] is None else f"{s['tost_p']:.2g}"
+            ks = "-" if s["ks_p"] is None else f"{s['ks_p']:.2g}"
+            lines.append(f"{t:<22} {m:<22} {s['n']:>5} {s['mean']:>11.3g} {ci:>23} {tost:>8} {ks:>7}")
+    return "\n".join(lines)
