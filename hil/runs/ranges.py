@@ -12,7 +12,7 @@ add the design ranges, propose a format per signal with a stated margin.
   inertias) of each run's parameter set, an array as one quantity.
 - `propose(measured)`: per signal a range, the measured one widened by `MARGIN` around zero,
   joined with the design range where there is one (the DBC's range of a CAN signal, the
-  parameter table's [lo, hi] of a parameter; a derived parameter has only its measured range:
+  parameter table's [lo, hi] of a parameter, a PI integrator's clamp; a derived parameter has only its measured range:
   a parameter set whose derived constant leaves its format is refused when the fixed-point
   records are made, controller.fixedrecords); its Q format has the integer bits that range
   needs and the rest of an int32's 31 bits as fraction. Integer fields stay integers.
@@ -43,6 +43,8 @@ CAN_FIELDS = {"u": ("PLANT_Speeds", "PLANT_Actuation", "DRIVER"), "y": ("TCU_Com
 # states that are copies of a CAN output (same quantity, same range)
 DW_AS_Y = ("T_e_ref_nm", "x_c_ref_mm", "T_s_ref_nm", "x_kiss_est_mm")
 INTEGRATORS = ("i2", "i3", "i4", "i5", "is_", "obs_ve", "obs_ac", "obs_aw")
+# the PI integrators that controller.laws clamps, and the limit each is clamped to
+INTEGRATOR_CLAMPS = {"i3": "i3_lim", "i5": "i5_lim", "is_": "i2_lim"}
 FILTERS = ("obs_we", "obs_wc", "obs_ww", "est_xc", "x_c_lp_mm", "slip_lock_f", "bias_acc")
 
 
@@ -218,6 +220,14 @@ def propose(measured: dict) -> dict:
         if prm.dtype is np.int64:
             continue
         out[f"p.{prm.name}"] = (float(prm.lo), float(prm.hi), *_fmt(prm.lo, prm.hi), "parameter table")
+    # a PI integrator is clamped to +-its limit (controller.pi): that is its design range, and
+    # the sample's runs need not reach it (the whole envelope campaign took dw.i5 past twice
+    # the 36 runs' maximum)
+    for integ, lim in INTEGRATOR_CLAMPS.items():
+        lo, hi, _, _, src = out[f"dw.{integ}"]
+        top = out[f"p.{lim}"][1]
+        lo, hi = min(lo, -top), max(hi, top)
+        out[f"dw.{integ}"] = (lo, hi, *_fmt(lo, hi), f"{src} + clamp +-p.{lim} [{-top:g}, {top:g}]")
     return out
 
 

@@ -144,7 +144,7 @@ def _paired(x: np.ndarray, y: np.ndarray, rel: bool, bound: float) -> dict:
            "ci95": None, "tost_p": None, "equivalent": None,
            "ref_q05_q50_q95": [float(v) for v in np.quantile(x, [0.05, 0.5, 0.95])],
            "var_q05_q50_q95": [float(v) for v in np.quantile(y, [0.05, 0.5, 0.95])],
-           "ks_statistic": None, "ks_p": None}
+           "ks_statistic": None, "ks_p": None, "ks_method": None}
     if n < 2:
         return out
     if np.all(d == d[0]):  # no spread: the mean is exact (t is undefined)
@@ -157,10 +157,27 @@ def _paired(x: np.ndarray, y: np.ndarray, rel: bool, bound: float) -> dict:
         hi = stats.ttest_1samp(d, bound, alternative="less").pvalue
         out["tost_p"] = float(max(lo, hi))
     out["equivalent"] = out["tost_p"] < ALPHA
-    # the exact distribution is for small samples (scipy falls back, with a warning, past them)
-    ks = stats.ks_2samp(x, y, method="exact" if n <= 100 else "asymp")
-    out.update(ks_statistic=float(ks.statistic), ks_p=float(ks.pvalue))
+    out.update(_ks(x, y))
     return out
+
+
+def _ks(x: np.ndarray, y: np.ndarray) -> dict:
+    """The two-sample Kolmogorov-Smirnov test: exact for small samples, where scipy can compute it
+    (it cannot for some samples with ties, and says so with a warning), else asymptotic."""
+    import warnings
+
+    from scipy import stats
+
+    if x.size <= 100:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            try:
+                ks = stats.ks_2samp(x, y, method="exact")
+                return {"ks_statistic": float(ks.statistic), "ks_p": float(ks.pvalue), "ks_method": "exact"}
+            except RuntimeWarning:
+                pass
+    ks = stats.ks_2samp(x, y, method="asymp")
+    return {"ks_statistic": float(ks.statistic), "ks_p": float(ks.pvalue), "ks_method": "asymp"}
 
 
 def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
