@@ -42,6 +42,32 @@ def test_every_format_holds_its_range_and_the_measured_one_with_margin(measured)
             assert max(abs(lo), abs(hi)) >= top / 2 or top <= 1.0, name
 
 
+def test_every_clamped_pi_integrator_holds_its_clamp():
+    """A PI integrator's format holds +- its limit's largest value: a run the sample does not
+    have can take it there (the whole envelope campaign did, dw.i5). Every PI of the laws is
+    listed: its integrator and its limit read off the source (pi_step's fifth argument and
+    last, the field a pi_bumpless result is stored in and its last argument)."""
+    import ast
+    import inspect
+
+    from controller import laws
+
+    def key(node):  # dw["x"] or p["x"] -> "x"
+        return node.slice.value if isinstance(node, ast.Subscript) and isinstance(node.slice, ast.Constant) else None
+
+    found = set()
+    for node in ast.walk(ast.parse(inspect.getsource(laws))):
+        if isinstance(node, ast.Call) and getattr(node.func, "id", "") in ("pi_step", "pi_step_rate"):
+            found.add((key(node.args[4]), key(node.args[-1])))
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call) and getattr(node.value.func, "id", "") == "pi_bumpless":
+            found.add((key(node.targets[0]), key(node.value.args[-1])))
+    assert found == set(ranges.INTEGRATOR_CLAMPS.items())
+    for integ, lim in ranges.INTEGRATOR_CLAMPS.items():
+        lo, hi = qformats.FORMATS[f"dw.{integ}"][:2]
+        top = qformats.FORMATS[f"p.{lim}"][1]
+        assert lo <= -top and top <= hi, integ
+
+
 def test_can_signals_hold_the_dbcs_range_and_resolve_its_scale():
     from hil.can.dbc import load_dbc
 
