@@ -21,8 +21,9 @@ def add_backtoback(sub) -> None:
 
 
 def cmd_backtoback(args) -> int:
-    from hil.runs.campaign.backtoback import REPORT, ROWS, compare_sweeps, format_report, write_report
+    from hil.runs.campaign.backtoback import REPORT, ROWS, check_out, compare_sweeps, format_report, write_report
 
+    check_out(args.out, args.force)
     report, rows = compare_sweeps(args.reference, args.variant)
     write_report(args.out, report, rows, force=args.force)
     print(format_report(report))

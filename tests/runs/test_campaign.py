@@ -5,6 +5,7 @@ same rows; the worst cases rerun with `amt-hil sim` to the same metrics."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -547,7 +548,7 @@ def _edited_copy(src, dst, edit_rows=None, edit_manifest=None):
     return dst
 
 
-def test_backtoback_of_a_sweep_against_itself_is_equivalent_everywhere(reference, tmp_path):
+def test_backtoback_of_a_sweep_against_itself_is_equivalent_everywhere(reference):
     from hil.runs.campaign.backtoback import compare_sweeps
 
     out, t = reference
@@ -557,9 +558,15 @@ def test_backtoback_of_a_sweep_against_itself_is_equivalent_everywhere(reference
     assert all(v == 0 for v in r["shifts"]["broken_by"].values())
     for m in ("d.transition_ticks", "d.duration_rel", "d.energy_rel", "d.jerk_rel"):
         assert set(rows[m]) == {0}, m
+    assert sorted(r["populations"]) == ["downshift 4->3", "upshift 2->3"]
     for ms in r["populations"].values():
+        assert sorted(ms) == sorted(("duration_rel", "energy_rel", "slip_accel_abs_rad_s2", "jerk_rel"))
         for s in ms.values():
-            assert s["mean"] == 0 and s["equivalent"] and s["ks_statistic"] == 0
+            assert s["n"] == 12 and s["mean"] == 0 and s["equivalent"] and s["ks_statistic"] == 0
+
+
+def _row_of(cols, variant, base):
+    return next(i for i, (v, b) in enumerate(zip(cols["variant"], cols["base"])) if (v, b) == (variant, base))
 
 
 def test_backtoback_finds_exactly_the_rows_edited_beyond_a_bound(reference, tmp_path):
@@ -584,33 +591,75 @@ def test_backtoback_finds_exactly_the_rows_edited_beyond_a_bound(reference, tmp_
     assert rows["d.transition_ticks"][3] == 2 and "2 ticks from the reference's" in broken[3]
     assert rows["d.slip_accel_abs_rad_s2"][5] == pytest.approx(1.5)
     assert rows["d.duration_rel"][7] == pytest.approx(0.005) and rows["within"][7]
-    assert r["runs"]["equivalent"] == 24 - len({(rows["variant"][i], rows["base"][i]) for i in broken})
-    assert r["shifts"]["broken_by"] == {"transition_ticks": 1, "same_kind_gears_outcome": 0, "duration_rel": 1,
+    assert r["runs"]["equivalent"] == 21
+    assert r["shifts"]["broken_by"] == {"transition_ticks": 1, "same_kind_gears_outcome": 0, "missing": 0, "duration_rel": 1,
                                         "energy_rel": 0, "slip_accel_abs_rad_s2": 1, "jerk_rel": 0}
     assert r["worst"]["duration_rel"]["value"] == pytest.approx(0.02)
 
 
-def test_the_population_statistics_are_scipys_paired_t_and_two_sample_ks():
-    """The equivalence test (TOST) against the one-sided t tests written out, on a sample whose
-    mean difference is inside the margin and one whose is outside."""
+def test_backtoback_counts_a_lost_shift_and_another_outcome_and_keeps_them_out_of_the_populations(reference, tmp_path):
+    """Variant 0 on short-up loses its shift (its row becomes a run without any, shift -1);
+    variant 1 on short-up's shift is aborted instead of completed."""
+    from hil.runs.campaign.backtoback import compare_sweeps
+
+    out, t = reference
+    lost, other = _row_of(t.to_pydict(), 0, "short-up"), _row_of(t.to_pydict(), 1, "short-up")
+
+    def edit(c):
+        for k in c:
+            if k in ("shift",):
+                c[k][lost] = -1
+            elif k == "outcome":
+                c[k][lost] = "none"
+            elif k not in ("variant", "base", "noise_seed") and not k.startswith(("clutch.", "events", "plant.", "tcu.", "road.", "initial.", "run.")):
+                c[k][lost] = False if k in ("completed",) or k.startswith("pass") else None
+        c["outcome"][other] = "aborted"
+
+    var = _edited_copy(out, tmp_path / "edited", edit)
+    r, rows = compare_sweeps(out, var)
+    assert r["runs"] == {"total": 24, "equivalent": 22, "shift_count_differs": 1}
+    i, j = _row_of(rows, 0, "short-up"), _row_of(rows, 1, "short-up")
+    assert rows["broken"][i] == "shift 0 only in the reference; 0 shifts in this run, 1 in the reference"
+    assert rows["broken"][j] == "outcome 'aborted', reference 'completed'"
+    assert rows["d.duration_rel"][j] == math.inf and not rows["within"][j]
+    assert r["shifts"]["broken_by"] == {"transition_ticks": 0, "same_kind_gears_outcome": 1, "missing": 1, "duration_rel": 0,
+                                        "energy_rel": 0, "slip_accel_abs_rad_s2": 0, "jerk_rel": 0}
+    assert r["populations"]["upshift 2->3"]["duration_rel"]["n"] == 10
+    assert r["populations"]["downshift 4->3"]["duration_rel"]["n"] == 12
+
+
+def test_the_population_statistics_are_the_paired_t_and_two_sample_ks_tests():
+    """The equivalence test (TOST) and the intervals against the one-sided t tests written out,
+    and the KS statistic against the largest gap of the two empirical distributions, on a
+    sample whose mean difference is inside the margin and one whose is outside; relative
+    differences too."""
     from scipy import stats
 
     from hil.runs.campaign.backtoback import _paired
 
     rng = np.random.default_rng(3)
     x = rng.uniform(1.0, 2.0, 40)
-    for shift, equivalent in ((0.3, True), (1.2, False)):
-        y = x + shift + rng.normal(0.0, 0.2, 40)
-        s = _paired(x, y, rel=False, bound=1.0)
-        d = y - x
+    for shift, rel, bound, equivalent in ((0.3, False, 1.0, True), (1.2, False, 1.0, False), (0.004, True, 0.01, True)):
+        y = x + shift * (x if rel else 1.0) + rng.normal(0.0, 0.2 * (0.01 if rel else 1.0), 40)
+        s = _paired(x, y, rel=rel, bound=bound)
+        d = (y - x) / x if rel else y - x
         se = d.std(ddof=1) / np.sqrt(40)
-        p_lo = stats.t.sf((d.mean() + 1.0) / se, 39)
-        p_hi = stats.t.cdf((d.mean() - 1.0) / se, 39)
+        p_lo = stats.t.sf((d.mean() + bound) / se, 39)
+        p_hi = stats.t.cdf((d.mean() - bound) / se, 39)
         assert s["tost_p"] == pytest.approx(max(p_lo, p_hi), rel=1e-9)
         assert s["equivalent"] is equivalent
-        half = stats.t.ppf(0.975, 39) * se
-        assert s["ci95"] == pytest.approx([d.mean() - half, d.mean() + half])
-        assert s["ks_p"] == pytest.approx(stats.ks_2samp(x, y).pvalue)
+        for key, q in (("ci90", 0.95), ("ci95", 0.975)):
+            half = stats.t.ppf(q, 39) * se
+            assert s[key] == pytest.approx([d.mean() - half, d.mean() + half])
+        # TOST at 5 %: the 90 % interval within +-bound
+        assert (-bound < s["ci90"][0] and s["ci90"][1] < bound) is equivalent
+        pooled = np.sort(np.concatenate([x, y]))
+        gap = np.max(np.abs(np.searchsorted(np.sort(x), pooled, "right") / 40 - np.searchsorted(np.sort(y), pooled, "right") / 40))
+        assert s["ks_statistic"] == pytest.approx(gap) and s["ks_method"] == "exact"
+    whole = np.arange(1.0, 41.0)  # differences exactly 0.5: no spread
+    flat = _paired(whole, whole + 0.5, rel=False, bound=1.0)
+    assert flat["ci90"] == [pytest.approx(0.5)] * 2 and flat["equivalent"]
+    assert _paired(x[:1], x[:1], rel=False, bound=1.0)["equivalent"] is None
 
 
 def test_backtoback_cli_fixed_point_against_float64(reference, fixed_sweep, tmp_path):
@@ -629,20 +678,29 @@ def test_backtoback_cli_fixed_point_against_float64(reference, fixed_sweep, tmp_
     beyond = {(v, b): tuple(m for m in KNOWN_B2B_BEYOND_METRICS if rows[f"d.{m}"][i] > rep["bounds"][m])
               for i, (v, b) in enumerate(zip(rows["variant"], rows["base"])) if not rows["within"][i]}
     assert beyond == {k: tuple(v) for k, v in KNOWN_FIXED_BEYOND.items()}, beyond
-    i = next(i for i, (v, b) in enumerate(zip(rows["variant"], rows["base"])) if (v, b) == (2, "short-down"))
+    i = _row_of(rows, 2, "short-down")
     assert rows["d.duration_rel"][i] == pytest.approx(KNOWN_FIXED_OVER[(2, "short-down", "duration_s")], abs=1e-4)
-    assert rep["runs"]["equivalent"] == sum(rows["within"]) == ref.num_rows - len(KNOWN_FIXED_BEYOND)
+    assert rep["runs"]["equivalent"] == ref.num_rows - len(KNOWN_FIXED_BEYOND)  # a shift per run
     # as populations, the durations and energies of each shift type are equivalent within the
     # bounds, and the jerk peaks but where the one row beyond its bound (14 %) widens the interval
+    assert sorted(rep["populations"]) == ["downshift 4->3", "upshift 2->3"]
     for t, ms in rep["populations"].items():
         for m in ("duration_rel", "energy_rel", "jerk_rel"):
             expected = (t, m) != ("upshift 2->3", "jerk_rel")
             assert ms[m]["n"] == 12 and ms[m]["equivalent"] is expected, (t, m, ms[m])
-    # a second time into the same folder: refused, then --force replaces it
+    # a second time into the same folder: refused, then --force replaces it, leaving nothing else
     again = AMT + ["backtoback", str(out), str(fixed), "--out", str(tmp_path / "b")]
     r = subprocess.run(again, capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "folder exists and is not empty (use --force" in r.stderr
+    (tmp_path / "b" / "backtoback.json").write_text("{}")
     assert subprocess.run(again + ["--force"], capture_output=True, text=True, timeout=300).returncode == 0
+    assert json.loads((tmp_path / "b" / "backtoback.json").read_text()) == rep
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]
+    # a folder with anything else in it is not replaced, even with --force
+    (tmp_path / "b" / "notes.txt").write_text("mine")
+    r = subprocess.run(again + ["--force"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "holds more than a back-to-back report" in r.stderr
+    assert (tmp_path / "b" / "notes.txt").read_text() == "mine"
 
 
 @pytest.mark.parametrize("case, reason", [
@@ -650,23 +708,32 @@ def test_backtoback_cli_fixed_point_against_float64(reference, fixed_sweep, tmp_
     ("incomplete", "complete is not true: the sweep did not finish"),
     ("other-seed", "manifest.json: seed is 12, "),
     ("other-code", "the code changed between the two sweeps"),
+    ("no-seed", "manifest.json: no 'seed': not an `amt-hil sweep` manifest"),
     ("fewer-rows", "not the runs of "),
+    ("corrupt-table", "results.parquet: not readable"),
+    ("text-durations", "results.parquet: column 'duration_s' is string, not number"),
+    ("out-is-a-file", "not a folder name"),
 ])
 def test_backtoback_refuses_folders_it_cannot_compare_in_one_line(reference, tmp_path, case, reason):
     out, _ = reference
     edits = {
-        "no-manifest": {"edit_manifest": None},
         "incomplete": {"edit_manifest": lambda m: m.update(complete=False)},
         "other-seed": {"edit_manifest": lambda m: m.update(seed=12)},
         "other-code": {"edit_manifest": lambda m: m.update(sources_sha256="0" * 64)},
+        "no-seed": {"edit_manifest": lambda m: m.pop("seed")},
         "fewer-rows": {"edit_rows": lambda c: [v.pop() for v in c.values()]},
-    }[case]
+        "text-durations": {"edit_rows": lambda c: c.update(duration_s=[str(x) for x in c["duration_s"]])},
+    }.get(case, {})
     var = _edited_copy(out, tmp_path / "v", **edits)
     if case == "no-manifest":
         (var / "manifest.json").unlink()
-    r = subprocess.run(AMT + ["backtoback", str(out), str(var), "--out", str(tmp_path / "b")],
-                       capture_output=True, text=True, timeout=300)
+    if case == "corrupt-table":
+        (var / "results.parquet").write_bytes(b"PAR1 not a table")
+    dest = tmp_path / "b"
+    if case == "out-is-a-file":
+        dest.write_text("a file")
+    r = subprocess.run(AMT + ["backtoback", str(out), str(var), "--out", str(dest)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("amt-hil: error: ") and reason in lines[0], r.stderr
-    assert not (tmp_path / "b").exists()
+    assert dest.is_file() if case == "out-is-a-file" else not dest.exists()

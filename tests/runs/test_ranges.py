@@ -45,8 +45,8 @@ def test_every_format_holds_its_range_and_the_measured_one_with_margin(measured)
 def test_every_clamped_pi_integrator_holds_its_clamp():
     """A PI integrator's format holds +- its limit's largest value: a run the sample does not
     have can take it there (the whole envelope campaign did, dw.i5). Every PI of the laws is
-    listed: its integrator and its limit read off the source (pi_step's fifth argument and
-    last, the field a pi_bumpless result is stored in and its last argument)."""
+    listed: its integrator and its limit read off the source (pi_step's and pi_step_rate's
+    fifth and eighth arguments, the field a pi_bumpless result is stored in and its last one)."""
     import ast
     import inspect
 
@@ -58,7 +58,7 @@ def test_every_clamped_pi_integrator_holds_its_clamp():
     found = set()
     for node in ast.walk(ast.parse(inspect.getsource(laws))):
         if isinstance(node, ast.Call) and getattr(node.func, "id", "") in ("pi_step", "pi_step_rate"):
-            found.add((key(node.args[4]), key(node.args[-1])))
+            found.add((key(node.args[4]), key(node.args[7])))
         if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call) and getattr(node.value.func, "id", "") == "pi_bumpless":
             found.add((key(node.targets[0]), key(node.value.args[-1])))
     assert found == set(ranges.INTEGRATOR_CLAMPS.items())

@@ -6,19 +6,22 @@ REF and VAR are two finished `amt-hil sweep` folders of the same campaign: the s
 seed, variants, bases and code (their manifests say so; the chunking may differ, the rows do
 not depend on it). Rows are joined on (variant, base, shift).
 
-Row by row, each shift against the reference's, with the bounds and definitions of a single
-run's comparison (hil.runs.backtoback): the same kind, gears and outcome; each of the shift's
-phase boundaries (the request, then the end of each of its four phases) within PHASE_TICKS
-ticks; duration and energy within REL_TOL, the slip acceleration at lock-up within
-SLIP_ACC_TOL, the jerk peak within JERK_REL_TOL. A run (variant and base) is equivalent when it
-has the same shifts and every one is within every bound.
+Row by row, each shift against the reference's, with the bounds of a single run's comparison
+(hil.runs.backtoback.compare): the same kind, gears and outcome (else nothing more is
+compared); each of the shift's phase boundaries within PHASE_TICKS ticks, from the rows' phase
+times (a results table holds no ticks: the request, then the end of each of the four phases;
+`compare` takes every phase change of the run); duration and energy within REL_TOL, the slip
+acceleration at lock-up within SLIP_ACC_TOL, the jerk peak within JERK_REL_TOL. A shift on one
+side only is beyond every bound. A run (variant and base) is equivalent when it has the same
+shifts and every one is within every bound.
 
 As populations, per shift type and metric, over the completed shifts of runs with the same
 shifts: the paired differences (relative for duration, energy and jerk, absolute for the slip
-acceleration) with their mean, standard deviation, 95 % confidence interval of the mean
-(Student t) and the two one-sided tests of equivalence (TOST) with the bound as the margin
-(p < 0.05: the mean difference is within the bound); and both samples' 5/50/95 % quantiles with
-the two-sample Kolmogorov-Smirnov test (scipy.stats). Why both: some closed loops are
+acceleration) with their mean, standard deviation, 90 % and 95 % confidence intervals of the
+mean (Student t) and the two one-sided tests of equivalence (TOST) with the bound as the margin
+(p < 0.05, the same as the 90 % interval within +-bound: the mean difference is within the
+bound); and both samples' 5/50/95 % quantiles with the two-sample Kolmogorov-Smirnov test
+(scipy.stats; the samples are paired, so it compares the distributions' shapes only). Why both: some closed loops are
 ill-conditioned for any arithmetic (a noise-driven threshold decision at lock-up moves by
 whole ticks when the float64 TCU's parameters move by 6e-8; docs/controller.md 10.2). There the
 run cannot be kept, the population can.
@@ -61,8 +64,22 @@ class BackToBackError(InputError):
     """The two folders cannot be compared, or DIR cannot take the report (one line)."""
 
 
+# column: what it must hold (pyarrow type test, its name in a message)
+_KINDS = {"variant": "integer", "shift": "integer", "from_gear": "integer", "to_gear": "integer",
+          "base": "string", "kind": "string", "outcome": "string",
+          **{c: "number" for c in ("t_request", *PHASE_FIELDS, *(c for c, _, _ in METRICS.values()))}}
+
+
+def _is(kind, t) -> bool:
+    import pyarrow as pa
+
+    return pa.types.is_null(t) or {"integer": pa.types.is_integer, "string": pa.types.is_string,
+                                   "number": lambda x: pa.types.is_integer(x) or pa.types.is_floating(x)}[kind](t)
+
+
 def load_sweep(folder: str | Path) -> tuple[dict, object]:
-    """(manifest, results table) of a finished sweep folder."""
+    """(manifest, results table) of a finished sweep folder, checked."""
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     d = Path(folder)
@@ -73,35 +90,48 @@ def load_sweep(folder: str | Path) -> tuple[dict, object]:
         manifest = json.loads(man.read_text())
     except (OSError, ValueError) as e:
         raise BackToBackError(f"{man}: not readable JSON ({e})") from None
-    if not isinstance(manifest, dict) or manifest.get("complete") is not True:
+    if not isinstance(manifest, dict):
+        raise BackToBackError(f"{man}: not a JSON object: not an `amt-hil sweep` manifest")
+    if manifest.get("complete") is not True:
         raise BackToBackError(f"{man}: complete is not true: the sweep did not finish (`amt-hil sweep --resume` completes it)")
+    missing = [k for k in SAME if k not in manifest]
+    if missing:
+        raise BackToBackError(f"{man}: no {missing[0]!r}: not an `amt-hil sweep` manifest (or one of an older version)")
     try:
         table = pq.read_table(d / RESULTS)
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, pa.ArrowException) as e:
         raise BackToBackError(f"{d / RESULTS}: not readable ({e})") from None
-    need = ("variant", "base", "shift", *SAME_COLUMNS, "t_request", *PHASE_FIELDS,
-            *(c for c, _, _ in METRICS.values()), "run.tcu_overflows")
-    missing = [c for c in need if c not in table.column_names]
-    if missing:
-        raise BackToBackError(f"{d / RESULTS}: no column {missing[0]!r}: not a campaign's results table")
+    for c, kind in _KINDS.items():
+        if c not in table.column_names:
+            raise BackToBackError(f"{d / RESULTS}: no column {c!r}: not a campaign's results table")
+        if not _is(kind, table.schema.field(c).type):
+            raise BackToBackError(f"{d / RESULTS}: column {c!r} is {table.schema.field(c).type}, not {kind}: not a campaign's results table")
+    shift = table.column("shift").to_numpy(zero_copy_only=False)
+    for c in ("variant", "base", "shift", "kind", "from_gear", "to_gear", "outcome"):
+        nulls = np.asarray(table.column(c).is_null().to_numpy(zero_copy_only=False), bool)
+        if c in ("kind", "from_gear", "to_gear"):
+            nulls &= shift >= 0  # a run without a shift has no kind and gears
+        if nulls.any():
+            raise BackToBackError(f"{d / RESULTS}: column {c!r} is null in row {int(np.argmax(nulls))}: not a campaign's results table")
     return manifest, table
 
 
 def check_comparable(ref_dir, ref_manifest: dict, var_dir, var_manifest: dict) -> None:
     for k in SAME:
-        if ref_manifest.get(k) != var_manifest.get(k):
+        if ref_manifest[k] != var_manifest[k]:
             why = "the code changed between the two sweeps: run both with one checkout" if k == "sources_sha256" else \
                 "not the same campaign design"
-            raise BackToBackError(f"{Path(var_dir) / MANIFEST}: {k} is {var_manifest.get(k)!r}, "
-                                  f"{Path(ref_dir) / MANIFEST} has {ref_manifest.get(k)!r}: {why}")
+            raise BackToBackError(f"{Path(var_dir) / MANIFEST}: {k} is {var_manifest[k]!r}, "
+                                  f"{Path(ref_dir) / MANIFEST} has {ref_manifest[k]!r}: {why}")
 
 
 def _rows(table) -> dict:
-    """{(variant, base, shift): {column: value}} of a results table."""
+    """{(variant, base, shift): {column: value}} of a results table's shifts (shift >= 0: a run
+    without any shift has one row with shift -1, and no shift)."""
     cols = {c: table.column(c).to_pylist() for c in ("variant", "base", "shift", *SAME_COLUMNS, "t_request",
                                                      *PHASE_FIELDS, *(c for c, _, _ in METRICS.values()))}
     keys = zip(cols["variant"], cols["base"], cols["shift"])
-    return {k: {c: v[i] for c, v in cols.items()} for i, k in enumerate(keys)}
+    return {k: {c: v[i] for c, v in cols.items()} for i, k in enumerate(keys) if k[2] >= 0}
 
 
 def _num(x) -> float:
@@ -116,17 +146,27 @@ def _boundaries(r: dict) -> np.ndarray:
     return np.asarray(t)
 
 
+NO_DIFFS = {"transition_ticks": math.inf, **dict.fromkeys(METRICS, math.inf)}
+
+
 def _row_diffs(a: dict, b: dict) -> tuple[dict, list[str]]:
-    """The differences of shift b from reference shift a, and the bounds it breaks."""
+    """The differences of shift b from reference shift a, and the bounds it breaks. As in
+    hil.runs.backtoback.compare: a shift of another kind, gears or outcome is that and nothing
+    more (inf differences), and a metric the reference does not have (NaN: a shift to neutral
+    has no lock-up) is no difference."""
     broken = [f"{c} {b[c]!r}, reference {a[c]!r}" for c in SAME_COLUMNS if a[c] != b[c]]
+    if broken:
+        return dict(NO_DIFFS), broken
     gap = np.abs(_boundaries(a) - _boundaries(b))
     d = {"transition_ticks": round(float(np.nanmax(gap)) / TICK_S) if np.any(~np.isnan(gap)) else math.nan}
     if d["transition_ticks"] > PHASE_TICKS:
         broken.append(f"a phase boundary {d['transition_ticks']} ticks from the reference's (bound {PHASE_TICKS})")
     for key, (col, rel, bound) in METRICS.items():
         x, y = _num(a[col]), _num(b[col])
-        if math.isnan(x) or math.isnan(y):
-            d[key] = math.nan if math.isnan(x) and math.isnan(y) else math.inf
+        if math.isnan(x):
+            d[key] = math.nan
+        elif math.isnan(y):
+            d[key] = math.inf
         else:
             d[key] = abs(y - x) / abs(x) if rel and x != 0 else abs(y - x)
         if d[key] > bound:
@@ -141,18 +181,20 @@ def _paired(x: np.ndarray, y: np.ndarray, rel: bool, bound: float) -> dict:
     d = (y - x) / np.abs(x) if rel else y - x
     n = int(d.size)
     out = {"n": n, "mean": float(d.mean()), "std": float(d.std(ddof=1)) if n > 1 else None,
-           "ci95": None, "tost_p": None, "equivalent": None,
+           "ci90": None, "ci95": None, "tost_p": None, "equivalent": None,
            "ref_q05_q50_q95": [float(v) for v in np.quantile(x, [0.05, 0.5, 0.95])],
            "var_q05_q50_q95": [float(v) for v in np.quantile(y, [0.05, 0.5, 0.95])],
            "ks_statistic": None, "ks_p": None, "ks_method": None}
     if n < 2:
         return out
     if np.all(d == d[0]):  # no spread: the mean is exact (t is undefined)
-        out.update(ci95=[float(d[0])] * 2, tost_p=0.0 if abs(d[0]) < bound else 1.0)
+        out.update(ci90=[float(d[0])] * 2, ci95=[float(d[0])] * 2, tost_p=0.0 if abs(d[0]) < bound else 1.0)
     else:
         se = stats.sem(d)
-        half = float(stats.t.ppf(0.975, n - 1) * se)
-        out["ci95"] = [out["mean"] - half, out["mean"] + half]
+        for key, level in (("ci90", 0.95), ("ci95", 0.975)):
+            half = float(stats.t.ppf(level, n - 1) * se)
+            out[key] = [out["mean"] - half, out["mean"] + half]
+        # TOST at ALPHA: equivalent exactly when the 90 % interval lies within +-bound
         lo = stats.ttest_1samp(d, -bound, alternative="greater").pvalue
         hi = stats.ttest_1samp(d, bound, alternative="less").pvalue
         out["tost_p"] = float(max(lo, hi))
@@ -162,8 +204,9 @@ def _paired(x: np.ndarray, y: np.ndarray, rel: bool, bound: float) -> dict:
 
 
 def _ks(x: np.ndarray, y: np.ndarray) -> dict:
-    """The two-sample Kolmogorov-Smirnov test: exact for small samples, where scipy can compute it
-    (it cannot for some samples with ties, and says so with a warning), else asymptotic."""
+    """The two-sample Kolmogorov-Smirnov test: exact for small samples where scipy can compute it
+    (it says so with a warning where it cannot), else asymptotic. The samples are paired, not
+    independent: a large p says the distributions' shapes agree, it is no test of the pairs."""
     import warnings
 
     from scipy import stats
@@ -182,49 +225,57 @@ def _ks(x: np.ndarray, y: np.ndarray) -> dict:
 
 def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
     """(report, rows as columns) of sweep `var_dir` against the reference sweep `ref_dir`."""
-    from hil.runs.campaign.report import _overflows, shift_types
+    from collections import Counter
+
+    from hil.runs.campaign.report import _overflows
 
     ref_m, ref_t = load_sweep(ref_dir)
     var_m, var_t = load_sweep(var_dir)
     check_comparable(ref_dir, ref_m, var_dir, var_m)
-    a_rows, b_rows = _rows(ref_t), _rows(var_t)
-    runs_a = {(v, b) for v, b, _ in a_rows}
-    if runs_a != {(v, b) for v, b, _ in b_rows}:
+    runs = set(zip(ref_t.column("variant").to_pylist(), ref_t.column("base").to_pylist()))
+    if runs != set(zip(var_t.column("variant").to_pylist(), var_t.column("base").to_pylist())):
         raise BackToBackError(f"{Path(var_dir) / RESULTS}: not the runs of {Path(ref_dir) / RESULTS} (the tables differ in variants)")
-    type_of = dict(zip(zip(ref_t.column("variant").to_pylist(), ref_t.column("base").to_pylist(),
-                           ref_t.column("shift").to_pylist()), shift_types(ref_t)))
-    n_a = {r: sum(1 for k in a_rows if k[:2] == r) for r in runs_a}
-    n_b = {r: sum(1 for k in b_rows if k[:2] == r) for r in runs_a}
+    a_rows, b_rows = _rows(ref_t), _rows(var_t)
+    n_a, n_b = Counter(k[:2] for k in a_rows), Counter(k[:2] for k in b_rows)
+    differs = {r for r in runs if n_a[r] != n_b[r]}
     cols: dict[str, list] = {k: [] for k in ("variant", "base", "shift", "type", *(f"d.{m}" for m in ("transition_ticks", *METRICS)),
                                              "within", "broken")}
-    run_ok = {r: n_a[r] == n_b[r] for r in runs_a}
-    broken_by = dict.fromkeys(("transition_ticks", "same_kind_gears_outcome", *METRICS), 0)
+    run_ok = {r: r not in differs for r in runs}
+    broken_by = dict.fromkeys(("transition_ticks", "same_kind_gears_outcome", "missing", *METRICS), 0)
     pairs: dict[str, dict[str, list]] = {}
-    for key, a in a_rows.items():
-        b = b_rows.get(key)
-        if b is None:
-            continue
-        d, broken = _row_diffs(a, b)
-        run_ok[key[:2]] &= not broken
-        if n_a[key[:2]] != n_b[key[:2]]:
+    order = {b: i for i, b in enumerate(ref_m["bases"])}
+    for key in sorted(a_rows.keys() | b_rows.keys(), key=lambda k: (k[0], order.get(k[1], len(order)), k[2])):
+        a, b = a_rows.get(key), b_rows.get(key)
+        if a is None or b is None:
+            d, broken = dict(NO_DIFFS), [f"shift {key[2]} only in the {'variant' if a is None else 'reference'}"]
+            broken_by["missing"] += 1
+        else:
+            d, broken = _row_diffs(a, b)
+            if any(a[c] != b[c] for c in SAME_COLUMNS):
+                broken_by["same_kind_gears_outcome"] += 1
+            else:
+                for m in ("transition_ticks", *METRICS):
+                    broken_by[m] += d[m] > (PHASE_TICKS if m == "transition_ticks" else METRICS[m][2])
+        if key[:2] in differs:
             broken.append(f"{n_b[key[:2]]} shifts in this run, {n_a[key[:2]]} in the reference")
-        for m in ("transition_ticks", *METRICS):
-            broken_by[m] += d[m] > (PHASE_TICKS if m == "transition_ticks" else METRICS[m][2])
-        broken_by["same_kind_gears_outcome"] += any(a[c] != b[c] for c in SAME_COLUMNS)
-        for c, v in zip(("variant", "base", "shift", "type"), (*key, type_of[key])):
+        run_ok[key[:2]] &= not broken
+        r = a if a is not None else b
+        for c, v in zip(("variant", "base", "shift", "type"), (*key, f"{r['kind']} {r['from_gear']}->{r['to_gear']}")):
             cols[c].append(v)
         for m, v in d.items():
             cols[f"d.{m}"].append(v)
         cols["within"].append(not broken)
         cols["broken"].append("; ".join(broken))
-        if a["outcome"] == b["outcome"] == "completed" and n_a[key[:2]] == n_b[key[:2]]:
-            p = pairs.setdefault(type_of[key], {m: [] for m in METRICS})
-            for m, (col, _, _) in METRICS.items():
+        # the populations: shifts that are the same shift on both sides, completed, in runs
+        # with the same shifts
+        if a is not None and b is not None and key[:2] not in differs and a["outcome"] == "completed" \
+                and all(a[c] == b[c] for c in SAME_COLUMNS):
+            p = pairs.setdefault(cols["type"][-1], {m: [] for m in METRICS})
+            for m, (col, rel, _) in METRICS.items():
                 x, y = _num(a[col]), _num(b[col])
-                if not (math.isnan(x) or math.isnan(y)) and not (METRICS[m][1] and x == 0):
+                if not (math.isnan(x) or math.isnan(y)) and not (rel and x == 0):
                     p[m].append((x, y))
-    populations = {t: {m: _paired(*(np.asarray(v, float).T if v else (np.zeros(0), np.zeros(0))), METRICS[m][1], METRICS[m][2])
-                       for m, v in ps.items() if v}
+    populations = {t: {m: _paired(*np.asarray(v, float).T, METRICS[m][1], METRICS[m][2]) for m, v in ps.items() if v}
                    for t, ps in sorted(pairs.items())}
     within = np.asarray(cols["within"], bool)
     worst = {}
@@ -238,8 +289,7 @@ def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
         "variant": {"folder": str(var_dir), "tcu_variant": var_m.get("tcu_variant"), "tcu_overflows": _overflows(var_t)},
         "campaign": ref_m["campaign"], "seed": ref_m["seed"], "variants": ref_m["variants"], "bases": ref_m["bases"],
         "bounds": {"transition_ticks": PHASE_TICKS, **{m: b for m, (_, _, b) in METRICS.items()}},
-        "runs": {"total": len(runs_a), "equivalent": sum(run_ok.values()),
-                 "shift_count_differs": sum(1 for r in runs_a if n_a[r] != n_b[r])},
+        "runs": {"total": len(runs), "equivalent": sum(run_ok.values()), "shift_count_differs": len(differs)},
         "shifts": {"total": int(within.size), "within": int(within.sum()), "broken_by": broken_by},
         "worst": worst,
         "populations": populations,
@@ -247,21 +297,33 @@ def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
     return report, cols
 
 
-def write_report(out: str | Path, report: dict, cols: dict, force: bool = False) -> Path:
-    """DIR/backtoback.json and DIR/rows.parquet, staged beside DIR and renamed into place."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+_OURS = {REPORT, ROWS}
 
+
+def check_out(out: str | Path, force: bool) -> Path:
+    """Fail before any work if DIR cannot take the report: new, empty, or (with `force`) a
+    previous report's folder and nothing else."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise BackToBackError(f"{out}: exists and is not a folder")
+    if not str(out) or out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise BackToBackError(f"--out {out}: not a folder name (a file or a link is never replaced)")
     if out.is_dir() and any(out.iterdir()):
         if not force:
             raise BackToBackError(f"{out}: folder exists and is not empty (use --force to replace it)")
-        if not (out / REPORT).is_file():
-            raise BackToBackError(f"{out}: folder exists and does not hold a back-to-back report (no {REPORT}); not replacing it")
-    out.resolve().parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.resolve().parent))
+        if {p.name for p in out.iterdir()} - _OURS or not (out / REPORT).is_file():
+            raise BackToBackError(f"{out}: folder holds more than a back-to-back report ({REPORT}, {ROWS}); not replacing it")
+    return out
+
+
+def write_report(out: str | Path, report: dict, cols: dict, force: bool = False) -> Path:
+    """DIR/backtoback.json and DIR/rows.parquet, staged beside DIR and renamed into place; a
+    previous report is replaced only once the new one is whole."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = check_out(out, force).absolute()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    old = stage.with_suffix(".old")
     try:
         (stage / REPORT).write_text(json.dumps(_finite(report), indent=2, allow_nan=False) + "\n")
         pq.write_table(pa.table({k: pa.array(v) for k, v in cols.items()}), stage / ROWS)
@@ -269,15 +331,16 @@ def write_report(out: str | Path, report: dict, cols: dict, force: bool = False)
         os.umask(mask)
         os.chmod(stage, 0o777 & ~mask)
         if out.is_dir():
-            old = stage.with_suffix(".old")
             os.rename(out, old)
+        try:
             os.rename(stage, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.rename(stage, out)
-    except BaseException:
+        except BaseException:
+            if old.is_dir() and not out.exists():
+                os.rename(old, out)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
         shutil.rmtree(stage, ignore_errors=True)
-        raise
     return out
 
 
@@ -303,10 +366,10 @@ def format_report(r: dict) -> str:
     over = r["variant"]["tcu_overflows"]
     if over is not None:
         lines.append(f"fixed-point overflows: {over['total']} in {over['runs']} run(s)")
-    lines.append(f"{'shift type':<22} {'metric':<22} {'n':>5} {'mean diff':>11} {'95% CI':>23} {'TOST p':>8} {'KS p':>7}")
+    lines.append(f"{'shift type':<22} {'metric':<22} {'n':>5} {'mean diff':>11} {'90% CI (TOST)':>23} {'TOST p':>8} {'KS p':>7}")
     for t, ms in r["populations"].items():
         for m, s in ms.items():
-            ci = "-" if s["ci95"] is None else f"[{s['ci95'][0]:.3g}, {s['ci95'][1]:.3g}]"
+            ci = "-" if s["ci90"] is None else f"[{s['ci90'][0]:.3g}, {s['ci90'][1]:.3g}]"
             tost = "-" if s["tost_p"] is None else f"{s['tost_p']:.2g}"
             ks = "-" if s["ks_p"] is None else f"{s['ks_p']:.2g}"
             lines.append(f"{t:<22} {m:<22} {s['n']:>5} {s['mean']:>11.3g} {ci:>23} {tost:>8} {ks:>7}")
