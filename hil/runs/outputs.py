@@ -68,7 +68,7 @@ class RunFolder:
             self.stage = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.", suffix=".partial", dir=parent))
         except OSError as e:
             raise OutputError(f"{self.out}: cannot create ({e.strerror})") from None
-        _apply_umask(self.stage)
+        apply_umask(self.stage)
         self.done = False
 
     def staged(self, path: str | Path) -> Path | None:
@@ -178,7 +178,7 @@ def realtime_factor(duration_s: float, sim_wall_s: float | None) -> float | None
     return float(duration_s / sim_wall_s)
 
 
-def _apply_umask(folder: Path) -> None:
+def apply_umask(folder: Path) -> None:
     # mkdtemp makes the folder private (0700); the run's folder should look like one mkdir made
     mask = os.umask(0)
     os.umask(mask)

@@ -12,9 +12,9 @@ add the design ranges, propose a format per signal with a stated margin.
   inertias) of each run's parameter set, an array as one quantity.
 - `propose(measured)`: per signal a range, the measured one widened by `MARGIN` around zero,
   joined with the design range where there is one (the DBC's range of a CAN signal, the
-  parameter table's [lo, hi] of a parameter, a PI integrator's clamp; a derived parameter has only its measured range:
-  a parameter set whose derived constant leaves its format is refused when the fixed-point
-  records are made, controller.fixedrecords); its Q format has the integer bits that range
+  parameter table's [lo, hi] of a parameter, a PI integrator's clamp; a derived parameter has
+  only its measured range: a parameter set whose derived constant leaves its format is refused
+  when the fixed-point records are made, controller.fixedrecords); its Q format has the integer bits that range
   needs and the rest of an int32's 31 bits as fraction. Integer fields stay integers.
 - `qformats_source(formats)`: controller/qformats.py, the table the fixed-point code reads and
   docs/controller.md shows (`controller.qformats.markdown`), regenerated with

@@ -21,8 +21,8 @@ acceleration) with their mean, standard deviation, 90 % and 95 % confidence inte
 mean (Student t) and the two one-sided tests of equivalence (TOST) with the bound as the margin
 (p < 0.05, the same as the 90 % interval within +-bound: the mean difference is within the
 bound); and both samples' 5/50/95 % quantiles with the two-sample Kolmogorov-Smirnov test
-(scipy.stats; the samples are paired, so it compares the distributions' shapes only). Why both: some closed loops are
-ill-conditioned for any arithmetic (a noise-driven threshold decision at lock-up moves by
+(scipy.stats; the samples are paired, so it compares the distributions' shapes only). Why
+both: some closed loops are ill-conditioned for any arithmetic (a noise-driven threshold decision at lock-up moves by
 whole ticks when the float64 TCU's parameters move by 6e-8; docs/controller.md 10.2). There the
 run cannot be kept, the population can.
 
@@ -58,6 +58,7 @@ METRICS = {
 }
 SAME_COLUMNS = ("kind", "from_gear", "to_gear", "outcome")
 ALPHA = 0.05
+BOUNDS = {"transition_ticks": PHASE_TICKS, **{m: b for m, (_, _, b) in METRICS.items()}}
 
 
 class BackToBackError(InputError):
@@ -159,7 +160,7 @@ def _row_diffs(a: dict, b: dict) -> tuple[dict, list[str]]:
         return dict(NO_DIFFS), broken
     gap = np.abs(_boundaries(a) - _boundaries(b))
     d = {"transition_ticks": round(float(np.nanmax(gap)) / TICK_S) if np.any(~np.isnan(gap)) else math.nan}
-    if d["transition_ticks"] > PHASE_TICKS:
+    if d["transition_ticks"] > BOUNDS["transition_ticks"]:
         broken.append(f"a phase boundary {d['transition_ticks']} ticks from the reference's (bound {PHASE_TICKS})")
     for key, (col, rel, bound) in METRICS.items():
         x, y = _num(a[col]), _num(b[col])
@@ -227,7 +228,7 @@ def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
     """(report, rows as columns) of sweep `var_dir` against the reference sweep `ref_dir`."""
     from collections import Counter
 
-    from hil.runs.campaign.report import _overflows
+    from hil.runs.campaign.report import overflows_of
 
     ref_m, ref_t = load_sweep(ref_dir)
     var_m, var_t = load_sweep(var_dir)
@@ -238,7 +239,7 @@ def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
     a_rows, b_rows = _rows(ref_t), _rows(var_t)
     n_a, n_b = Counter(k[:2] for k in a_rows), Counter(k[:2] for k in b_rows)
     differs = {r for r in runs if n_a[r] != n_b[r]}
-    cols: dict[str, list] = {k: [] for k in ("variant", "base", "shift", "type", *(f"d.{m}" for m in ("transition_ticks", *METRICS)),
+    cols: dict[str, list] = {k: [] for k in ("variant", "base", "shift", "type", *(f"d.{m}" for m in BOUNDS),
                                              "within", "broken")}
     run_ok = {r: r not in differs for r in runs}
     broken_by = dict.fromkeys(("transition_ticks", "same_kind_gears_outcome", "missing", *METRICS), 0)
@@ -254,8 +255,8 @@ def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
             if any(a[c] != b[c] for c in SAME_COLUMNS):
                 broken_by["same_kind_gears_outcome"] += 1
             else:
-                for m in ("transition_ticks", *METRICS):
-                    broken_by[m] += d[m] > (PHASE_TICKS if m == "transition_ticks" else METRICS[m][2])
+                for m, bound in BOUNDS.items():
+                    broken_by[m] += d[m] > bound
         if key[:2] in differs:
             broken.append(f"{n_b[key[:2]]} shifts in this run, {n_a[key[:2]]} in the reference")
         run_ok[key[:2]] &= not broken
@@ -279,16 +280,16 @@ def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
                    for t, ps in sorted(pairs.items())}
     within = np.asarray(cols["within"], bool)
     worst = {}
-    for m in ("transition_ticks", *METRICS):
+    for m in BOUNDS:
         v = np.asarray(cols[f"d.{m}"], float)
         if v.size and np.any(~np.isnan(v)):
             i = int(np.nanargmax(v))
             worst[m] = {"variant": cols["variant"][i], "base": cols["base"][i], "shift": cols["shift"][i], "value": float(v[i])}
     report = {
         "reference": {"folder": str(ref_dir), "tcu_variant": ref_m.get("tcu_variant")},
-        "variant": {"folder": str(var_dir), "tcu_variant": var_m.get("tcu_variant"), "tcu_overflows": _overflows(var_t)},
+        "variant": {"folder": str(var_dir), "tcu_variant": var_m.get("tcu_variant"), "tcu_overflows": overflows_of(var_t)},
         "campaign": ref_m["campaign"], "seed": ref_m["seed"], "variants": ref_m["variants"], "bases": ref_m["bases"],
-        "bounds": {"transition_ticks": PHASE_TICKS, **{m: b for m, (_, _, b) in METRICS.items()}},
+        "bounds": dict(BOUNDS),
         "runs": {"total": len(runs), "equivalent": sum(run_ok.values()), "shift_count_differs": len(differs)},
         "shifts": {"total": int(within.size), "within": int(within.sum()), "broken_by": broken_by},
         "worst": worst,
@@ -320,6 +321,8 @@ def write_report(out: str | Path, report: dict, cols: dict, force: bool = False)
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from hil.runs.outputs import apply_umask
+
     out = check_out(out, force).absolute()
     out.parent.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
@@ -327,9 +330,7 @@ def write_report(out: str | Path, report: dict, cols: dict, force: bool = False)
     try:
         (stage / REPORT).write_text(json.dumps(_finite(report), indent=2, allow_nan=False) + "\n")
         pq.write_table(pa.table({k: pa.array(v) for k, v in cols.items()}), stage / ROWS)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(stage, 0o777 & ~mask)
+        apply_umask(stage)
         if out.is_dir():
             os.rename(out, old)
         try:

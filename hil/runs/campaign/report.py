@@ -97,14 +97,14 @@ def summary(campaign, table, tcu_variant: str = DEFAULT_VARIANT) -> dict:
         "bases": [b.name for b in campaign.bases],
         "rows": int(table.num_rows),
         "tcu_variant": tcu_variant,
-        "tcu_overflows": _overflows(table),
+        "tcu_overflows": overflows_of(table),
         "variant_pass_rate": float(np.mean(list(var_ok.values()))) if var_ok else None,
         "types": per_type,
         "bounds": bounds,
     }
 
 
-def _overflows(table) -> dict | None:
+def overflows_of(table) -> dict | None:
     """The fixed-point TCU's saturating stores over the runs (a run per variant and base):
     {"runs": runs with any, "total": stores}; None for a float TCU (the column is null)."""
     col = table.column("run.tcu_overflows")
