@@ -10,17 +10,23 @@
   HIL's TCU node it reads and writes the DBC's raw integers (hil.nodes.tcuio).
 
 Which variant ran is a run's `tcu_variant` (metrics.json, `amt-hil sim/run --tcu`).
+
+A float64 TCU whose parameters alone are rounded into a variant's storage (`round_parameters`,
+`amt-hil sweep --round-params`) is no number format: it measures the float64 closed loop's own
+conditioning, the differences any arithmetic that rounds as finely would make
+(docs/controller.md section 10.2).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from blocks.params import cast_record, retyped, state_record
-from controller.params import ParamError, TCU
+from controller.params import TCU, ParamError
 
 VARIANTS = ("float64", "float32", "fixed")
 DEFAULT_VARIANT = "float64"
 FLOAT_TYPES = {"float64": np.float64, "float32": np.float32}
+ROUNDINGS = ("float32", "fixed")  # the storages a float64 TCU's parameters can be rounded into
 
 
 def check_variant(variant: str, where: str = "") -> str:
@@ -28,6 +34,33 @@ def check_variant(variant: str, where: str = "") -> str:
     if variant not in VARIANTS:
         raise ParamError(f"{where}tcu variant {variant!r}: use one of {', '.join(VARIANTS)}")
     return variant
+
+
+def check_rounding(rounding: str, variant: str, where: str = "") -> str:
+    """`variant` if a float64 TCU's parameters can be rounded into `rounding`, else ParamError."""
+    if rounding not in ROUNDINGS:
+        raise ParamError(f"{where}parameter rounding {rounding!r}: use one of {', '.join(ROUNDINGS)}")
+    if variant != DEFAULT_VARIANT:
+        raise ParamError(f"{where}parameter rounding {rounding!r} with tcu variant {variant!r}: it rounds the "
+                         f"{DEFAULT_VARIANT} TCU's parameters (the {variant} TCU rounds its own)")
+    return variant
+
+
+def round_parameters(p, rounding: str) -> None:
+    """Round a float64 parameter record's float fields in place into `rounding`'s storage:
+    through float32, or onto the fixed-point TCU's format grid (controller.fixedrecords), as
+    that TCU holds them; the record stays float64."""
+    from controller.fixedrecords import fixed_dtypes
+    from controller.qtype import to_fixed, value_of
+
+    names = [n for n in p.dtype.names if p.dtype.fields[n][0].base == np.float64]
+    if rounding == "float32":
+        for n in names:
+            p[n] = np.asarray(p[n]).astype(np.float32).astype(np.float64)
+        return
+    q = to_fixed(p, fixed_dtypes(p)[0])
+    for n in names:
+        p[n] = value_of(q, n)
 
 
 def variant_dtypes(variant: str):

@@ -16,6 +16,9 @@ def add_backtoback(sub) -> None:
     )
     p.add_argument("reference", metavar="REF", help="the reference sweep's folder (amt-hil sweep ... --tcu float64)")
     p.add_argument("variant", metavar="VAR", help="the variant's sweep folder (amt-hil sweep ... --tcu float32|fixed)")
+    p.add_argument("--floor", metavar="FLOOR", help="a sweep of the float64 TCU with its parameters rounded "
+                   "(amt-hil sweep ... --tcu float64 --round-params float32|fixed): the reference's own conditioning, "
+                   "compared shift by shift beside VAR's differences")
     add_out_args(p)
     p.set_defaults(func=cmd_backtoback)
 
@@ -24,7 +27,7 @@ def cmd_backtoback(args) -> int:
     from hil.runs.campaign.backtoback import REPORT, ROWS, check_out, compare_sweeps, format_report, write_report
 
     check_out(args.out, args.force)
-    report, rows = compare_sweeps(args.reference, args.variant)
+    report, rows = compare_sweeps(args.reference, args.variant, args.floor)
     write_report(args.out, report, rows, force=args.force)
     print(format_report(report))
     print_written(args.out, (REPORT, ROWS))

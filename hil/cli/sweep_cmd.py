@@ -2,6 +2,7 @@
 `amt-hil campaigns`: the built-in ones."""
 from __future__ import annotations
 
+from controller.variants import ROUNDINGS  # numba-free
 from hil.cli.parser import UsageError, add_tcu_arg
 
 
@@ -66,6 +67,9 @@ def add_sweep(sub) -> None:
     p.add_argument("--resume", action="store_true", help="keep the chunks already in DIR and run the rest")
     p.add_argument("--force", action="store_true", help="replace DIR if it holds a previous sweep")
     add_tcu_arg(p)
+    p.add_argument("--round-params", choices=ROUNDINGS, metavar="FORMAT",
+                   help="with --tcu float64: its parameters rounded into FORMAT's storage (float32 or fixed), "
+                        "nothing else changed: the closed loop's own conditioning, for `amt-hil backtoback --floor`")
     p.set_defaults(func=cmd_sweep)
 
 
@@ -81,7 +85,8 @@ def cmd_sweep(args) -> int:
         return _fault_sweep(args, fpath)
     campaign = load_campaign(args.campaign).with_overrides(args.variants, args.seed)
     outcome = run_sweep(campaign, args.out, engine=args.engine, jobs=args.jobs, scheduler=args.scheduler,
-                        resume=args.resume, force=args.force, chunk_size=args.chunk or DEFAULT_CHUNK, tcu_variant=args.tcu)
+                        resume=args.resume, force=args.force, chunk_size=args.chunk or DEFAULT_CHUNK, tcu_variant=args.tcu,
+                        round_params=args.round_params)
     import json
 
     summary = json.loads((outcome.out / "summary.json").read_text())
@@ -97,7 +102,7 @@ def _fault_sweep(args, path) -> int:
     from hil.runs.faultcampaign import format_coverage, load_fault_campaign, run_fault_campaign
 
     for opt, given in (("--variants", args.variants), ("--seed", args.seed), ("--resume", args.resume),
-                       ("--scheduler", args.scheduler), ("--chunk", args.chunk)):
+                       ("--scheduler", args.scheduler), ("--chunk", args.chunk), ("--round-params", args.round_params)):
         if given:
             raise UsageError(f"{opt}: a fault campaign takes its kinds, targets and seeds from its file (and runs whole)")
     if args.engine != "local":

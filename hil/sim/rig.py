@@ -14,7 +14,15 @@ import numpy as np
 from blocks.jit import njit
 from controller.calibrations import CALIBRATIONS
 from controller.tcu import tcu_reset
-from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_variant, make_variant_records, to_variant
+from controller.variants import (
+    DEFAULT_VARIANT,
+    FLOAT_TYPES,
+    check_rounding,
+    check_variant,
+    make_variant_records,
+    round_parameters,
+    to_variant,
+)
 from plant.driver import driver_reset, make_driver_params, new_driver_records
 from plant.params import ACTUATOR_MODELS
 from plant.plant import make_plant_params, new_plant_records, plant_reset
@@ -122,13 +130,20 @@ def build_plant_side(scenario, where: str | None = None) -> PlantSide:
     return PlantSide(plant_p, plant_dw, plant_u, plant_y, drv_p, drv_dw, drv_y)
 
 
-def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VARIANT) -> TcuSide:
+def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VARIANT,
+                   round_params: str | None = None) -> TcuSide:
     """TCU records of `variant` (float64 | float32 | fixed) for `scenario` (its overrides and
     kiss-point belief), reset to its start. The fixed-point records are the float64 ones reset and then converted
-    (controller.variants.to_variant)."""
+    (controller.variants.to_variant). `round_params` (float64 only): the parameters rounded into
+    that format's storage before the reset (controller.variants.round_params)."""
     where = _where(scenario, where)
     check_variant(variant, where)
     overrides = tcu_overrides_of(scenario)
+    if round_params is not None:
+        p, dw, u, y = make_variant_records(check_rounding(round_params, variant, where), overrides, where=where)
+        round_parameters(p, round_params)
+        tcu_reset(p, dw, y, scenario.initial_gear)
+        return TcuSide(p, dw, u, y, variant, p)
     if variant not in FLOAT_TYPES:
         p, dw, u, y = make_variant_records(DEFAULT_VARIANT, overrides, where=where)
         tcu_reset(p, dw, y, scenario.initial_gear)
@@ -140,8 +155,10 @@ def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VA
     return TcuSide(tcu_p, tcu_dw, tcu_u, tcu_y, variant, design_p)
 
 
-def build_rig(scenario, where: str | None = None, tcu_variant: str = DEFAULT_VARIANT) -> Rig:
+def build_rig(scenario, where: str | None = None, tcu_variant: str = DEFAULT_VARIANT,
+              round_params: str | None = None) -> Rig:
     """Records for `scenario`, validated (parameter overrides) and reset to its start; the TCU
-    in the number format `tcu_variant`."""
-    return Rig(scenario, build_plant_side(scenario, where), build_tcu_side(scenario, where, tcu_variant),
+    in the number format `tcu_variant`, its parameters rounded into `round_params`'s storage if
+    given (float64 only)."""
+    return Rig(scenario, build_plant_side(scenario, where), build_tcu_side(scenario, where, tcu_variant, round_params),
                scenario.n_ticks)

@@ -737,3 +737,118 @@ def test_backtoback_refuses_folders_it_cannot_compare_in_one_line(reference, tmp
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("amt-hil: error: ") and reason in lines[0], r.stderr
     assert dest.is_file() if case == "out-is-a-file" else not dest.exists()
+
+
+# -- the conditioning floor (amt-hil sweep --round-params, amt-hil backtoback --floor) ------------
+
+@pytest.fixture(scope="module")
+def floor_sweep(campaign_file, tmp_path_factory):
+    """The float64 TCU's sweep with its parameters rounded through float32."""
+    out = tmp_path_factory.mktemp("sweeps") / "floor"
+    run_sweep(load_campaign(campaign_file), out, jobs=1, chunk_size=5, progress=False, round_params="float32")
+    return out, pq.read_table(out / "results.parquet")
+
+
+def test_a_floor_sweep_is_the_float64_tcu_with_its_parameters_rounded_through_float32(campaign_file, floor_sweep, reference):
+    from controller.tcu import tcu_reset
+    from hil.sim.cosim import run_rig
+
+    out, t = floor_sweep
+    assert json.loads((out / "manifest.json").read_text())["param_rounding"] == "float32"
+    s = json.loads((out / "summary.json").read_text())
+    assert (s["tcu_variant"], s["param_rounding"]) == ("float64", "float32")
+    c = load_campaign(campaign_file)
+    cols = design_columns(c)
+    seeds = noise_seeds(c.seed, 0, c.variants)
+    rows = t.to_pydict()
+    for b, base in enumerate(c.bases):
+        for v in (0, 7):
+            sc = variant_scenario(c, b, {k: x[v] for k, x in cols.items()}, int(seeds[v]), v)
+            rig = build_rig(sc)  # the oracle: every float parameter through float32, then the reset
+            p = rig.tcu.tcu_p
+            for n in p.dtype.names:
+                if p.dtype.fields[n][0].base == np.float64:
+                    p[n] = np.asarray(p[n]).astype(np.float32).astype(np.float64)
+            tcu_reset(p, rig.tcu.tcu_dw, rig.tcu.tcu_y, sc.initial_gear)
+            want = compute_metrics(run_rig(rig).signals)["shifts"]
+            got = [i for i in range(len(rows["variant"])) if rows["variant"][i] == v and rows["base"][i] == base.name]
+            assert len(got) == len(want) >= 1
+            for i, w in zip(got, want):
+                assert rows["energy_J"][i] == pytest.approx(w["energy_J"], rel=1e-9)
+                assert rows["duration_s"][i] == pytest.approx(w["duration_s"], abs=1e-9)
+    # rounding by 6e-8 moves the closed loop: the floor is not the reference's rows again
+    ref = reference[1].column("energy_J").to_numpy(zero_copy_only=False)
+    assert not np.array_equal(ref, t.column("energy_J").to_numpy(zero_copy_only=False))
+
+
+def test_mcnemar_of_the_paired_misses_is_the_binomial_tail_of_the_discordant_pairs():
+    from hil.runs.campaign.backtoback import _two_by_two
+
+    v = np.array([True, True, True, False, False])
+    f = np.array([False, False, True, True, False])
+    r = _two_by_two(v, f)
+    assert (r["variant"], r["floor"], r["both"], r["variant_only"], r["floor_only"]) == (3, 2, 1, 2, 1)
+    assert r["mcnemar_p"] == pytest.approx(4 / 8) and not r["more_often_than_floor"]  # P(X >= 2), X ~ B(3, 1/2)
+    r = _two_by_two(np.ones(7, bool), np.zeros(7, bool))
+    assert r["mcnemar_p"] == pytest.approx(2.0 ** -7) and r["more_often_than_floor"]
+    assert _two_by_two(v, v)["mcnemar_p"] is None  # no discordant pair: no evidence either way
+
+
+def test_backtoback_with_a_floor_counts_the_floors_misses_beside_the_variants(reference, fixed_sweep, floor_sweep, tmp_path):
+    from scipy import stats
+
+    from hil.runs.campaign.backtoback import BOUNDS, compare_sweeps
+
+    out, ref = reference
+    fixed, floor = fixed_sweep[0], floor_sweep[0]
+    r = subprocess.run(AMT + ["backtoback", str(out), str(fixed), "--floor", str(floor), "--out", str(tmp_path / "b")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "floor: float64 with its parameters rounded to float32" in r.stdout
+    rep = json.loads((tmp_path / "b" / "backtoback.json").read_text())
+    rows = pq.read_table(tmp_path / "b" / "rows.parquet").to_pydict()
+    # the floor's columns are its own comparison with the reference, row for row
+    _, as_variant = compare_sweeps(out, floor)
+    for m in BOUNDS:
+        assert rows[f"floor.d.{m}"] == as_variant[f"d.{m}"], m
+    assert rows["floor.within"] == as_variant["within"]
+    f = rep["floor"]
+    assert f["shifts"] == {"total": ref.num_rows, "within": sum(as_variant["within"])}
+    for m in BOUNDS:
+        v = np.asarray(rows[f"d.{m}"], float) > BOUNDS[m]
+        w = np.asarray(as_variant[f"d.{m}"], float) > BOUNDS[m]
+        c = f["bounds"][m]
+        assert (c["variant"], c["floor"], c["both"]) == (v.sum(), w.sum(), (v & w).sum()), m
+        n = int((v ^ w).sum())
+        want = stats.binomtest(int((v & ~w).sum()), n, 0.5, alternative="greater").pvalue if n else None
+        assert c["mcnemar_p"] == (pytest.approx(want) if n else None), m
+    assert f["any_bound"]["variant"] == rows["within"].count(False)
+    assert sorted(f["types"]) == ["downshift 4->3", "upshift 2->3"]
+    for t, e in f["types"].items():
+        assert set(e["abs_diff"]) == {"duration_rel", "energy_rel", "slip_accel_abs_rad_s2", "jerk_rel"}, t
+        assert all(x["n"] == 12 for x in e["abs_diff"].values()), t
+
+
+@pytest.mark.parametrize("case, reason", [
+    ("not-a-floor", "tcu_variant 'fixed', param_rounding None: --floor takes a sweep of the float64 TCU with its parameters rounded"),
+    ("other-seed", "manifest.json: seed is 12, "),
+])
+def test_backtoback_refuses_a_floor_that_is_none_in_one_line(reference, fixed_sweep, floor_sweep, tmp_path, case, reason):
+    out, _ = reference
+    floor = fixed_sweep[0] if case == "not-a-floor" else _edited_copy(floor_sweep[0], tmp_path / "f",
+                                                                       edit_manifest=lambda m: m.update(seed=12))
+    r = subprocess.run(AMT + ["backtoback", str(out), str(fixed_sweep[0]), "--floor", str(floor), "--out", str(tmp_path / "b")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and reason in lines[0], r.stderr
+    assert not (tmp_path / "b").exists()
+
+
+def test_round_params_takes_the_float64_tcu_only_and_says_so_before_anything_runs(campaign_file, tmp_path):
+    r = subprocess.run(AMT + ["sweep", str(campaign_file), "--tcu", "fixed", "--round-params", "float32", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == ["amt-hil: error: --round-params: parameter rounding 'float32' with tcu variant "
+                                             "'fixed': it rounds the float64 TCU's parameters (the fixed TCU rounds its own)"]
+    assert not (tmp_path / "o").exists()

@@ -59,36 +59,22 @@ def _campaign_scenarios():
 REL_LSB = {"float32": 2.0 ** -24, "fixed": 2.0 ** -31}
 
 
-def _on_grid(p, variant):
-    """{float parameter: its values rounded into `variant`'s storage}: through float32, or onto
-    its fixed-point format's grid (controller.fixedrecords, as the fixed-point TCU holds it)."""
-    if variant == "float32":
-        return {n: np.asarray(p[n]).astype(np.float32).astype(np.float64) for n in _floats(p)}
-    from controller.fixedrecords import fixed_dtypes
-    from controller.qtype import to_fixed, value_of
-
-    q = to_fixed(p, fixed_dtypes(p)[0])
-    return {n: value_of(q, n) for n in _floats(p)}
-
-
 def _floats(p):
     return [n for n in p.dtype.names if p.dtype.fields[n][0].base == np.float64]
 
 
 def _perturbed_run(sc, how, variant):
     """The float64 TCU with only its float parameters perturbed at `variant`'s resolution:
-    rounded into its storage (`how` None) or scaled by 1 +- REL_LSB with signs drawn from seed
-    `how`."""
+    rounded into its storage (`how` None: controller.variants.round_parameters, as `amt-hil
+    sweep --round-params` does) or scaled by 1 +- REL_LSB with signs drawn from seed `how`."""
+    if how is None:
+        return run_rig(build_rig(sc, round_params=variant)).signals
     rig = build_rig(sc)
     p = rig.tcu.tcu_p
-    if how is None:
-        for n, v in _on_grid(p, variant).items():
-            p[n] = v
-    else:
-        rng = np.random.default_rng(how)
-        for n in _floats(p):
-            v = np.asarray(p[n])
-            p[n] = v * (1.0 + REL_LSB[variant] * rng.choice([-1.0, 1.0], size=v.shape))
+    rng = np.random.default_rng(how)
+    for n in _floats(p):
+        v = np.asarray(p[n])
+        p[n] = v * (1.0 + REL_LSB[variant] * rng.choice([-1.0, 1.0], size=v.shape))
     return run_rig(rig).signals
 
 

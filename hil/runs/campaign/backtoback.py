@@ -224,8 +224,14 @@ def _ks(x: np.ndarray, y: np.ndarray) -> dict:
     return {"ks_statistic": float(ks.statistic), "ks_p": float(ks.pvalue), "ks_method": "asymp"}
 
 
-def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
-    """(report, rows as columns) of sweep `var_dir` against the reference sweep `ref_dir`."""
+def _runs_of(table) -> set:
+    return set(zip(table.column("variant").to_pylist(), table.column("base").to_pylist()))
+
+
+def compare_sweeps(ref_dir, var_dir, floor_dir=None) -> tuple[dict, dict]:
+    """(report, rows as columns) of sweep `var_dir` against the reference sweep `ref_dir`; with
+    `floor_dir` (the float64 TCU's sweep with its parameters rounded) also the reference's own
+    conditioning beside it (`_floor`)."""
     from collections import Counter
 
     from hil.runs.campaign.report import overflows_of
@@ -233,9 +239,10 @@ def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
     ref_m, ref_t = load_sweep(ref_dir)
     var_m, var_t = load_sweep(var_dir)
     check_comparable(ref_dir, ref_m, var_dir, var_m)
-    runs = set(zip(ref_t.column("variant").to_pylist(), ref_t.column("base").to_pylist()))
-    if runs != set(zip(var_t.column("variant").to_pylist(), var_t.column("base").to_pylist())):
+    runs = _runs_of(ref_t)
+    if runs != _runs_of(var_t):
         raise BackToBackError(f"{Path(var_dir) / RESULTS}: not the runs of {Path(ref_dir) / RESULTS} (the tables differ in variants)")
+    floor = None if floor_dir is None else _load_floor(ref_dir, ref_m, runs, floor_dir)
     a_rows, b_rows = _rows(ref_t), _rows(var_t)
     n_a, n_b = Counter(k[:2] for k in a_rows), Counter(k[:2] for k in b_rows)
     differs = {r for r in runs if n_a[r] != n_b[r]}
@@ -295,7 +302,94 @@ def compare_sweeps(ref_dir, var_dir) -> tuple[dict, dict]:
         "worst": worst,
         "populations": populations,
     }
+    if floor is not None:
+        report["floor"] = _floor(floor, a_rows, cols)
     return report, cols
+
+
+def _load_floor(ref_dir, ref_m: dict, runs: set, floor_dir) -> tuple:
+    """(folder, manifest, table) of a floor sweep, checked against the reference's."""
+    from controller.variants import DEFAULT_VARIANT, ROUNDINGS
+
+    m, t = load_sweep(floor_dir)
+    check_comparable(ref_dir, ref_m, floor_dir, m)
+    man = Path(floor_dir) / MANIFEST
+    if m.get("tcu_variant") != DEFAULT_VARIANT or m.get("param_rounding") not in ROUNDINGS:
+        raise BackToBackError(f"{man}: tcu_variant {m.get('tcu_variant')!r}, param_rounding {m.get('param_rounding')!r}: "
+                              f"--floor takes a sweep of the {DEFAULT_VARIANT} TCU with its parameters rounded "
+                              f"(`amt-hil sweep C --tcu {DEFAULT_VARIANT} --round-params {'|'.join(ROUNDINGS)}`)")
+    if ref_m.get("param_rounding") is not None or ref_m.get("tcu_variant") != DEFAULT_VARIANT:
+        raise BackToBackError(f"{Path(ref_dir) / MANIFEST}: with --floor, REF is the {DEFAULT_VARIANT} TCU's sweep "
+                              f"as designed (tcu_variant {ref_m.get('tcu_variant')!r}, param_rounding {ref_m.get('param_rounding')!r})")
+    if _runs_of(t) != runs:
+        raise BackToBackError(f"{Path(floor_dir) / RESULTS}: not the runs of {Path(ref_dir) / RESULTS} (the tables differ in variants)")
+    return floor_dir, m, t
+
+
+def _two_by_two(var_beyond: np.ndarray, floor_beyond: np.ndarray) -> dict:
+    """Paired outcomes of the same shifts: beyond a bound in the variant, in the floor, in both;
+    and McNemar's exact test (the binomial test of the discordant pairs, scipy.stats.binomtest)
+    of "the variant is beyond more often than the floor": p < ALPHA says it is, more than the
+    reference's own conditioning explains."""
+    from scipy import stats
+
+    v_only = int(np.sum(var_beyond & ~floor_beyond))
+    f_only = int(np.sum(floor_beyond & ~var_beyond))
+    p = float(stats.binomtest(v_only, v_only + f_only, 0.5, alternative="greater").pvalue) if v_only + f_only else None
+    return {"variant": int(var_beyond.sum()), "floor": int(floor_beyond.sum()), "both": int(np.sum(var_beyond & floor_beyond)),
+            "variant_only": v_only, "floor_only": f_only, "mcnemar_p": p,
+            "more_often_than_floor": p is not None and p < ALPHA}
+
+
+def _floor(floor: tuple, a_rows: dict, cols: dict) -> dict:
+    """The floor's differences from the reference beside the variant's, shift by shift (added
+    to `cols` as floor.d.<bound> and floor.within) and counted: per bound and for any bound, over
+    all shifts and per shift type (`_two_by_two`); per shift type and metric the quantiles of
+    both |differences| over the shifts both have, and the one-sided Wilcoxon signed-rank test
+    (scipy.stats.wilcoxon, zero differences dropped) of "the variant's are the larger"."""
+    from scipy import stats
+
+    folder, manifest, table = floor
+    f_rows = _rows(table)
+    n = len(cols["variant"])
+    fd = {m: np.empty(n) for m in BOUNDS}
+    f_within = np.empty(n, bool)
+    for i, key in enumerate(zip(cols["variant"], cols["base"], cols["shift"])):
+        a, f = a_rows.get(key), f_rows.get(key)
+        d, broken = (dict(NO_DIFFS), ["missing"]) if a is None or f is None else _row_diffs(a, f)
+        for m in BOUNDS:
+            fd[m][i] = d[m]
+        f_within[i] = not broken
+    # the reference's shifts only: a shift the variant has and the reference lacks is the variant's
+    ref_has = np.asarray([k in a_rows for k in zip(cols["variant"], cols["base"], cols["shift"])], bool)
+    vd = {m: np.asarray(cols[f"d.{m}"], float) for m in BOUNDS}
+    v_within = np.asarray(cols["within"], bool)
+    types = np.asarray(cols["type"], object)
+    for m in BOUNDS:
+        cols[f"floor.d.{m}"] = fd[m].tolist()
+    cols["floor.within"] = f_within.tolist()
+    beyond = {m: (vd[m] > BOUNDS[m], fd[m] > BOUNDS[m]) for m in BOUNDS}
+    out = {"folder": str(folder), "tcu_variant": manifest["tcu_variant"], "param_rounding": manifest["param_rounding"],
+           "shifts": {"total": int(ref_has.sum()), "within": int(np.sum(f_within & ref_has))},
+           "bounds": {m: _two_by_two(v[ref_has], f[ref_has]) for m, (v, f) in beyond.items()},
+           "any_bound": _two_by_two(~v_within[ref_has], ~f_within[ref_has]), "types": {}}
+    for t in sorted(set(types[ref_has])):
+        sel = ref_has & (types == t)
+        entry = {"any_bound": _two_by_two(~v_within[sel], ~f_within[sel]), "abs_diff": {}}
+        for m in METRICS:
+            ok = sel & np.isfinite(vd[m]) & np.isfinite(fd[m])
+            if not ok.any():
+                continue
+            x, y = vd[m][ok], fd[m][ok]
+            w = None
+            if np.any(x != y):
+                w = float(stats.wilcoxon(x, y, zero_method="wilcox", alternative="greater").pvalue)
+            entry["abs_diff"][m] = {"n": int(ok.sum()),
+                                    "variant_q50_q95": [float(v) for v in np.quantile(x, [0.5, 0.95])],
+                                    "floor_q50_q95": [float(v) for v in np.quantile(y, [0.5, 0.95])],
+                                    "wilcoxon_p": w, "larger_than_floor": w is not None and w < ALPHA}
+        out["types"][t] = entry
+    return out
 
 
 _OURS = {REPORT, ROWS}
@@ -374,4 +468,13 @@ def format_report(r: dict) -> str:
             tost = "-" if s["tost_p"] is None else f"{s['tost_p']:.2g}"
             ks = "-" if s["ks_p"] is None else f"{s['ks_p']:.2g}"
             lines.append(f"{t:<22} {m:<22} {s['n']:>5} {s['mean']:>11.3g} {ci:>23} {tost:>8} {ks:>7}")
+    f = r.get("floor")
+    if f is not None:
+        lines.append(f"floor: {f['tcu_variant']} with its parameters rounded to {f['param_rounding']}: "
+                     f"shifts within every bound {f['shifts']['within']} of {f['shifts']['total']}")
+        lines.append(f"{'beyond':<22} {'variant':>8} {'floor':>8} {'both':>8} {'McNemar p':>10}  variant beyond more often?")
+        for name, c in (*f["bounds"].items(), ("any bound", f["any_bound"])):
+            p = "-" if c["mcnemar_p"] is None else f"{c['mcnemar_p']:.2g}"
+            lines.append(f"{name:<22} {c['variant']:>8} {c['floor']:>8} {c['both']:>8} {p:>10}  "
+                         f"{'yes' if c['more_often_than_floor'] else 'no'}")
     return "\n".join(lines)

@@ -45,29 +45,29 @@ def default_jobs() -> int:
 # -- local -----------------------------------------------------------------------------------
 
 _campaign = None
-_tcu = None  # the TCU's number format (controller.variants)
+_tcu = None  # (number format, parameter rounding or None): controller.variants
 _warm = None  # (first, seed) until this worker has warmed up
 
 
-def _init_local(campaign, first, seed, tcu_variant) -> None:
+def _init_local(campaign, first, seed, tcu) -> None:
     # nothing here may fail: multiprocessing replaces a worker whose initializer raises, for ever
     global _campaign, _tcu, _warm
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _campaign = campaign
-    _tcu = tcu_variant
+    _tcu = tcu
     _warm = (first, seed)
 
 
 def _local_task(task):
     global _warm
     if _warm is not None:  # the worker's first task: load the compiled code before the chunk
-        warm_up(_campaign, *_warm, _tcu)
+        warm_up(_campaign, *_warm, *_tcu)
         _warm = None
     chunk, columns, seeds = task
-    return chunk, run_chunk(_campaign, chunk, columns, seeds, _tcu)
+    return chunk, run_chunk(_campaign, chunk, columns, seeds, *_tcu)
 
 
-def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu_variant: str) -> Iterator:
+def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: tuple) -> Iterator:
     """Chunks on `jobs` spawned processes, at most 2 x jobs in flight. A worker that dies (or
     cannot start: e.g. a script without the `if __name__ == "__main__":` guard that spawn
     needs) fails the sweep at once (BrokenProcessPool), where multiprocessing.Pool would wait
@@ -78,7 +78,7 @@ def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu_varia
 
     pending = iter(tasks)
     pool = ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_init_local,
-                               initargs=(campaign, first, seed, tcu_variant))
+                               initargs=(campaign, first, seed, tcu))
     try:
         running = {pool.submit(_local_task, t) for _, t in zip(range(2 * jobs), pending)}
         while running:
@@ -105,13 +105,13 @@ def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu_varia
 
 # -- dask ------------------------------------------------------------------------------------
 
-def _dask_warm(campaign, first, seed, tcu_variant) -> bool:
-    warm_up(campaign, first, seed, tcu_variant)
+def _dask_warm(campaign, first, seed, tcu) -> bool:
+    warm_up(campaign, first, seed, *tcu)
     return True
 
 
-def _dask_task(campaign, chunk, columns, seeds, tcu_variant):
-    return chunk, run_chunk(campaign, chunk, columns, seeds, tcu_variant)
+def _dask_task(campaign, chunk, columns, seeds, tcu):
+    return chunk, run_chunk(campaign, chunk, columns, seeds, *tcu)
 
 
 def open_dask(jobs: int, scheduler: str | None):
@@ -130,7 +130,7 @@ def open_dask(jobs: int, scheduler: str | None):
     return Client(cluster), cluster
 
 
-def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu_variant: str,
+def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: tuple,
              scheduler: str | None = None) -> Iterator:
     from dask.distributed import as_completed
 
@@ -139,11 +139,11 @@ def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu_varian
         return
     client, cluster = open_dask(jobs, scheduler)
     try:
-        client.run(_dask_warm, campaign, first, seed, tcu_variant)  # every worker, before any task
+        client.run(_dask_warm, campaign, first, seed, tcu)  # every worker, before any task
         workers = max(1, len(client.scheduler_info().get("workers", {})) or jobs)
         remote = client.scatter(campaign, broadcast=True)
         pending = iter(tasks)
-        in_flight = [client.submit(_dask_task, remote, *t, tcu_variant, pure=False)
+        in_flight = [client.submit(_dask_task, remote, *t, tcu, pure=False)
                      for _, t in zip(range(2 * workers), pending)]
         done = as_completed(in_flight)
         for future in done:
@@ -151,7 +151,7 @@ def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu_varian
             future.release()
             nxt = next(pending, None)
             if nxt is not None:
-                done.add(client.submit(_dask_task, remote, *nxt, tcu_variant, pure=False))
+                done.add(client.submit(_dask_task, remote, *nxt, tcu, pure=False))
     finally:
         client.close()
         if cluster is not None:
@@ -172,8 +172,10 @@ def check_engine(engine: str, scheduler: str | None) -> None:
 
 
 def run_engine(engine: str, campaign, tasks, jobs: int, first: dict, seed, scheduler: str | None = None,
-               tcu_variant: str = DEFAULT_VARIANT) -> Iterator:
+               tcu: tuple = (DEFAULT_VARIANT, None)) -> Iterator:
+    """The chunks of `tasks` run by `engine`, as they come in; `tcu`: (the TCU's number format,
+    its parameters' rounding or None), as `run_chunk` takes them."""
     check_engine(engine, scheduler)
     if engine == "local":
-        return run_local(campaign, tasks, jobs, first, seed, tcu_variant)
-    return run_dask(campaign, tasks, jobs, first, seed, tcu_variant, scheduler)
+        return run_local(campaign, tasks, jobs, first, seed, tcu)
+    return run_dask(campaign, tasks, jobs, first, seed, tcu, scheduler)

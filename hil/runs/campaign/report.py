@@ -67,7 +67,7 @@ def _stats(x: np.ndarray, direction: str) -> dict:
     }
 
 
-def summary(campaign, table, tcu_variant: str = DEFAULT_VARIANT) -> dict:
+def summary(campaign, table, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> dict:
     types = shift_types(table)
     passed = _col(table, "pass").astype(bool)
     variant = _col(table, "variant")
@@ -97,11 +97,17 @@ def summary(campaign, table, tcu_variant: str = DEFAULT_VARIANT) -> dict:
         "bases": [b.name for b in campaign.bases],
         "rows": int(table.num_rows),
         "tcu_variant": tcu_variant,
+        "param_rounding": round_params,
         "tcu_overflows": overflows_of(table),
         "variant_pass_rate": float(np.mean(list(var_ok.values()))) if var_ok else None,
         "types": per_type,
         "bounds": bounds,
     }
+
+
+def tcu_label(tcu_variant: str, round_params: str | None) -> str:
+    """The TCU a sweep ran, for a person: `fixed`, or `float64 (parameters rounded to float32)`."""
+    return tcu_variant if round_params is None else f"{tcu_variant} (parameters rounded to {round_params})"
 
 
 def overflows_of(table) -> dict | None:
@@ -132,7 +138,7 @@ def format_summary(s: dict) -> str:
     vp = s["variant_pass_rate"]
     lines.append(
         f"{s['campaign']}: {s['variants']} variants x {len(s['bases'])} base(s), {s['rows']} rows, "
-        f"TCU {s.get('tcu_variant', DEFAULT_VARIANT)}; variants passing every bound: {'-' if vp is None else f'{100 * vp:.1f}%'}"
+        f"TCU {tcu_label(s.get('tcu_variant', DEFAULT_VARIANT), s.get('param_rounding'))}; variants passing every bound: {'-' if vp is None else f'{100 * vp:.1f}%'}"
     )
     over = s.get("tcu_overflows")
     if over is not None:
@@ -162,7 +168,7 @@ def type_folder(shift_type: str) -> str:
     return shift_type.replace("->", "-").replace(" ", "-")
 
 
-def write_worst(campaign, out: Path, table, tcu_variant: str = DEFAULT_VARIANT) -> dict:
+def write_worst(campaign, out: Path, table, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> dict:
     """worst/<type>/<metric>/: the worst variant of each shift type and metric as an
     `amt-hil sim` run folder."""
     from hil.runs.campaign.variants import variant_scenario
@@ -179,7 +185,7 @@ def write_worst(campaign, out: Path, table, tcu_variant: str = DEFAULT_VARIANT) 
             r = {c: table.column(c)[row].as_py() for c in table.column_names}
             values = {f.key: r[f.key] for f in campaign.factors}
             scenario = variant_scenario(campaign, base_index[r["base"]], values, r["noise_seed"], r["variant"])
-            rig = build_rig(scenario, tcu_variant=tcu_variant)
+            rig = build_rig(scenario, tcu_variant=tcu_variant, round_params=round_params)
             record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
             record["campaign"] = {
                 "name": campaign.name,
@@ -263,9 +269,10 @@ def write_plots(campaign, out: Path, table) -> list[str]:
     return written
 
 
-def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAULT_VARIANT) -> dict:
-    s = summary(campaign, table, tcu_variant)
-    s["worst"] = write_worst(campaign, out, table, tcu_variant)
+def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAULT_VARIANT,
+                  round_params: str | None = None) -> dict:
+    s = summary(campaign, table, tcu_variant, round_params)
+    s["worst"] = write_worst(campaign, out, table, tcu_variant, round_params)
     s["plots"] = write_plots(campaign, out, table)
     s["timing"] = {"wall_s": outcome.wall_s, "variants_per_s": outcome.variants_per_s}
     path = out / "summary.json"

@@ -1,7 +1,9 @@
 """`amt-hil sweep`: run a campaign into a folder, resumably.
 
     DIR/manifest.json      what made the folder: campaign file hash, seed, variants, chunk size,
-                           the TCU's number format, code version; a resume must match it
+                           the TCU's number format (and `param_rounding`: the float64 TCU's
+                           parameters rounded, a conditioning floor), code version; a resume
+                           must match it
     DIR/chunks/*.parquet   one file per finished chunk (written whole, then renamed)
     DIR/results.parquet    every row, ordered by variant, base (campaign order) and shift
     DIR/summary.json       per shift type: count, pass rate, p50 / p95 / worst of each metric
@@ -30,7 +32,7 @@ import numpy as np
 from blocks.errors import InputError
 from blocks.params import ParamError
 from controller.fixedrecords import check_fits_all
-from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_variant
+from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_rounding, check_variant
 from hil.runs.campaign.batch import tcu_params_of
 from hil.runs.campaign.design import design_columns, noise_seeds
 from hil.runs.campaign.engines import check_engine, default_jobs, run_engine
@@ -43,7 +45,7 @@ RESULTS = "results.parquet"
 CHUNK_DIR = "chunks"
 DEFAULT_CHUNK = 250  # variants per task: hundreds, so that a task's overhead is small against its work
 CHECK_BLOCK = 20_000  # variants checked at once (bounds the memory of the vectorised checks)
-_MATCH = ("campaign_sha256", "seed", "variants", "chunk_size", "sources_sha256", "tcu_variant")
+_MATCH = ("campaign_sha256", "seed", "variants", "chunk_size", "sources_sha256", "tcu_variant", "param_rounding")
 
 
 class SweepError(InputError):
@@ -70,13 +72,15 @@ class SweepOutcome:
         return n / dt if dt > 0 else None
 
 
-def _manifest(campaign, chunk_size: int, n_chunks: int, tcu_variant: str = DEFAULT_VARIANT) -> dict:
+def _manifest(campaign, chunk_size: int, n_chunks: int, tcu_variant: str = DEFAULT_VARIANT,
+              round_params: str | None = None) -> dict:
     code = code_version()
     return {
         "campaign": campaign.name, "campaign_source": campaign.source, "campaign_sha256": campaign.sha256,
         "method": campaign.method, "seed": campaign.seed, "variants": campaign.variants,
         "bases": [b.name for b in campaign.bases], "factors": [f.key for f in campaign.factors],
-        "chunk_size": chunk_size, "n_chunks": n_chunks, "tcu_variant": tcu_variant, "code": code, "sources_sha256": code["sources_sha256"],
+        "chunk_size": chunk_size, "n_chunks": n_chunks, "tcu_variant": tcu_variant,
+        "param_rounding": round_params, "code": code, "sources_sha256": code["sources_sha256"],
         "complete": False,
     }
 
@@ -100,7 +104,8 @@ def prepare_out(out: Path, manifest: dict, resume: bool, force: bool) -> None:
             for k in _MATCH:
                 if old.get(k) != manifest[k]:
                     why = {"sources_sha256": "the code changed since", "campaign_sha256": "the campaign file changed since",
-                           "tcu_variant": "its rows are another TCU's"}
+                           "tcu_variant": "its rows are another TCU's",
+                           "param_rounding": "its rows are another TCU's"}
                     raise SweepError(f"--resume: {out} was made with another {k} ({old.get(k)!r}, now {manifest[k]!r}): "
                                      f"{why.get(k, 'the chunks would not match')}; use a new --out or --force")
             return
@@ -171,9 +176,11 @@ def collect(out: Path, campaign, chunks: list[Chunk]):
 
 def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None = None, scheduler: str | None = None,
               resume: bool = False, force: bool = False, chunk_size: int = DEFAULT_CHUNK, progress: bool | None = None,
-              reports: bool = True, tcu_variant: str = DEFAULT_VARIANT) -> SweepOutcome:
+              reports: bool = True, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> SweepOutcome:
     """Run `campaign` into `out` (see the module docstring), the TCU in the number format
-    `tcu_variant` (controller.variants); returns what was done."""
+    `tcu_variant` (controller.variants), its parameters rounded into `round_params`'s storage if
+    given (the float64 TCU only: a conditioning floor for `amt-hil backtoback --floor`); returns
+    what was done."""
     import pyarrow.parquet as pq
 
     out = Path(out)
@@ -184,17 +191,19 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
         raise SweepError(f"--jobs {jobs}: allowed 1..512")
     check_engine(engine, scheduler)
     check_variant(tcu_variant, "--tcu: ")
+    if round_params is not None:
+        check_rounding(round_params, tcu_variant, "--round-params: ")
     chunks = plan_chunks(campaign, chunk_size)
     columns = design_columns(campaign)
     check_design(campaign, columns, tcu_variant)
-    prepare_out(out, _manifest(campaign, chunk_size, len(chunks), tcu_variant), resume, force)
+    prepare_out(out, _manifest(campaign, chunk_size, len(chunks), tcu_variant, round_params), resume, force)
     todo = [c for c in chunks if c not in _done_chunks(out, chunks)]
 
     first = {k: v[:1] for k, v in columns.items()}
     seed0 = noise_seeds(campaign.seed, 0, 1)
     from hil.runs.campaign.worker import warm_up
 
-    warm_up(campaign, first, seed0, tcu_variant)  # compile here, once, before any worker reads the cache
+    warm_up(campaign, first, seed0, tcu_variant, round_params)  # compile here, once, before any worker reads the cache
 
     def task(c: Chunk):
         return c, {k: v[c.start:c.stop] for k, v in columns.items()}, noise_seeds(campaign.seed, c.start, c.stop)
@@ -209,7 +218,7 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     done_at = []
     try:
         for chunk, table in run_engine(engine, campaign, (task(c) for c in todo), jobs, first, seed0, scheduler,
-                                       tcu_variant):
+                                       (tcu_variant, round_params)):
             _write_chunk(out, chunk, table)
             n_run += 1
             done_at.append((time.perf_counter() - t0, chunk.stop - chunk.start))
@@ -231,7 +240,7 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     if reports:
         from hil.runs.campaign.report import write_reports
 
-        write_reports(campaign, out, table, outcome, tcu_variant)
+        write_reports(campaign, out, table, outcome, tcu_variant, round_params)
     manifest = json.loads((out / MANIFEST).read_text())
     manifest.update(complete=True, engine=engine, jobs=jobs, wall_s=round(wall, 3))
     _write_json(out / MANIFEST, manifest)

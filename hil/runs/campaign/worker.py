@@ -7,7 +7,8 @@ same function serves the local engine's processes and Dask's workers; `warm_up` 
 compiles) the compiled code before a worker takes work, so that workers never write numba's
 cache at the same time.
 
-A float32 or fixed-point TCU (`tcu_variant`) runs each variant the reference way instead:
+A float32 or fixed-point TCU (`tcu_variant`), or the float64 one with its parameters rounded
+(`round_params`: a conditioning floor, docs/campaigns.md), runs each variant the reference way instead:
 `variant_scenario`, `build_rig(..., tcu_variant)`, `run_rig`, the same metrics kernel. The
 batch loop takes float64 records only (its TCU is initialised in place from them), and a
 variant's float32 or fixed-point records are made from its float64 ones in Python, checked
@@ -52,19 +53,23 @@ def _template(campaign, b: int) -> Template:
     return t
 
 
-def run_chunk(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_variant: str = DEFAULT_VARIANT):
+def run_chunk(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_variant: str = DEFAULT_VARIANT,
+              round_params: str | None = None):
     """The rows (pyarrow Table) of `chunk`; `columns` and `seeds` hold its variants' values;
-    the TCU in the number format `tcu_variant`."""
-    if tcu_variant == DEFAULT_VARIANT:
+    the TCU in the number format `tcu_variant`, its parameters rounded into `round_params`'s
+    storage if given (hil.sim.rig.build_tcu_side)."""
+    if tcu_variant == DEFAULT_VARIANT and round_params is None:
         result = run_batch(VariantBatch.of(_template(campaign, chunk.base), columns, seeds))
     else:
-        result = run_one_by_one(campaign, chunk, columns, seeds, tcu_variant)
+        result = run_one_by_one(campaign, chunk, columns, seeds, tcu_variant, round_params)
     return chunk_table(campaign, chunk.base, chunk.start, columns, seeds, result)
 
 
-def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_variant: str) -> BatchResult:
+def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_variant: str,
+                   round_params: str | None = None) -> BatchResult:
     """The chunk's metrics, variant after variant on the rig (the reference path), the TCU in
-    `tcu_variant`; `overflows` holds the fixed-point TCU's saturating stores per variant."""
+    `tcu_variant` (parameters rounded into `round_params`'s storage if given); `overflows` holds
+    the fixed-point TCU's saturating stores per variant."""
     from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, metrics_kernel
     from hil.sim.cosim import run_rig
     from hil.sim.rig import build_rig
@@ -77,7 +82,7 @@ def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu
     for i in range(m):
         values = {k: v[i] for k, v in columns.items()}
         sc = variant_scenario(campaign, chunk.base, values, int(seeds[i]), chunk.start + i)
-        rig = build_rig(sc, tcu_variant=tcu_variant)
+        rig = build_rig(sc, tcu_variant=tcu_variant, round_params=round_params)
         signals = run_rig(rig).signals
         metrics_kernel(signals, shifts[i], requests, run[i:i + 1])
         if overflows is not None:
@@ -85,7 +90,8 @@ def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu
     return BatchResult(shifts, run, overflows)
 
 
-def warm_up(campaign, first: dict, seed: np.ndarray, tcu_variant: str = DEFAULT_VARIANT) -> None:
+def warm_up(campaign, first: dict, seed: np.ndarray, tcu_variant: str = DEFAULT_VARIANT,
+            round_params: str | None = None) -> None:
     """Load every compiled function a chunk needs by running one variant (`first`: the factor
     values of one variant, `seed`: its noise seed, both as one-element arrays)."""
-    run_chunk(campaign, Chunk(0, 0, 1), first, seed, tcu_variant)
+    run_chunk(campaign, Chunk(0, 0, 1), first, seed, tcu_variant, round_params)
