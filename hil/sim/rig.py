@@ -135,7 +135,7 @@ def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VA
     """TCU records of `variant` (float64 | float32 | fixed) for `scenario` (its overrides and
     kiss-point belief), reset to its start. The fixed-point records are the float64 ones reset and then converted
     (controller.variants.to_variant). `round_params` (float64 only): the parameters rounded into
-    that format's storage before the reset (controller.variants.round_params)."""
+    that format's storage before the reset (controller.variants.round_parameters)."""
     where = _where(scenario, where)
     check_variant(variant, where)
     overrides = tcu_overrides_of(scenario)

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -757,6 +758,8 @@ def test_a_floor_sweep_is_the_float64_tcu_with_its_parameters_rounded_through_fl
     assert json.loads((out / "manifest.json").read_text())["param_rounding"] == "float32"
     s = json.loads((out / "summary.json").read_text())
     assert (s["tcu_variant"], s["param_rounding"]) == ("float64", "float32")
+    worst = next(iter(next(iter(s["worst"].values())).values()))
+    assert json.loads((out / Path(worst["scenario"]).parent / "metrics.json").read_text())["param_rounding"] == "float32"
     c = load_campaign(campaign_file)
     cols = design_columns(c)
     seeds = noise_seeds(c.seed, 0, c.variants)
