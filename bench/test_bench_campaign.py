@@ -28,7 +28,7 @@ from hil.runs.campaign.design import design_columns, noise_seeds
 from hil.runs.campaign.spec import load_campaign
 from hil.runs.campaign.sweep import run_sweep
 from hil.runs.campaign.variants import Template, VariantBatch, variant_scenario
-from hil.runs.campaign.worker import Chunk, run_chunk
+from hil.runs.campaign.worker import Chunk, run_chunk, run_one_by_one
 from hil.runs.metrics import compute_metrics
 from hil.sim.cosim import run_rig
 from hil.sim.rig import build_rig
@@ -175,20 +175,23 @@ def test_per_variant_overhead_of_a_chunk(benchmark, campaign):
 
 
 @pytest.mark.benchmark(group="campaign: a chunk per TCU number format")
-@pytest.mark.parametrize("tcu", ["float64", "float32", "fixed"])
-def test_a_chunk_per_tcu_variant(benchmark, campaign, tcu):
-    """`amt-hil sweep --tcu`: a chunk of 100 variants in-process, float64 on the batch loop,
-    float32 and fixed point variant by variant on the rig (hil.runs.campaign.worker)."""
+@pytest.mark.parametrize("tcu, rounding", [("float64", None), ("float32", None), ("fixed", None), ("float64", "float32")])
+@pytest.mark.parametrize("path", ["batch loop", "variant by variant"])
+def test_a_chunk_per_tcu_variant(benchmark, campaign, tcu, rounding, path):
+    """`amt-hil sweep --tcu` (and `--round-params`): a chunk of 100 variants in-process, on the
+    batch loop (hil.runs.campaign.worker.run_chunk) and, as its baseline, variant by variant on
+    the rig (`run_one_by_one`, the reference path it equals bit for bit)."""
     m = 100
     cols = {k: v[:m] for k, v in design_columns(campaign).items()}
     seeds = noise_seeds(campaign.seed, 0, m)
     chunk = Chunk(0, 0, m)
-    run_chunk(campaign, chunk, cols, seeds, tcu)  # compile / load
-    benchmark.pedantic(run_chunk, args=(campaign, chunk, cols, seeds, tcu), rounds=3, iterations=1)
+    fn = run_chunk if path == "batch loop" else run_one_by_one
+    fn(campaign, chunk, cols, seeds, tcu, rounding)  # compile / load
+    benchmark.pedantic(fn, args=(campaign, chunk, cols, seeds, tcu, rounding), rounds=3, iterations=1)
     rate = m / benchmark.stats.stats.median
-    RESULTS[f"a chunk, TCU {tcu}"] = {"variants_per_s": rate, "realtime_factor": rate * SIM_S,
-                                       "ms_per_variant": 1e3 / rate}
-    benchmark.extra_info.update(RESULTS[f"a chunk, TCU {tcu}"])
+    name = f"a chunk, TCU {tcu}{'' if rounding is None else ' rounded to ' + rounding}, {path}"
+    RESULTS[name] = {"variants_per_s": rate, "realtime_factor": rate * SIM_S, "ms_per_variant": 1e3 / rate}
+    benchmark.extra_info.update(RESULTS[name])
 
 
 def teardown_module(module):

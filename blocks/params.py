@@ -151,8 +151,10 @@ def retyped(dtype: np.dtype, float_type) -> np.dtype:
 
 
 def cast_record(record, dtype: np.dtype):
-    """A new record of `dtype` with `record`'s values, field by field (same names)."""
-    out = np.zeros(1, dtype)[0]
+    """A new record of `dtype` with `record`'s values, field by field (same names); for an
+    array of records, the array of them."""
+    src = np.asarray(record)
+    out = np.zeros(src.shape, dtype)
     for name in dtype.names:
-        out[name] = record[name]
-    return out
+        out[name] = src[name]
+    return out[()] if out.ndim == 0 else out

@@ -1017,29 +1017,30 @@ def to_q_raws(vals, f, bits: int = 31) -> np.ndarray:
 
 def to_fixed(record, dtype: np.dtype):
     """A new fixed-point record of `dtype` holding `record`'s values (rounded to nearest,
-    saturated to int32)."""
-    out = np.zeros(1, dtype)[0]
+    saturated to int32); for an array of records (a campaign's chunk), the array of them."""
+    src = np.asarray(record)
+    out = np.zeros(src.shape, dtype)
     q = qfields_of(dtype)
-    for name in record.dtype.names:
+    for name in src.dtype.names:
         if name not in dtype.names:
             continue
         if name in q and q[name][3] is not None:
-            fs = np.array([f for _, f in q[name][3]]).reshape(np.shape(record[name]))
-            out[name] = to_q_raws(record[name], fs)
+            fs = np.array([f for _, f in q[name][3]]).reshape(dtype.fields[name][0].shape)
+            out[name] = to_q_raws(src[name], fs)
         elif name in q:
-            out[name] = to_q_raws(record[name], q[name][1], _raw_bits(dtype, name))
+            out[name] = to_q_raws(src[name], q[name][1], _raw_bits(dtype, name))
         else:
-            out[name] = record[name]
-    return out
+            out[name] = src[name]
+    return out[()] if out.ndim == 0 else out
 
 
 def value_of(record, name: str):
-    """A field of a fixed-point record as the float(s) it stands for."""
+    """A field of a fixed-point record (or of an array of them) as the float(s) it stands for."""
     q = qfields_of(record.dtype).get(name)
     if q is None:
         return record[name]
     if q[3] is not None:
-        scale = np.array([2.0 ** -f for _, f in q[3]]).reshape(np.shape(record[name]))
+        scale = np.array([2.0 ** -f for _, f in q[3]]).reshape(record.dtype.fields[name][0].shape)
         return np.asarray(record[name], dtype=np.float64) * scale
     return np.asarray(record[name], dtype=np.float64) * 2.0 ** -q[1]
 

@@ -438,18 +438,25 @@ def fixed_sweep(campaign_file, tmp_path_factory):
     return out, pq.read_table(out / "results.parquet")
 
 
-def test_the_variant_by_variant_path_equals_the_batch_loop_bit_for_bit(campaign_file):
-    """A float32 or fixed-point sweep runs its variants one by one on the rig: in float64 that
-    path gives the batch loop's metrics exactly, so only the number format differs."""
+@pytest.mark.parametrize("tcu, rounding", [("float64", None), ("float32", None), ("fixed", None),
+                                           ("float64", "float32"), ("float64", "fixed")])
+def test_the_batch_loop_equals_the_rig_variant_by_variant_bit_for_bit_in_every_number_format(campaign_file, tcu, rounding):
+    """A chunk runs in one compiled loop whatever the TCU's number format; its records are
+    made for all the chunk's variants at once. Variant by variant on the rig (`build_rig`,
+    `run_rig`: what `amt-hil sim` runs) the metrics and overflow counts are the same, bit for bit."""
     from hil.runs.campaign.worker import Chunk, run_one_by_one
 
     c = load_campaign(campaign_file)
     part = {k: v[:4] for k, v in design_columns(c).items()}
     seeds = noise_seeds(c.seed, 0, 4)
     for b, base in enumerate(c.bases):
-        batch = run_batch(VariantBatch.of(Template.of(base), part, seeds))
-        one = run_one_by_one(c, Chunk(b, 0, 4), part, seeds, "float64")
+        batch = run_batch(VariantBatch.of(Template.of(base), part, seeds), tcu, rounding)
+        one = run_one_by_one(c, Chunk(b, 0, 4), part, seeds, tcu, rounding)
         assert one.run.tobytes() == batch.run.tobytes() and one.shifts.tobytes() == batch.shifts.tobytes()
+        if tcu == "fixed":
+            assert batch.overflows.tolist() == one.overflows.tolist()
+        else:
+            assert batch.overflows is None and one.overflows is None
 
 
 def test_a_fixed_point_sweep_says_so_never_saturates_and_agrees_with_float64(fixed_sweep, reference):

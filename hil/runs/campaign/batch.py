@@ -1,11 +1,16 @@
 """A chunk of variants back to back in one compiled loop: no Python between them.
 
-`run_batch(batch)` takes a `VariantBatch` (hil.runs.campaign.variants) and, for each variant
-inside one jitted call, fills the derived constants with the blocks' own init functions,
-resets plant, driver and TCU from fresh zeroed records (as `build_rig` makes them), runs the
-closed loop of `hil.sim.cosim.run_ticks` into one reused signals buffer and computes the
-metrics with `hil.runs.metrics.metrics_kernel` into per-variant records. What comes back is
-the metrics of every variant (`BatchResult`), never the signals.
+`run_batch(batch, tcu_variant, round_params)` takes a `VariantBatch`
+(hil.runs.campaign.variants). The TCU's records of all the chunk's variants are made first, an
+array each, as `build_rig` makes one variant's (`tcu_records_of`): derived constants by the
+TCU's own init, compiled; the reset; the number format (float32 records reset in float32, the
+fixed-point ones converted from float64 ones reset, vectorised). Then, for each variant inside
+one jitted call, it fills the plant's derived constants, resets plant and driver from fresh
+zeroed records, runs the closed loop of `hil.sim.cosim.run_ticks` into one reused signals
+buffer and computes the metrics with `hil.runs.metrics.metrics_kernel` into per-variant
+records. What comes back is the metrics of every variant (`BatchResult`), never the signals:
+bit for bit those of `build_rig` and `run_rig` variant by variant, in every number format
+(tests/runs/test_campaign.py).
 """
 from __future__ import annotations
 
@@ -14,7 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from blocks.jit import njit
+from blocks.params import cast_record
+from controller.fixedrecords import check_fits_all, fixed_dtypes
+from controller.precision import nested_record
+from controller.qtype import to_fixed
 from controller.tcu import TCU_DW, TCU_U, TCU_Y, tcu_init, tcu_reset
+from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_rounding, round_parameters, variant_dtypes
 from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, metrics_kernel
 from hil.sim.cosim import DRIVER_PERIOD_TICKS, run_ticks
 from hil.sim.rig import initial_state
@@ -37,16 +47,23 @@ class BatchResult:
 @njit
 def _run_batch(pp, tp, dp, gear0, w_e0, pedal0, n_ticks, driver_period, pdw, pu, py, ddw, dy, tdw, tu, ty, sig,
                shifts, requests, run):
+    """Every variant's closed loop and metrics; the TCU records `tp`, `tdw`, `tu`, `ty` come in
+    initialised and reset, in their number format (`nested_record`: an element of an array of
+    fixed-point records typed as the fixed-point record it is)."""
     for i in range(len(pp)):
         plant_init(pp[i])
-        tcu_init(tp[i])
         gear, w_e, w_c, w_w, x_c, T_e = initial_state(pp[i], gear0[i], w_e0[i], pedal0[i])
         plant_reset(pp[i], pdw[i], py[i], gear, w_e, w_c, w_w, x_c, T_e)
         driver_reset(dp[i], ddw[i], dy[i])
-        tcu_reset(tp[i], tdw[i], ty[i], gear0[i])
-        run_ticks(pp[i], pdw[i], pu[i], py[i], dp[i], ddw[i], dy[i], tp[i], tdw[i], tu[i], ty[i], sig, 0, n_ticks,
-                  driver_period)
+        run_ticks(pp[i], pdw[i], pu[i], py[i], dp[i], ddw[i], dy[i], nested_record(tp[i]), nested_record(tdw[i]),
+                  nested_record(tu[i]), nested_record(ty[i]), sig, 0, n_ticks, driver_period)
         metrics_kernel(sig[:n_ticks], shifts[i], requests, run[i:i + 1])
+
+
+@njit
+def _reset_tcus(tp, tdw, ty, gear0):
+    for i in range(len(tp)):
+        tcu_reset(tp[i], tdw[i], ty[i], gear0[i])
 
 
 @njit
@@ -63,15 +80,47 @@ def tcu_params_of(batch) -> np.ndarray:
     return tp
 
 
-def run_batch(batch) -> BatchResult:
-    """Run every variant of `batch` and return their metrics."""
+def tcu_records_of(batch, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> tuple:
+    """(p, dw, u, y): the batch's TCU records as `hil.sim.rig.build_tcu_side` makes a variant's,
+    an array each: the parameters with their derived constants (filled into the batch's own
+    records; rounded, in a copy, into `round_params`'s
+    storage if given), then the reset, in `tcu_variant`'s number format: float32 records reset
+    in float32; fixed-point records converted from float64 ones reset (their formats checked:
+    a parameter beyond its format is a ParamError naming the variant)."""
+    tp = batch.tcu_p
+    _init_tcu_params(tp)  # in place, as the plant's are: the batch's records end up the rig's
+    if round_params is not None:
+        check_rounding(round_params, tcu_variant)
+        tp = tp.copy()
+        round_parameters(tp, round_params)
+    m = len(tp)
+    if tcu_variant in FLOAT_TYPES:
+        p_dt, dw_dt, u_dt, y_dt = variant_dtypes(tcu_variant)
+        tp = cast_record(tp, p_dt)
+        recs = (tp, np.zeros(m, dw_dt), np.zeros(m, u_dt), np.zeros(m, y_dt))
+        _reset_tcus(recs[0], recs[1], recs[3], batch.gear0)
+        return recs
+    check_fits_all(tp, "", lambda i: f"variant {i} of the chunk")
+    recs = (tp, np.zeros(m, TCU_DW), np.zeros(m, TCU_U), np.zeros(m, TCU_Y))
+    _reset_tcus(recs[0], recs[1], recs[3], batch.gear0)
+    return tuple(to_fixed(r, dt) for r, dt in zip(recs, fixed_dtypes(tp)))
+
+
+def run_batch(batch, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> BatchResult:
+    """Run every variant of `batch` with the TCU in `tcu_variant` (its parameters rounded into
+    `round_params`'s storage if given) and return their metrics."""
     m = len(batch.plant_p)
     # fresh zeroed states, inputs and outputs per variant: what build_rig starts from
-    recs = [np.zeros(m, dt) for dt in (PLANT_DW, PLANT_U, PLANT_Y, DRIVER_DW, DRIVER_Y, TCU_DW, TCU_U, TCU_Y)]
+    recs = [np.zeros(m, dt) for dt in (PLANT_DW, PLANT_U, PLANT_Y, DRIVER_DW, DRIVER_Y)]
+    tp, tdw, tu, ty = tcu_records_of(batch, tcu_variant, round_params)
     sig = np.zeros(batch.n_ticks, SIGNALS_DTYPE)
     shifts = np.zeros((m, BATCH_MAX_SHIFTS), SHIFT_DTYPE)
     requests = np.zeros(MAX_REQUESTS, REQUEST_DTYPE)
     run = np.zeros(m, RUN_DTYPE)
-    _run_batch(batch.plant_p, batch.tcu_p, batch.drv_p, batch.gear0, batch.w_e0, batch.pedal0, batch.n_ticks,
-               DRIVER_PERIOD_TICKS, *recs, sig, shifts, requests, run)
-    return BatchResult(shifts, run)
+    _run_batch(batch.plant_p, tp, batch.drv_p, batch.gear0, batch.w_e0, batch.pedal0, batch.n_ticks,
+               DRIVER_PERIOD_TICKS, *recs, tdw, tu, ty, sig, shifts, requests, run)
+    overflows = None
+    if tcu_variant not in FLOAT_TYPES:
+        # the saturating stores of each variant's states, inputs and outputs (controller.fixedrecords.overflow_counts)
+        overflows = sum(r["q_overflow"].reshape(m, -1).sum(axis=1) for r in (tdw, tu, ty)).astype(np.int64)
+    return BatchResult(shifts, run, overflows)

@@ -7,13 +7,12 @@ same function serves the local engine's processes and Dask's workers; `warm_up` 
 compiles) the compiled code before a worker takes work, so that workers never write numba's
 cache at the same time.
 
-A float32 or fixed-point TCU (`tcu_variant`), or the float64 one with its parameters rounded
-(`round_params`: a conditioning floor, docs/campaigns.md), runs each variant the reference way instead:
-`variant_scenario`, `build_rig(..., tcu_variant)`, `run_rig`, the same metrics kernel. The
-batch loop takes float64 records only (its TCU is initialised in place from them), and a
-variant's float32 or fixed-point records are made from its float64 ones in Python, checked
-against the formats. Measured (bench/RESULTS.md): 3.8 ms a variant in float32 and 9.4 ms in
-fixed point, against 1.6 ms on the float64 batch loop; the run itself is under 1 ms of it.
+Every number format of the TCU (`tcu_variant`), and the float64 one with its parameters
+rounded (`round_params`: a conditioning floor, docs/campaigns.md), runs in that loop: the
+chunk's TCU records are made in that format for all its variants at once
+(hil.runs.campaign.batch.tcu_records_of). `run_one_by_one` is the reference it must equal bit
+for bit: each variant as `variant_scenario`, `build_rig(..., tcu_variant)`, `run_rig`, the same
+metrics kernel (tests/runs/test_campaign.py). Measured: bench/RESULTS.md.
 """
 from __future__ import annotations
 
@@ -58,16 +57,14 @@ def run_chunk(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_vari
     """The rows (pyarrow Table) of `chunk`; `columns` and `seeds` hold its variants' values;
     the TCU in the number format `tcu_variant`, its parameters rounded into `round_params`'s
     storage if given (hil.sim.rig.build_tcu_side)."""
-    if tcu_variant == DEFAULT_VARIANT and round_params is None:
-        result = run_batch(VariantBatch.of(_template(campaign, chunk.base), columns, seeds))
-    else:
-        result = run_one_by_one(campaign, chunk, columns, seeds, tcu_variant, round_params)
+    result = run_batch(VariantBatch.of(_template(campaign, chunk.base), columns, seeds), tcu_variant, round_params)
     return chunk_table(campaign, chunk.base, chunk.start, columns, seeds, result)
 
 
 def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu_variant: str,
                    round_params: str | None = None) -> BatchResult:
-    """The chunk's metrics, variant after variant on the rig (the reference path), the TCU in
+    """The chunk's metrics, variant after variant on the rig (the reference path the batch loop
+    is tested against), the TCU in
     `tcu_variant` (parameters rounded into `round_params`'s storage if given); `overflows` holds
     the fixed-point TCU's saturating stores per variant."""
     from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, metrics_kernel
