@@ -37,6 +37,14 @@ def add_tcu_arg(p) -> None:
                         "fixed (the integer TCU, controller.qtype; on the bus it reads and writes the DBC's raw integers); default float64")
 
 
+def add_round_params_arg(p) -> None:
+    from controller.variants import ROUNDINGS  # numba-free
+
+    p.add_argument("--round-params", choices=ROUNDINGS, metavar="FORMAT",
+                   help="with --tcu float64: its parameters rounded into FORMAT's storage (float32 or fixed), "
+                        "nothing else changed: the closed loop's own conditioning (a floor, `amt-hil backtoback --floor`)")
+
+
 def print_written(folder, files) -> None:
     print(f"wrote {folder}/: {', '.join(files)}")
 

@@ -1,7 +1,7 @@
 """`amt-hil sim SCENARIO --out DIR`: the closed loop in-process, no CAN (the fastest path)."""
 from __future__ import annotations
 
-from hil.cli.parser import add_out_args, add_scenario_arg, add_tcu_arg, print_notes, print_written
+from hil.cli.parser import add_out_args, add_round_params_arg, add_scenario_arg, add_tcu_arg, print_notes, print_written
 from hil.runs.outputs import RUN_FILES, RunFolder, format_table
 from hil.sim.scenario import load_scenario
 
@@ -16,14 +16,17 @@ def add_sim(sub) -> None:
     add_scenario_arg(p)
     add_out_args(p)
     add_tcu_arg(p)
+    add_round_params_arg(p)
     p.set_defaults(func=cmd_sim)
 
 
 def cmd_sim(args) -> int:
-    from controller.variants import check_variant
+    from controller.variants import check_rounding, check_variant
 
     scenario = load_scenario(args.scenario)
     check_variant(args.tcu, "--tcu: ")
+    if args.round_params is not None:
+        check_rounding(args.round_params, args.tcu, "--round-params: ")
     print_notes(scenario)
     if scenario.faults:
         import sys
@@ -39,7 +42,7 @@ def cmd_sim(args) -> int:
             from hil.sim.cosim import run_rig
             from hil.sim.rig import build_rig
 
-            rig = build_rig(scenario, tcu_variant=args.tcu)  # validates the [plant]/[tcu] overrides against the blocks
+            rig = build_rig(scenario, tcu_variant=args.tcu, round_params=args.round_params)  # validates the [plant]/[tcu] overrides against the blocks
             record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
             result = run_rig(rig)
             overflows = rig.tcu.overflows()

@@ -2,8 +2,7 @@
 `amt-hil campaigns`: the built-in ones."""
 from __future__ import annotations
 
-from controller.variants import ROUNDINGS  # numba-free
-from hil.cli.parser import UsageError, add_tcu_arg
+from hil.cli.parser import UsageError, add_round_params_arg, add_tcu_arg
 
 
 def add_campaigns(sub) -> None:
@@ -67,9 +66,7 @@ def add_sweep(sub) -> None:
     p.add_argument("--resume", action="store_true", help="keep the chunks already in DIR and run the rest")
     p.add_argument("--force", action="store_true", help="replace DIR if it holds a previous sweep")
     add_tcu_arg(p)
-    p.add_argument("--round-params", choices=ROUNDINGS, metavar="FORMAT",
-                   help="with --tcu float64: its parameters rounded into FORMAT's storage (float32 or fixed), "
-                        "nothing else changed: the closed loop's own conditioning, for `amt-hil backtoback --floor`")
+    add_round_params_arg(p)
     p.set_defaults(func=cmd_sweep)
 
 

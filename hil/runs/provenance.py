@@ -59,7 +59,8 @@ def run_record(scenario, plant_side, tcu_side, command: str, **rig) -> tuple[dic
 
     metrics.json gets `parameters` (every plant, TCU and driver parameter as resolved after
     the wear curve and the overrides), `rig` (the command and whatever `rig` adds: bus, mode,
-    DBC), `code` (`code_version`) and `tcu_variant` (the TCU's number format: float64, float32)."""
+    DBC), `code` (`code_version`) and `tcu_variant` (the TCU's number format: float64, float32, fixed),
+    and `param_rounding` where the float64 TCU's parameters were rounded (a floor's run)."""
     from hil.sim.resolved import resolved_parameters, resolved_scenario_toml
 
     code = code_version()
@@ -67,7 +68,11 @@ def run_record(scenario, plant_side, tcu_side, command: str, **rig) -> tuple[dic
     params = resolved_parameters(plant_side.plant_p, tcu_p, plant_side.drv_p)
     record = {"parameters": params, "rig": {"command": command, **rig}, "code": code,
               "tcu_variant": tcu_side.variant}
+    rerun = "`amt-hil sim` or `amt-hil run` on this file reruns the run"
+    if tcu_side.param_rounding is not None:
+        record["param_rounding"] = tcu_side.param_rounding
+        rerun = f"`amt-hil sim --round-params {tcu_side.param_rounding}` on this file reruns the run"
     where = f"amt-hil {code['version'] or ''} {command}".replace("  ", " ")
     comment = (f"Resolved scenario of '{scenario.name}' ({scenario.source}), written by {where}.\n"
-               "Every parameter is explicit: `amt-hil sim` or `amt-hil run` on this file reruns the run.")
+               f"Every parameter is explicit: {rerun}.")
     return record, resolved_scenario_toml(scenario, plant_side.plant_p, tcu_p, comment)

@@ -45,7 +45,8 @@ class PlantSide:
 class TcuSide:
     """Records of the TCU node, reset to a scenario's start, in the number format `variant`
     (controller.variants); `design_p` is the float64 parameter record they were made from
-    (what a run reports as its parameters)."""
+    (what a run reports as its parameters); `param_rounding`: the storage the float64 TCU's
+    parameters were rounded into after that (controller.variants.round_parameters), or None."""
 
     tcu_p: np.void
     tcu_dw: np.void
@@ -53,6 +54,7 @@ class TcuSide:
     tcu_y: np.void
     variant: str = DEFAULT_VARIANT
     design_p: np.void | None = None
+    param_rounding: str | None = None
 
     def overflows(self) -> dict | None:
         """The fixed-point TCU's saturating stores so far (controller.fixedrecords.overflow_counts:
@@ -140,10 +142,12 @@ def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VA
     check_variant(variant, where)
     overrides = tcu_overrides_of(scenario)
     if round_params is not None:
-        p, dw, u, y = make_variant_records(check_rounding(round_params, variant, where), overrides, where=where)
+        design_p, dw, u, y = make_variant_records(check_rounding(round_params, variant, where), overrides, where=where)
+        p = design_p.copy()
         round_parameters(p, round_params)
         tcu_reset(p, dw, y, scenario.initial_gear)
-        return TcuSide(p, dw, u, y, variant, p)
+        # the run reports the parameters as designed: its scenario.toml with the same rounding reruns it
+        return TcuSide(p, dw, u, y, variant, design_p, round_params)
     if variant not in FLOAT_TYPES:
         p, dw, u, y = make_variant_records(DEFAULT_VARIANT, overrides, where=where)
         tcu_reset(p, dw, y, scenario.initial_gear)

@@ -765,8 +765,17 @@ def test_a_floor_sweep_is_the_float64_tcu_with_its_parameters_rounded_through_fl
     assert json.loads((out / "manifest.json").read_text())["param_rounding"] == "float32"
     s = json.loads((out / "summary.json").read_text())
     assert (s["tcu_variant"], s["param_rounding"]) == ("float64", "float32")
-    worst = next(iter(next(iter(s["worst"].values())).values()))
+    # a worst case reruns exactly with `amt-hil sim --round-params`: its scenario.toml holds the
+    # parameters as designed, its metrics.json the rounding
+    ty, by_metric = next(iter(s["worst"].items()))
+    worst = by_metric["energy_J"]
     assert json.loads((out / Path(worst["scenario"]).parent / "metrics.json").read_text())["param_rounding"] == "float32"
+    r = subprocess.run(AMT + ["sim", str(out / worst["scenario"]), "--round-params", "float32", "--out", str(out.parent / "rerun")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out.parent / "rerun" / "metrics.json").read_text())
+    assert m["param_rounding"] == "float32" and m["tcu_variant"] == "float64"
+    assert m["shifts"][worst["shift"]]["energy_J"] == pytest.approx(worst["value"], rel=1e-9)
     c = load_campaign(campaign_file)
     cols = design_columns(c)
     seeds = noise_seeds(c.seed, 0, c.variants)
@@ -855,8 +864,10 @@ def test_backtoback_refuses_a_floor_that_is_none_in_one_line(reference, fixed_sw
     assert not (tmp_path / "b").exists()
 
 
-def test_round_params_takes_the_float64_tcu_only_and_says_so_before_anything_runs(campaign_file, tmp_path):
-    r = subprocess.run(AMT + ["sweep", str(campaign_file), "--tcu", "fixed", "--round-params", "float32", "--out", str(tmp_path / "o")],
+@pytest.mark.parametrize("command", ["sweep", "sim"])
+def test_round_params_takes_the_float64_tcu_only_and_says_so_before_anything_runs(campaign_file, tmp_path, command):
+    what = str(campaign_file) if command == "sweep" else "upshift-2-3"
+    r = subprocess.run(AMT + [command, what, "--tcu", "fixed", "--round-params", "float32", "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == ["amt-hil: error: --round-params: parameter rounding 'float32' with tcu variant "

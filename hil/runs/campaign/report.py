@@ -187,9 +187,6 @@ def write_worst(campaign, out: Path, table, tcu_variant: str = DEFAULT_VARIANT, 
             scenario = variant_scenario(campaign, base_index[r["base"]], values, r["noise_seed"], r["variant"])
             rig = build_rig(scenario, tcu_variant=tcu_variant, round_params=round_params)
             record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
-            if round_params is not None:
-                # a floor's run: `amt-hil sim` of its scenario.toml runs the parameters unrounded
-                record["param_rounding"] = round_params
             record["campaign"] = {
                 "name": campaign.name,
                 "variant": r["variant"],
