@@ -173,6 +173,13 @@ def _table_params() -> set:
     return {prm.name for prm in TCU.params}
 
 
+def overflow_totals(records) -> np.ndarray:
+    """The saturating stores of each of M TCUs at once: the sum of the `q_overflow` counters of
+    its records (`records`: its states, inputs and outputs, an array of M each), int64 (M,);
+    `overflow_counts(...)["total"]` of each one's."""
+    return sum(np.asarray(r["q_overflow"], np.int64).reshape(len(r), -1).sum(axis=1) for r in records)
+
+
 def overflow_counts(records: dict) -> dict:
     """What the fixed-point TCU's saturating stores clamped, from its records' `q_overflow`
     counters ({"dw": record, ...}): {"total": n, "by_signal": {"dw.i3": n, ...}} (nonzero only;

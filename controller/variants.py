@@ -49,7 +49,9 @@ def check_rounding(rounding: str, variant: str, where: str = "") -> str:
 def round_parameters(p, rounding: str) -> None:
     """Round a float64 parameter record's float fields in place into `rounding`'s storage:
     through float32, or onto the fixed-point TCU's format grid (controller.fixedrecords), as
-    that TCU holds them; the record stays float64."""
+    that TCU holds them (a value beyond its format saturates: the callers check the formats
+    first, controller.fixedrecords.check_fits); the record stays float64. An array of records
+    is rounded alike."""
     from controller.fixedrecords import fixed_dtypes
     from controller.qtype import to_fixed, value_of
 

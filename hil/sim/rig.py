@@ -13,6 +13,7 @@ import numpy as np
 
 from blocks.jit import njit
 from controller.calibrations import CALIBRATIONS
+from controller.fixedrecords import check_fits, fixed_dtypes
 from controller.tcu import tcu_reset
 from controller.variants import (
     DEFAULT_VARIANT,
@@ -143,6 +144,8 @@ def build_tcu_side(scenario, where: str | None = None, variant: str = DEFAULT_VA
     overrides = tcu_overrides_of(scenario)
     if round_params is not None:
         design_p, dw, u, y = make_variant_records(check_rounding(round_params, variant, where), overrides, where=where)
+        if round_params == "fixed":
+            check_fits(design_p, fixed_dtypes(design_p)[0], where)  # a value its format cannot hold is refused, not clamped
         p = design_p.copy()
         round_parameters(p, round_params)
         tcu_reset(p, dw, y, scenario.initial_gear)

@@ -459,6 +459,37 @@ def test_the_batch_loop_equals_the_rig_variant_by_variant_bit_for_bit_in_every_n
             assert batch.overflows is None and one.overflows is None
 
 
+def test_a_chunks_overflow_totals_are_each_tcus_overflow_count(campaign_file):
+    from controller.fixedrecords import overflow_counts, overflow_totals
+    from hil.runs.campaign.batch import tcu_records_of
+
+    c = load_campaign(campaign_file)
+    part = {k: v[:5] for k, v in design_columns(c).items()}
+    _, dw, u, y = tcu_records_of(VariantBatch.of(Template.of(c.bases[0]), part, noise_seeds(c.seed, 0, 5)), "fixed")
+    rng = np.random.default_rng(1)
+    for r in (dw, u, y):  # saturations the campaign never makes, written into the counters
+        r["q_overflow"] = rng.integers(0, 1000, r["q_overflow"].shape)
+    assert overflow_totals((dw, u, y)).tolist() == [overflow_counts({"dw": dw[i], "u": u[i], "y": y[i]})["total"]
+                                                     for i in range(5)]
+
+
+def test_parameters_rounded_onto_the_fixed_point_grid_are_each_formats_nearest_multiple(campaign_file):
+    from controller.fixedrecords import fixed_dtypes
+    from controller.qtype import qfields_of
+    from controller.variants import round_parameters
+
+    p = build_rig(variant_scenario(load_campaign(campaign_file), 0, {}, 1, 0)).tcu.design_p
+    q = p.copy()
+    round_parameters(q, "fixed")
+    fmts = qfields_of(fixed_dtypes(p)[0])
+    assert fmts
+    for name, (_, f, _, elems) in fmts.items():
+        fs = np.array([fe for _, fe in elems]) if elems else f
+        v = np.asarray(p[name], np.float64)
+        want = np.floor(v * 2.0 ** fs + 0.5) / 2.0 ** fs  # round to nearest, ties up, on a grid of 2^-f
+        assert np.array_equal(np.asarray(q[name]), want.reshape(np.shape(q[name]))), name
+
+
 def test_a_fixed_point_sweep_says_so_never_saturates_and_agrees_with_float64(fixed_sweep, reference):
     out, t = fixed_sweep
     ref_out, ref = reference
@@ -499,14 +530,16 @@ KNOWN_FIXED_BEYOND = {(2, "short-down"): ("duration_rel", "slip_accel_abs_rad_s2
 KNOWN_B2B_BEYOND_METRICS = ("transition_ticks", "duration_rel", "energy_rel", "slip_accel_abs_rad_s2", "jerk_rel")
 
 
-def test_a_calibration_the_fixed_point_formats_cannot_hold_is_refused_before_anything_runs(campaign_file, tmp_path):
+@pytest.mark.parametrize("tcu, rounding", [("fixed", None), ("float64", "fixed")])
+def test_a_calibration_the_fixed_point_formats_cannot_hold_is_refused_before_anything_runs(campaign_file, tmp_path, tcu, rounding):
+    """For the fixed-point TCU, and for a floor rounded onto its grid (which would clamp)."""
     (tmp_path / "up.toml").write_text(BASE_UP)
     (tmp_path / "down.toml").write_text(BASE_DOWN)
     (tmp_path / "c.toml").write_text(CAMPAIGN.replace("range = [40.0, 80.0]", "range = [40.0, 450.0]"))
     c = load_campaign(tmp_path / "c.toml")
     with pytest.raises(SweepError, match=r"^c.toml: base 'short-up': variant \d+: .*tcu.b3_1_s = [\d.]+.*: "
                                          r"tcu.kp3 = [\d.]+: the fixed-point TCU's derived parameter holds \|x\| < 2\^5"):
-        run_sweep(c, tmp_path / "o", jobs=1, progress=False, tcu_variant="fixed")
+        run_sweep(c, tmp_path / "o", jobs=1, progress=False, tcu_variant=tcu, round_params=rounding)
     assert not (tmp_path / "o").exists()
 
 
@@ -843,20 +876,50 @@ def test_backtoback_with_a_floor_counts_the_floors_misses_beside_the_variants(re
         assert c["mcnemar_p"] == (pytest.approx(want) if n else None), m
     assert f["any_bound"]["variant"] == rows["within"].count(False)
     assert sorted(f["types"]) == ["downshift 4->3", "upshift 2->3"]
+    types = np.asarray(rows["type"])
     for t, e in f["types"].items():
         assert set(e["abs_diff"]) == {"duration_rel", "energy_rel", "slip_accel_abs_rad_s2", "jerk_rel"}, t
         assert all(x["n"] == 12 for x in e["abs_diff"].values()), t
+        for m, x in e["abs_diff"].items():  # the one-sided signed-rank test of the two |differences|, recomputed
+            v, w = (np.asarray(rows[c], float)[types == t] for c in (f"d.{m}", f"floor.d.{m}"))
+            want = None if np.array_equal(v, w) else stats.wilcoxon(v, w, alternative="greater").pvalue
+            assert x["wilcoxon_p"] == (None if want is None else pytest.approx(want)), (t, m)
+
+
+def test_backtoback_marks_a_floor_run_with_another_number_of_shifts_as_it_marks_the_variants(reference, fixed_sweep,
+                                                                                             floor_sweep, tmp_path):
+    from hil.runs.campaign.backtoback import compare_sweeps
+
+    out, _ = reference
+
+    def extra_shift(c):  # run (variant 3, first base) gets a second copy of its last shift
+        i = max(j for j, (v, b) in enumerate(zip(c["variant"], c["base"])) if v == 3 and b == c["base"][0])
+        for k, col in c.items():
+            col.insert(i + 1, col[i] + 1 if k == "shift" else col[i])
+    floor = _edited_copy(floor_sweep[0], tmp_path / "f", edit_rows=extra_shift)
+    rep, rows = compare_sweeps(out, fixed_sweep[0], floor)
+    _, as_variant = compare_sweeps(out, floor)
+    base0 = rows["base"][0]
+    marked = [i for i, (v, b) in enumerate(zip(rows["variant"], rows["base"])) if v == 3 and b == base0]
+    assert marked and not any(rows["floor.within"][i] for i in marked)
+    by_key = {k: w for k, w in zip(zip(as_variant["variant"], as_variant["base"], as_variant["shift"]), as_variant["within"])}
+    assert rows["floor.within"] == [by_key[k] for k in zip(rows["variant"], rows["base"], rows["shift"])]
 
 
 @pytest.mark.parametrize("case, reason", [
     ("not-a-floor", "tcu_variant 'fixed', param_rounding None: --floor takes a sweep of the float64 TCU with its parameters rounded"),
     ("other-seed", "manifest.json: seed is 12, "),
+    ("other-runs", "not the runs of "),
+    ("ref-not-float64", "with --floor, REF is the float64 TCU's sweep as designed (tcu_variant 'fixed'"),
 ])
 def test_backtoback_refuses_a_floor_that_is_none_in_one_line(reference, fixed_sweep, floor_sweep, tmp_path, case, reason):
     out, _ = reference
-    floor = fixed_sweep[0] if case == "not-a-floor" else _edited_copy(floor_sweep[0], tmp_path / "f",
-                                                                       edit_manifest=lambda m: m.update(seed=12))
-    r = subprocess.run(AMT + ["backtoback", str(out), str(fixed_sweep[0]), "--floor", str(floor), "--out", str(tmp_path / "b")],
+    edits = {"other-seed": {"edit_manifest": lambda m: m.update(seed=12)},
+             "other-runs": {"edit_rows": lambda c: [v.pop() for v in c.values()]}}.get(case)
+    floor = fixed_sweep[0] if case == "not-a-floor" else _edited_copy(floor_sweep[0], tmp_path / "f", **edits) if edits \
+        else floor_sweep[0]
+    ref = fixed_sweep[0] if case == "ref-not-float64" else out
+    r = subprocess.run(AMT + ["backtoback", str(ref), str(fixed_sweep[0]), "--floor", str(floor), "--out", str(tmp_path / "b")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()

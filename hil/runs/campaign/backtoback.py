@@ -293,8 +293,10 @@ def compare_sweeps(ref_dir, var_dir, floor_dir=None) -> tuple[dict, dict]:
             i = int(np.nanargmax(v))
             worst[m] = {"variant": cols["variant"][i], "base": cols["base"][i], "shift": cols["shift"][i], "value": float(v[i])}
     report = {
-        "reference": {"folder": str(ref_dir), "tcu_variant": ref_m.get("tcu_variant")},
-        "variant": {"folder": str(var_dir), "tcu_variant": var_m.get("tcu_variant"), "tcu_overflows": overflows_of(var_t)},
+        "reference": {"folder": str(ref_dir), "tcu_variant": ref_m.get("tcu_variant"),
+                      "param_rounding": ref_m.get("param_rounding")},
+        "variant": {"folder": str(var_dir), "tcu_variant": var_m.get("tcu_variant"),
+                    "param_rounding": var_m.get("param_rounding"), "tcu_overflows": overflows_of(var_t)},
         "campaign": ref_m["campaign"], "seed": ref_m["seed"], "variants": ref_m["variants"], "bases": ref_m["bases"],
         "bounds": dict(BOUNDS),
         "runs": {"total": len(runs), "equivalent": sum(run_ok.values()), "shift_count_differs": len(differs)},
@@ -343,14 +345,20 @@ def _two_by_two(var_beyond: np.ndarray, floor_beyond: np.ndarray) -> dict:
 
 def _floor(floor: tuple, a_rows: dict, cols: dict) -> dict:
     """The floor's differences from the reference beside the variant's, shift by shift (added
-    to `cols` as floor.d.<bound> and floor.within) and counted: per bound and for any bound, over
-    all shifts and per shift type (`_two_by_two`); per shift type and metric the quantiles of
+    to `cols` as floor.d.<bound> and floor.within) and counted over the reference's shifts: per
+    bound and for any bound, over all shifts and per shift type (`_two_by_two`; a shift of
+    another kind, gears or outcome, or on one side only, is beyond every bound, where
+    `broken_by` counts it apart); per shift type and metric the quantiles of
     both |differences| over the shifts both have, and the one-sided Wilcoxon signed-rank test
     (scipy.stats.wilcoxon, zero differences dropped) of "the variant's are the larger"."""
+    from collections import Counter
+
     from scipy import stats
 
     folder, manifest, table = floor
     f_rows = _rows(table)
+    # as for the variant: a run with another number of shifts than the reference's has none within
+    n_a, n_f = Counter(k[:2] for k in a_rows), Counter(k[:2] for k in f_rows)
     n = len(cols["variant"])
     fd = {m: np.empty(n) for m in BOUNDS}
     f_within = np.empty(n, bool)
@@ -359,7 +367,7 @@ def _floor(floor: tuple, a_rows: dict, cols: dict) -> dict:
         d, broken = (dict(NO_DIFFS), ["missing"]) if a is None or f is None else _row_diffs(a, f)
         for m in BOUNDS:
             fd[m][i] = d[m]
-        f_within[i] = not broken
+        f_within[i] = not broken and n_a[key[:2]] == n_f[key[:2]]
     # the reference's shifts only: a shift the variant has and the reference lacks is the variant's
     ref_has = np.asarray([k in a_rows for k in zip(cols["variant"], cols["base"], cols["shift"])], bool)
     vd = {m: np.asarray(cols[f"d.{m}"], float) for m in BOUNDS}
@@ -452,7 +460,9 @@ def _finite(x):
 
 def format_report(r: dict) -> str:
     """The report as the terminal's lines."""
-    ref, var = r["reference"]["tcu_variant"], r["variant"]["tcu_variant"]
+    from hil.runs.campaign.report import tcu_label
+
+    ref, var = (tcu_label(r[k]["tcu_variant"], r[k].get("param_rounding")) for k in ("reference", "variant"))
     lines = [f"{var} against {ref}: campaign '{r['campaign']}', {r['variants']} variants x {len(r['bases'])} base(s)",
              f"runs equivalent on every bound: {r['runs']['equivalent']} of {r['runs']['total']}"
              f" ({r['runs']['shift_count_differs']} with another number of shifts)",

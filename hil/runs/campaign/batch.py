@@ -20,7 +20,7 @@ import numpy as np
 
 from blocks.jit import njit
 from blocks.params import cast_record
-from controller.fixedrecords import check_fits_all, fixed_dtypes
+from controller.fixedrecords import fixed_dtypes, overflow_totals
 from controller.precision import nested_record
 from controller.qtype import to_fixed
 from controller.tcu import TCU_DW, TCU_U, TCU_Y, tcu_init, tcu_reset
@@ -85,8 +85,9 @@ def tcu_records_of(batch, tcu_variant: str = DEFAULT_VARIANT, round_params: str 
     an array each: the parameters with their derived constants (filled into the batch's own
     records; rounded, in a copy, into `round_params`'s
     storage if given), then the reset, in `tcu_variant`'s number format: float32 records reset
-    in float32; fixed-point records converted from float64 ones reset (their formats checked:
-    a parameter beyond its format is a ParamError naming the variant)."""
+    in float32; fixed-point records converted from float64 ones reset. Whether the fixed-point
+    formats hold every parameter is the sweep's to check first, for every variant with its
+    name (hil.runs.campaign.sweep.check_design): here a value beyond its format saturates."""
     tp = batch.tcu_p
     _init_tcu_params(tp)  # in place, as the plant's are: the batch's records end up the rig's
     if round_params is not None:
@@ -100,7 +101,6 @@ def tcu_records_of(batch, tcu_variant: str = DEFAULT_VARIANT, round_params: str 
         recs = (tp, np.zeros(m, dw_dt), np.zeros(m, u_dt), np.zeros(m, y_dt))
         _reset_tcus(recs[0], recs[1], recs[3], batch.gear0)
         return recs
-    check_fits_all(tp, "", lambda i: f"variant {i} of the chunk")
     recs = (tp, np.zeros(m, TCU_DW), np.zeros(m, TCU_U), np.zeros(m, TCU_Y))
     _reset_tcus(recs[0], recs[1], recs[3], batch.gear0)
     return tuple(to_fixed(r, dt) for r, dt in zip(recs, fixed_dtypes(tp)))
@@ -119,8 +119,5 @@ def run_batch(batch, tcu_variant: str = DEFAULT_VARIANT, round_params: str | Non
     run = np.zeros(m, RUN_DTYPE)
     _run_batch(batch.plant_p, tp, batch.drv_p, batch.gear0, batch.w_e0, batch.pedal0, batch.n_ticks,
                DRIVER_PERIOD_TICKS, *recs, tdw, tu, ty, sig, shifts, requests, run)
-    overflows = None
-    if tcu_variant not in FLOAT_TYPES:
-        # the saturating stores of each variant's states, inputs and outputs (controller.fixedrecords.overflow_counts)
-        overflows = sum(r["q_overflow"].reshape(m, -1).sum(axis=1) for r in (tdw, tu, ty)).astype(np.int64)
+    overflows = None if tcu_variant in FLOAT_TYPES else overflow_totals((tdw, tu, ty))
     return BatchResult(shifts, run, overflows)

@@ -24,8 +24,7 @@ import signal
 from collections.abc import Iterable, Iterator
 
 from blocks.errors import InputError
-from controller.variants import DEFAULT_VARIANT
-from hil.runs.campaign.worker import run_chunk, warm_up
+from hil.runs.campaign.worker import TcuChoice, run_chunk, warm_up
 
 ENGINES = ("local", "dask")
 DASK_HINT = "pip install -e '.[cluster]' (or: pip install 'dask[distributed]')"
@@ -45,7 +44,7 @@ def default_jobs() -> int:
 # -- local -----------------------------------------------------------------------------------
 
 _campaign = None
-_tcu = None  # (number format, parameter rounding or None): controller.variants
+_tcu = None  # the TCU (worker.TcuChoice)
 _warm = None  # (first, seed) until this worker has warmed up
 
 
@@ -67,7 +66,7 @@ def _local_task(task):
     return chunk, run_chunk(_campaign, chunk, columns, seeds, *_tcu)
 
 
-def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: tuple) -> Iterator:
+def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: TcuChoice) -> Iterator:
     """Chunks on `jobs` spawned processes, at most 2 x jobs in flight. A worker that dies (or
     cannot start: e.g. a script without the `if __name__ == "__main__":` guard that spawn
     needs) fails the sweep at once (BrokenProcessPool), where multiprocessing.Pool would wait
@@ -130,7 +129,7 @@ def open_dask(jobs: int, scheduler: str | None):
     return Client(cluster), cluster
 
 
-def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: tuple,
+def run_dask(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: TcuChoice,
              scheduler: str | None = None) -> Iterator:
     from dask.distributed import as_completed
 
@@ -172,9 +171,8 @@ def check_engine(engine: str, scheduler: str | None) -> None:
 
 
 def run_engine(engine: str, campaign, tasks, jobs: int, first: dict, seed, scheduler: str | None = None,
-               tcu: tuple = (DEFAULT_VARIANT, None)) -> Iterator:
-    """The chunks of `tasks` run by `engine`, as they come in; `tcu`: (the TCU's number format,
-    its parameters' rounding or None), as `run_chunk` takes them."""
+               tcu: TcuChoice = TcuChoice()) -> Iterator:
+    """The chunks of `tasks` run by `engine`, as they come in, the TCU `tcu`."""
     check_engine(engine, scheduler)
     if engine == "local":
         return run_local(campaign, tasks, jobs, first, seed, tcu)

@@ -37,7 +37,7 @@ from hil.runs.campaign.batch import tcu_params_of
 from hil.runs.campaign.design import design_columns, noise_seeds
 from hil.runs.campaign.engines import check_engine, default_jobs, run_engine
 from hil.runs.campaign.variants import Template, VariantBatch
-from hil.runs.campaign.worker import Chunk, plan_chunks
+from hil.runs.campaign.worker import Chunk, TcuChoice, plan_chunks
 from hil.runs.provenance import code_version
 
 MANIFEST = "manifest.json"
@@ -120,9 +120,11 @@ def prepare_out(out: Path, manifest: dict, resume: bool, force: bool) -> None:
     _write_json(have, manifest)
 
 
-def check_design(campaign, columns: dict, tcu_variant: str = DEFAULT_VARIANT) -> None:
+def check_design(campaign, columns: dict, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> None:
     """Every variant's records through the blocks' cross-checks, vectorised, before any run;
-    for the fixed-point TCU also every parameter, derived ones included, against its format."""
+    for the fixed-point TCU (or parameters rounded onto its grid) also every parameter, derived
+    ones included, against its format."""
+    fixed = tcu_variant not in FLOAT_TYPES or round_params == "fixed"
     for b, base in enumerate(campaign.bases):
         template = Template.of(base)
         for s in range(0, campaign.variants, CHECK_BLOCK):
@@ -135,7 +137,7 @@ def check_design(campaign, columns: dict, tcu_variant: str = DEFAULT_VARIANT) ->
                 return "variant " + str(s + i) + ": " + ", ".join(f"{k} = {columns[k][s + i]}" for k in columns)
             try:
                 batch.check(where, label)
-                if tcu_variant not in FLOAT_TYPES:
+                if fixed:
                     check_fits_all(tcu_params_of(batch), where, label)
             except ParamError as e_:
                 raise SweepError(str(e_)) from None
@@ -195,7 +197,7 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
         check_rounding(round_params, tcu_variant, "--round-params: ")
     chunks = plan_chunks(campaign, chunk_size)
     columns = design_columns(campaign)
-    check_design(campaign, columns, tcu_variant)
+    check_design(campaign, columns, tcu_variant, round_params)
     prepare_out(out, _manifest(campaign, chunk_size, len(chunks), tcu_variant, round_params), resume, force)
     todo = [c for c in chunks if c not in _done_chunks(out, chunks)]
 
@@ -218,7 +220,7 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     done_at = []
     try:
         for chunk, table in run_engine(engine, campaign, (task(c) for c in todo), jobs, first, seed0, scheduler,
-                                       (tcu_variant, round_params)):
+                                       TcuChoice(tcu_variant, round_params)):
             _write_chunk(out, chunk, table)
             n_run += 1
             done_at.append((time.perf_counter() - t0, chunk.stop - chunk.start))

@@ -28,6 +28,13 @@ from hil.runs.campaign.variants import Template, VariantBatch, variant_scenario
 _templates: dict[tuple[str, int], Template] = {}
 
 
+class TcuChoice(NamedTuple):
+    """The TCU a sweep runs, as `run_chunk` takes it: its number format and the storage its
+    parameters are rounded into (None: as designed)."""
+    variant: str = DEFAULT_VARIANT
+    round_params: str | None = None
+
+
 class Chunk(NamedTuple):
     base: int  # index into campaign.bases
     start: int  # first variant
