@@ -194,6 +194,34 @@ def test_a_chunk_per_tcu_variant(benchmark, campaign, tcu, rounding, path):
     benchmark.extra_info.update(RESULTS[name])
 
 
+@pytest.mark.benchmark(group="campaign: the reports (summary.json, worst/, plots/)")
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_the_reports(benchmark, tmp_path, jobs):
+    """`amt-hil sweep`'s reports of the envelope campaign's 1024 x 9 rows: each worst case rerun
+    as a run folder (run, CSV, plot), the plots. jobs 1: one after the other, the baseline; 2:
+    the worst cases on two worker processes while this one draws the plots (write_reports)."""
+    from types import SimpleNamespace
+
+    from hil.runs.campaign.report import write_reports
+
+    env = load_campaign("envelope")
+    sweep = tmp_path / "rows"
+    run_sweep(env, sweep, jobs=2, progress=False, reports=False)
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(sweep / "results.parquet")
+    outs = []
+
+    def once():
+        outs.append(tmp_path / f"r{len(outs)}")
+        outs[-1].mkdir()
+        write_reports(env, outs[-1], table, SimpleNamespace(wall_s=0.0, variants_per_s=None), jobs=jobs)
+
+    benchmark.pedantic(once, rounds=1, iterations=1)
+    RESULTS[f"the envelope's reports, jobs {jobs}"] = {"s": benchmark.stats.stats.median}
+    benchmark.extra_info.update(RESULTS[f"the envelope's reports, jobs {jobs}"])
+
+
 def teardown_module(module):
     if not RESULTS:
         return

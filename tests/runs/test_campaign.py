@@ -459,6 +459,30 @@ def test_the_batch_loop_equals_the_rig_variant_by_variant_bit_for_bit_in_every_n
             assert batch.overflows is None and one.overflows is None
 
 
+def test_worst_cases_written_on_worker_processes_are_the_ones_written_in_turn(campaign_file, reference, tmp_path):
+    """write_reports with jobs = 2 (a sweep's local workers) against the reference sweep's
+    worst/, written one after the other (jobs = 1): the same entries, signals and scenarios."""
+    from types import SimpleNamespace
+
+    from hil.runs.campaign.report import write_reports
+
+    out, t = reference
+    s = write_reports(load_campaign(campaign_file), tmp_path, t, SimpleNamespace(wall_s=1.0, variants_per_s=None), jobs=2)
+    ref = json.loads((out / "summary.json").read_text())
+    assert s["worst"] == ref["worst"] and s["plots"] == ref["plots"]
+    n = 0
+    for by_metric in ref["worst"].values():
+        for w in by_metric.values():
+            d = Path(w["scenario"]).parent
+            for f in ("signals.csv", "scenario.toml"):
+                assert (tmp_path / d / f).read_bytes() == (out / d / f).read_bytes(), (d, f)
+            a, b = (json.loads((x / d / "metrics.json").read_text()) for x in (tmp_path, out))
+            assert (a["shifts"], a["campaign"]) == (b["shifts"], b["campaign"]), d
+            assert (tmp_path / d / "plot.png").stat().st_size > 10_000
+            n += 1
+    assert n >= 10
+
+
 def test_a_chunks_overflow_totals_are_each_tcus_overflow_count(campaign_file):
     from controller.fixedrecords import overflow_counts, overflow_totals
     from hil.runs.campaign.batch import tcu_records_of

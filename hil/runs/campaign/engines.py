@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 import signal
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 
 from blocks.errors import InputError
 from hil.runs.campaign.worker import TcuChoice, run_chunk, warm_up
@@ -51,7 +52,7 @@ _warm = None  # (first, seed) until this worker has warmed up
 def _init_local(campaign, first, seed, tcu) -> None:
     # nothing here may fail: multiprocessing replaces a worker whose initializer raises, for ever
     global _campaign, _tcu, _warm
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _ignore_sigint()
     _campaign = campaign
     _tcu = tcu
     _warm = (first, seed)
@@ -66,40 +67,50 @@ def _local_task(task):
     return chunk, run_chunk(_campaign, chunk, columns, seeds, *_tcu)
 
 
-def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: TcuChoice) -> Iterator:
-    """Chunks on `jobs` spawned processes, at most 2 x jobs in flight. A worker that dies (or
-    cannot start: e.g. a script without the `if __name__ == "__main__":` guard that spawn
-    needs) fails the sweep at once (BrokenProcessPool), where multiprocessing.Pool would wait
-    for ever."""
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextmanager
+def run_pool(jobs: int, initializer=_ignore_sigint, initargs: tuple = ()):
+    """A pool of `jobs` spawned worker processes, which ignore SIGINT (`initializer` must too):
+    Ctrl-C or an error in the body stops them at once instead of letting them finish work
+    nobody will collect; a worker that dies (or cannot start: e.g. a script without the
+    `if __name__ == "__main__":` guard that spawn needs) is an EngineError at once
+    (BrokenProcessPool), where multiprocessing.Pool would wait for ever."""
     import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
-    pending = iter(tasks)
-    pool = ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=_init_local,
-                               initargs=(campaign, first, seed, tcu))
+    pool = ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"), initializer=initializer, initargs=initargs)
     try:
+        yield pool
+    except BaseException as e:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        if isinstance(e, BrokenProcessPool):
+            raise EngineError("a local worker process died (see its error above); "
+                              "run amt-hil sweep from the command line, or guard a script's code with "
+                              "if __name__ == '__main__':") from None
+        raise
+    pool.shutdown(wait=True)
+
+
+def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: TcuChoice) -> Iterator:
+    """Chunks on `jobs` spawned processes (`run_pool`), at most 2 x jobs in flight."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    pending = iter(tasks)
+    with run_pool(jobs, _init_local, (campaign, first, seed, tcu)) as pool:
         running = {pool.submit(_local_task, t) for _, t in zip(range(2 * jobs), pending)}
         while running:
             done, running = wait(running, return_when=FIRST_COMPLETED)
             for f in done:
-                try:
-                    yield f.result()
-                except BrokenProcessPool:
-                    raise EngineError("a local worker process died (see its error above); "
-                                      "run amt-hil sweep from the command line, or guard a script's code with "
-                                      "if __name__ == '__main__':") from None
+                yield f.result()
                 nxt = next(pending, None)
                 if nxt is not None:
                     running.add(pool.submit(_local_task, nxt))
-    except BaseException:
-        # Ctrl-C or an error: stop the workers now (they ignore SIGINT) instead of letting them
-        # finish chunks nobody will write
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
 
 
 # -- dask ------------------------------------------------------------------------------------

@@ -168,49 +168,42 @@ def type_folder(shift_type: str) -> str:
     return shift_type.replace("->", "-").replace(" ", "-")
 
 
-def write_worst(campaign, out: Path, table, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> dict:
-    """worst/<type>/<metric>/: the worst variant of each shift type and metric as an
-    `amt-hil sim` run folder."""
+def worst_cases(campaign, table) -> list[tuple]:
+    """[(shift type, metric, value, row as {column: value})]: the worst row of each shift type
+    and metric, types in first-seen order."""
+    types = shift_types(table)
+    return [(ty, metric, value, {c: table.column(c)[row].as_py() for c in table.column_names})
+            for ty in dict.fromkeys(types) for metric, (row, value) in worst_rows(table, types == ty).items()]
+
+
+def write_worst_case(campaign, out: Path, case: tuple, tcu_variant: str = DEFAULT_VARIANT,
+                     round_params: str | None = None) -> dict:
+    """One worst case (`worst_cases`) rerun as an `amt-hil sim` run folder,
+    worst/<type>/<metric>/; returns its entry of summary.json's `worst`. Picklable arguments:
+    `write_reports` runs it in worker processes."""
     from hil.runs.campaign.variants import variant_scenario
     from hil.runs.outputs import RunFolder
     from hil.runs.provenance import run_record
     from hil.sim.cosim import run_rig
     from hil.sim.rig import build_rig
 
+    ty, metric, value, r = case
     base_index = {b.name: i for i, b in enumerate(campaign.bases)}
-    types = shift_types(table)
-    found = {}
-    for ty in dict.fromkeys(types):
-        for metric, (row, value) in worst_rows(table, types == ty).items():
-            r = {c: table.column(c)[row].as_py() for c in table.column_names}
-            values = {f.key: r[f.key] for f in campaign.factors}
-            scenario = variant_scenario(campaign, base_index[r["base"]], values, r["noise_seed"], r["variant"])
-            rig = build_rig(scenario, tcu_variant=tcu_variant, round_params=round_params)
-            record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
-            record["campaign"] = {
-                "name": campaign.name,
-                "variant": r["variant"],
-                "base": r["base"],
-                "shift": r["shift"],
-                "type": ty,
-                "worst": metric,
-                "value": value,
-            }
-            result = run_rig(rig)
-            overflows = rig.tcu.overflows()
-            if overflows is not None:
-                record["tcu_overflows"] = overflows
-            rel = f"worst/{type_folder(ty)}/{metric}"
-            with RunFolder(out / rel, force=True) as folder:
-                folder.commit(scenario, result.signals, result.sim_wall_s, record, toml)
-            found.setdefault(ty, {})[metric] = {
-                "variant": r["variant"],
-                "base": r["base"],
-                "shift": r["shift"],
-                "value": value,
-                "scenario": f"{rel}/scenario.toml",
-            }
-    return found
+    values = {f.key: r[f.key] for f in campaign.factors}
+    scenario = variant_scenario(campaign, base_index[r["base"]], values, r["noise_seed"], r["variant"])
+    rig = build_rig(scenario, tcu_variant=tcu_variant, round_params=round_params)
+    record, toml = run_record(scenario, rig.plant, rig.tcu, command="sim")
+    record["campaign"] = {"name": campaign.name, "variant": r["variant"], "base": r["base"], "shift": r["shift"],
+                          "type": ty, "worst": metric, "value": value}
+    result = run_rig(rig)
+    overflows = rig.tcu.overflows()
+    if overflows is not None:
+        record["tcu_overflows"] = overflows
+    rel = f"worst/{type_folder(ty)}/{metric}"
+    with RunFolder(out / rel, force=True) as folder:
+        folder.commit(scenario, result.signals, result.sim_wall_s, record, toml)
+    return {"variant": r["variant"], "base": r["base"], "shift": r["shift"], "value": value,
+            "scenario": f"{rel}/scenario.toml"}
 
 
 def write_plots(campaign, out: Path, table) -> list[str]:
@@ -270,10 +263,26 @@ def write_plots(campaign, out: Path, table) -> list[str]:
 
 
 def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAULT_VARIANT,
-                  round_params: str | None = None) -> dict:
+                  round_params: str | None = None, jobs: int = 1) -> dict:
+    """summary.json, worst/ and plots/. With `jobs` > 1 the worst cases (about one second of
+    run, CSV and plot each) run on that many spawned processes while this one draws plots/;
+    the folders are the same either way (tested)."""
     s = summary(campaign, table, tcu_variant, round_params)
-    s["worst"] = write_worst(campaign, out, table, tcu_variant, round_params)
-    s["plots"] = write_plots(campaign, out, table)
+    cases = worst_cases(campaign, table)
+    if jobs > 1 and len(cases) > 1:
+        from hil.runs.campaign.engines import run_pool
+
+        with run_pool(min(jobs, len(cases))) as pool:
+            futures = [pool.submit(write_worst_case, campaign, out, c, tcu_variant, round_params) for c in cases]
+            plots = write_plots(campaign, out, table)
+            entries = [f.result() for f in futures]
+    else:
+        entries = [write_worst_case(campaign, out, c, tcu_variant, round_params) for c in cases]
+        plots = write_plots(campaign, out, table)
+    s["worst"] = {}
+    for (ty, metric, _, _), e in zip(cases, entries):
+        s["worst"].setdefault(ty, {})[metric] = e
+    s["plots"] = plots
     s["timing"] = {"wall_s": outcome.wall_s, "variants_per_s": outcome.variants_per_s}
     path = out / "summary.json"
     tmp = path.with_name(".summary.json.partial")

@@ -242,7 +242,8 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     if reports:
         from hil.runs.campaign.report import write_reports
 
-        write_reports(campaign, out, table, outcome, tcu_variant, round_params)
+        # the worst cases on this machine's processes whatever the engine: they write into DIR
+        write_reports(campaign, out, table, outcome, tcu_variant, round_params, jobs=min(jobs, default_jobs()))
     manifest = json.loads((out / MANIFEST).read_text())
     manifest.update(complete=True, engine=engine, jobs=jobs, wall_s=round(wall, 3))
     _write_json(out / MANIFEST, manifest)
