@@ -115,11 +115,11 @@ class FakeCosim:
         monkeypatch.setitem(sys.modules, "hil.sim.rig", rig)
         return self
 
-    def build_rig(self, scenario, tcu_variant="float64"):
+    def build_rig(self, scenario, tcu_variant="float64", round_params=None):
         if self.fail_build:
             raise self.fail_build
         self.built.append(scenario)
-        return real_build_rig(scenario, tcu_variant=tcu_variant)
+        return real_build_rig(scenario, tcu_variant=tcu_variant, round_params=round_params)
 
     def run_rig(self, rig):
         if self.fail_run:
