@@ -82,12 +82,12 @@ def tcu_params_of(batch) -> np.ndarray:
 
 def tcu_records_of(batch, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> tuple:
     """(p, dw, u, y): the batch's TCU records as `hil.sim.rig.build_tcu_side` makes a variant's,
-    an array each: the parameters with their derived constants (filled into the batch's own
-    records; rounded, in a copy, into `round_params`'s
-    storage if given), then the reset, in `tcu_variant`'s number format: float32 records reset
-    in float32; fixed-point records converted from float64 ones reset. Whether the fixed-point
-    formats hold every parameter is the sweep's to check first, for every variant with its
-    name (hil.runs.campaign.sweep.check_design): here a value beyond its format saturates."""
+    an array each. The parameters get their derived constants (filled into the batch's own
+    records) and, if `round_params` is given, are rounded into its storage (in a copy); then the
+    reset, in `tcu_variant`'s number format: float32 records reset in float32, fixed-point
+    records converted from float64 ones reset. Whether the fixed-point formats hold every
+    parameter is the sweep's to check first, for every variant, naming it
+    (hil.runs.campaign.sweep.check_design): here a value beyond its format saturates."""
     tp = batch.tcu_p
     _init_tcu_params(tp)  # in place, as the plant's are: the batch's records end up the rig's
     if round_params is not None:
