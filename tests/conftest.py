@@ -1,5 +1,5 @@
-"""Test plumbing shared by the whole suite: numba cache settings, the hypothesis profile and the
-`vcan` marker.
+"""Test plumbing shared by the whole suite: numba cache settings, the hypothesis profile, the
+`vcan` marker and the background compiles of `fresh_compile` (tests/fresh_compile.py).
 
 numba: every test process (and every process a test starts) compiles with
 `NUMBA_CPU_NAME=generic` into one `NUMBA_CACHE_DIR` (default `.numba_cache/` in the checkout),
@@ -80,6 +80,31 @@ def pytest_collection_modifyitems(config, items):
     skip = pytest.mark.skip(reason=VM_SKIP_REASON)
     for item in vcan_items:
         item.add_marker(skip)
+
+
+_PROBES: list = []  # the session's fresh_compile.Probes, once collection is done
+
+
+def pytest_collection_finish(session):
+    from tests.fresh_compile import MARKER, Probes
+
+    marked = [item for item in session.items if item.get_closest_marker(MARKER) is not None]
+    if marked and not session.config.option.collectonly:
+        _PROBES.append(Probes(marked))
+
+
+def pytest_sessionfinish(session):
+    while _PROBES:
+        _PROBES.pop().close()
+
+
+@pytest.fixture
+def fresh_compile(request):
+    """The finished child of this test's `@fresh_compile.probe` (tests/fresh_compile.py): a
+    subprocess.CompletedProcess, exit status 0 (else the test fails with its stderr)."""
+    from tests.fresh_compile import completed
+
+    return completed(_PROBES[0].result(request.node.nodeid))
 
 
 @pytest.fixture

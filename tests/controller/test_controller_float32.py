@@ -5,16 +5,14 @@ from __future__ import annotations
 import json
 import os
 import re
-import subprocess
-import sys
-import textwrap
 
 import numpy as np
 import pytest
 
+from blocks.params import ParamError
 from controller.tcu import tcu_reset, tcu_step
 from controller.variants import VARIANTS, check_variant, make_variant_records, variant_dtypes, variant_of
-from blocks.params import ParamError
+from tests.fresh_compile import probe
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -43,31 +41,23 @@ def double_lines(ir: str) -> dict:
     return native_lines(ir, DOUBLE)
 
 
-def _compiled_ir(tmp_path):
-    """The LLVM IR of the float64 and the float32 step, compiled afresh in a child process (a
-    cached load carries no IR), with the step run on each so both specialisations exist."""
-    code = textwrap.dedent("""
-        import json
-        from controller.tcu import tcu_reset, tcu_step
-        from controller.variants import make_variant_records
-        out = {}
-        for v in ("float64", "float32"):
-            p, dw, u, y = make_variant_records(v)
-            tcu_reset(p, dw, y, 2)
-            u["inputs_valid"] = 1
-            tcu_step(p, dw, u, y)
-            out[v] = tcu_step.inspect_llvm(tcu_step.signatures[-1])
-        print(json.dumps(out))
-    """)
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    env.pop("NUMBA_DISABLE_JIT", None)
-    res = subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO, env=env, capture_output=True,
-                         text=True, timeout=900)
-    return json.loads(res.stdout)
-
-
-def test_float32_step_has_no_double_arithmetic_in_its_compiled_code(tmp_path):
-    ir = _compiled_ir(tmp_path)
+# the LLVM IR of the float64 and the float32 step, compiled afresh (a cached load carries no
+# IR), with the step run on each so both specialisations exist
+@probe("""
+    import json
+    from controller.tcu import tcu_reset, tcu_step
+    from controller.variants import make_variant_records
+    out = {}
+    for v in ("float64", "float32"):
+        p, dw, u, y = make_variant_records(v)
+        tcu_reset(p, dw, y, 2)
+        u["inputs_valid"] = 1
+        tcu_step(p, dw, u, y)
+        out[v] = tcu_step.inspect_llvm(tcu_step.signatures[-1])
+    print(json.dumps(out))
+""")
+def test_float32_step_has_no_double_arithmetic_in_its_compiled_code(fresh_compile):
+    ir = json.loads(fresh_compile.stdout)
     f64, f32 = double_lines(ir["float64"]), double_lines(ir["float32"])
     # the check finds doubles where they are: the float64 step is full of them
     assert sum(len(v) for v in f64.values()) > 500

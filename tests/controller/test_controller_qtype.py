@@ -9,9 +9,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import subprocess
-import sys
-import textwrap
 from fractions import Fraction
 from math import floor
 
@@ -29,6 +26,7 @@ from controller.qformats import FORMATS
 from controller.saturation import clamp
 from controller.tcu import TCU_DW, TCU_U, make_tcu_params, tcu_step
 from tests.controller.test_controller_float32 import native_lines
+from tests.fresh_compile import probe
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 RNG = np.random.default_rng(90)
@@ -541,29 +539,25 @@ FLOAT_IR = re.compile(r"\b(?:double|float|half|fadd|fsub|fmul|fdiv|frem|fcmp|fne
 DIV_IR = re.compile(r"\b(?:sdiv|udiv|srem|urem)\b")
 
 
-def test_fixed_point_laws_and_step_compile_to_integer_code_only(tmp_path):
-    code = textwrap.dedent("""
-        import json
-        import numpy as np
-        from tests.controller.test_controller_qtype import P64, PQ, DW_DT, engine_tick, governor_tick, U_DT, fixed_tcu
-        from controller.tcu import TCU_DW, TCU_U, tcu_step
-        out = {}
-        pq, dw_dt, u_dt, y_dt = fixed_tcu(P64)
-        tcu_step(pq, np.zeros(1, dw_dt)[0], np.zeros(1, u_dt)[0], np.zeros(1, y_dt)[0])
-        out["step"] = tcu_step.inspect_llvm(tcu_step.signatures[-1])
-        for name, p, dw, u in (("float64", P64, np.zeros(1, TCU_DW)[0], np.zeros(1, TCU_U)[0]),
-                               ("fixed", PQ, np.zeros(1, DW_DT)[0], np.zeros(1, U_DT)[0])):
-            engine_tick(p, dw)
-            governor_tick(p, dw, u)
-            out[name] = [engine_tick.inspect_llvm(engine_tick.signatures[-1]),
-                         governor_tick.inspect_llvm(governor_tick.signatures[-1])]
-        print(json.dumps(out))
-    """)
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": REPO}
-    env.pop("NUMBA_DISABLE_JIT", None)
-    res = subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO, env=env, capture_output=True,
-                         text=True, timeout=900)
-    ir = json.loads(res.stdout.strip().splitlines()[-1])
+@probe("""
+    import json
+    import numpy as np
+    from tests.controller.test_controller_qtype import P64, PQ, DW_DT, engine_tick, governor_tick, U_DT, fixed_tcu
+    from controller.tcu import TCU_DW, TCU_U, tcu_step
+    out = {}
+    pq, dw_dt, u_dt, y_dt = fixed_tcu(P64)
+    tcu_step(pq, np.zeros(1, dw_dt)[0], np.zeros(1, u_dt)[0], np.zeros(1, y_dt)[0])
+    out["step"] = tcu_step.inspect_llvm(tcu_step.signatures[-1])
+    for name, p, dw, u in (("float64", P64, np.zeros(1, TCU_DW)[0], np.zeros(1, TCU_U)[0]),
+                           ("fixed", PQ, np.zeros(1, DW_DT)[0], np.zeros(1, U_DT)[0])):
+        engine_tick(p, dw)
+        governor_tick(p, dw, u)
+        out[name] = [engine_tick.inspect_llvm(engine_tick.signatures[-1]),
+                     governor_tick.inspect_llvm(governor_tick.signatures[-1])]
+    print(json.dumps(out))
+""")
+def test_fixed_point_laws_and_step_compile_to_integer_code_only(fresh_compile):
+    ir = json.loads(fresh_compile.stdout.strip().splitlines()[-1])
     for f64, fixed in zip(ir["float64"], ir["fixed"]):
         assert sum(len(v) for v in native_lines(f64, FLOAT_IR).values()) > 10  # the check sees floats
         assert "engine_speed_law" in ir["fixed"][0] and "governed_torque_nm" in ir["fixed"][1]

@@ -41,6 +41,7 @@ from controller.tcu import (
     tcu_reset,
     tcu_step,
 )
+from tests.fresh_compile import probe
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -355,21 +356,18 @@ def test_jitted_and_pure_python_steps_agree(tmp_path):
         np.testing.assert_allclose(ys_py[name], ys[name], rtol=1e-12, atol=1e-9, err_msg=name)
 
 
-def test_compiled_step_allocates_nothing(tmp_path):
-    """Compile afresh (an empty cache: a cached load carries no IR) and read the LLVM IR of
-    the step, which includes every function it calls."""
-    code = textwrap.dedent("""
-        from controller.tcu import make_tcu_params, new_tcu_records, tcu_reset, tcu_step
-        p = make_tcu_params()
-        dw, u, y = new_tcu_records()
-        tcu_reset(p, dw, y, 2)
-        tcu_step(p, dw, u, y)
-        (ir,) = tcu_step.inspect_llvm().values()
-        print(len(ir), ir.count("NRT_MemInfo_alloc"), ir.count("law_closing"))
-    """)
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
-    out = subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO, env=env, capture_output=True,
-                         text=True, timeout=600).stdout.split()
-    n_chars, n_alloc, n_callee = (int(v) for v in out)
+@probe("""
+    from controller.tcu import make_tcu_params, new_tcu_records, tcu_reset, tcu_step
+    p = make_tcu_params()
+    dw, u, y = new_tcu_records()
+    tcu_reset(p, dw, y, 2)
+    tcu_step(p, dw, u, y)
+    (ir,) = tcu_step.inspect_llvm().values()
+    print(len(ir), ir.count("NRT_MemInfo_alloc"), ir.count("law_closing"))
+""")
+def test_compiled_step_allocates_nothing(fresh_compile):
+    """Compiled afresh (an empty cache: a cached load carries no IR), the LLVM IR of the step,
+    which includes every function it calls."""
+    n_chars, n_alloc, n_callee = (int(v) for v in fresh_compile.stdout.split())
     assert n_chars > 50_000 and n_callee > 0  # the IR is really there, callees included
     assert n_alloc == 0

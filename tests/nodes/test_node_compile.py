@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.fresh_compile import probe
 
-PROBE = """
+
+# numba cannot inspect code loaded from its cache: compiled afresh (tests/fresh_compile.py;
+# ~1 min: the plant and the TCU too)
+@probe("""
     import json, numpy as np
     from blocks.jit import njit
     from hil.can.dbc import load_dbc
@@ -59,18 +57,9 @@ PROBE = """
     out["zeros_in_callee"] = allocations(calls_a_function_that_makes_an_array)
     out["ir_chars"] = sum(len(ir) for ir in steps.plant_node_tick.inspect_llvm().values())
     print(json.dumps(out))
-"""
-
-
-def test_every_compiled_node_entry_point_allocates_nothing(tmp_path):
-    # numba cannot inspect code loaded from its cache: compile afresh in a subprocess with an
-    # empty cache directory (~1 min: the plant and the TCU too)
-    script = tmp_path / "node_alloc_probe.py"
-    script.write_text(textwrap.dedent(PROBE))
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba_cache"), "PYTHONPATH": str(ROOT)}
-    res = subprocess.run([sys.executable, str(script)], env=env, cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-3000:]
-    counts = json.loads(res.stdout.strip().splitlines()[-1])
+""")
+def test_every_compiled_node_entry_point_allocates_nothing(fresh_compile):
+    counts = json.loads(fresh_compile.stdout.strip().splitlines()[-1])
     assert counts.pop("ir_chars") > 10_000  # real IR, not the placeholder of cached code
     # the scan can fail: it finds np.zeros, also inside a callee
     assert counts.pop("zeros") > 0

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from plant.plant import make_plant_params
+from tests.fresh_compile import probe
 from tests.plant.test_plant_support import ratio, simulate
 
 TESTS = Path(__file__).resolve().parent
@@ -81,7 +82,7 @@ def test_trajectory_is_the_same_jitted_and_with_numba_disabled(tmp_path, realist
             np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * scale, err_msg=name)
 
 
-ALLOC_PROBE = """
+@probe("""
     import json, numpy as np
     from blocks.jit import njit
     from plant.plant import make_plant_params
@@ -112,14 +113,10 @@ ALLOC_PROBE = """
         "zeros_in_callee": allocations(calls_a_function_that_makes_an_array),
         "ir_chars": sum(len(ir) for ir in plant_step.inspect_llvm().values()),
     }))
-"""
-
-
-def test_compiled_step_allocates_nothing_and_the_scan_does_see_allocations(tmp_path):
-    # numba cannot inspect code loaded from its cache, so compile afresh in a subprocess with
-    # an empty cache directory (~5 s).
-    res = _run(ALLOC_PROBE, {"NUMBA_CACHE_DIR": str(tmp_path / "numba_cache")}, tmp_path / "alloc_probe.py")
-    counts = json.loads(res.stdout.strip().splitlines()[-1])
+""")
+def test_compiled_step_allocates_nothing_and_the_scan_does_see_allocations(fresh_compile):
+    # numba cannot inspect code loaded from its cache: compiled afresh (tests/fresh_compile.py)
+    counts = json.loads(fresh_compile.stdout.strip().splitlines()[-1])
     assert counts["ir_chars"] > 10_000  # real IR, not the placeholder of cached code
     # the scan can fail: it finds np.zeros, also when it is inside a callee
     assert counts["zeros"] > 0

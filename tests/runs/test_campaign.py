@@ -459,6 +459,17 @@ def test_the_batch_loop_equals_the_rig_variant_by_variant_bit_for_bit_in_every_n
             assert batch.overflows is None and one.overflows is None
 
 
+def test_a_fixed_point_sweep_on_a_dask_localcluster_is_the_local_one(campaign_file, fixed_sweep, tmp_path):
+    """The fixed-point records and their overflow counters go through Dask's workers (pickled
+    chunks, results gathered) as through the local pool: the rows, run.tcu_overflows among them."""
+    pytest.importorskip("dask.distributed")
+    _, ref = fixed_sweep
+    run_sweep(load_campaign(campaign_file), tmp_path / "dask", engine="dask", jobs=2, chunk_size=4, progress=False,
+              reports=False, tcu_variant="fixed")
+    t = pq.read_table(tmp_path / "dask" / "results.parquet")
+    assert t.equals(ref) and t.column("run.tcu_overflows").null_count == 0
+
+
 def test_worst_cases_written_on_worker_processes_are_the_ones_written_in_turn(campaign_file, reference, tmp_path):
     """write_reports with jobs = 2 (a sweep's local workers) against the reference sweep's
     worst/, written one after the other (jobs = 1): the same entries, signals and scenarios."""
