@@ -88,8 +88,9 @@ _PROBES: list = []  # the session's fresh_compile.Probes, once collection is don
 def pytest_collection_finish(session):
     from tests.fresh_compile import MARKER, Probes
 
-    marked = [item for item in session.items if item.get_closest_marker(MARKER) is not None]
-    if marked and not session.config.option.collectonly:
+    marked = [item for item in session.items
+              if item.get_closest_marker(MARKER) is not None and "fresh_compile" in item.fixturenames]
+    if marked and not session.config.option.collectonly and not session.testsfailed:
         _PROBES.append(Probes(marked))
 
 
@@ -101,9 +102,12 @@ def pytest_sessionfinish(session):
 @pytest.fixture
 def fresh_compile(request):
     """The finished child of this test's `@fresh_compile.probe` (tests/fresh_compile.py): a
-    subprocess.CompletedProcess, exit status 0 (else the test fails with its stderr)."""
+    subprocess.CompletedProcess, exit status 0 (else the test errors at its setup, showing the
+    child's stderr)."""
     from tests.fresh_compile import completed
 
+    if not _PROBES:
+        pytest.fail(f"{request.node.nodeid}: no fresh compiles were started (collection errors?)", pytrace=False)
     return completed(_PROBES[0].result(request.node.nodeid))
 
 

@@ -40,6 +40,10 @@ class Probes:
     """The marked tests' compiles, one child at a time on a background thread."""
 
     def __init__(self, items):
+        # the environment as the session starts, taken here on the main thread: a child starting
+        # later would see whatever the test running then has monkeypatched into os.environ
+        self._env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        self._env.pop("NUMBA_DISABLE_JIT", None)
         self._root = Path(tempfile.mkdtemp(prefix="amt-fresh-compile-"))
         self._lock = threading.Lock()
         self._running: subprocess.Popen | None = None
@@ -51,12 +55,13 @@ class Probes:
             self._futures[item.nodeid] = self._pool.submit(self._run, i, m.kwargs["code"], m.kwargs["timeout_s"])
 
     def _run(self, i: int, code: str, timeout_s: float) -> subprocess.CompletedProcess:
+        """Probe `i`: `code` as a file in a folder of its own, with an empty numba cache there;
+        killed after `timeout_s` (s), its stderr then saying so."""
         folder = self._root / f"probe-{i}"
         folder.mkdir()
         script = folder / "probe.py"
         script.write_text(code)
-        env = {**os.environ, "NUMBA_CACHE_DIR": str(folder / "numba_cache"), "PYTHONPATH": str(ROOT)}
-        env.pop("NUMBA_DISABLE_JIT", None)
+        env = {**self._env, "NUMBA_CACHE_DIR": str(folder / "numba_cache")}
         with self._lock:
             if self._closed:
                 raise RuntimeError("the suite ended before this probe started")
@@ -75,6 +80,9 @@ class Probes:
         return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
     def result(self, nodeid: str) -> subprocess.CompletedProcess:
+        """The finished child of test `nodeid`, waiting for it if need be."""
+        if nodeid not in self._futures:
+            pytest.fail(f"{nodeid} takes the fresh_compile fixture but has no @probe", pytrace=False)
         return self._futures[nodeid].result()
 
     def close(self) -> None:
@@ -88,6 +96,6 @@ class Probes:
 
 
 def completed(res: subprocess.CompletedProcess) -> subprocess.CompletedProcess:
-    """`res`, having exited 0; else the test fails with the child's last output."""
+    """`res`, having exited 0; else the test errors at its setup with the child's last output."""
     assert res.returncode == 0, f"fresh compile failed (exit {res.returncode}):\n{res.stderr[-3000:]}"
     return res

@@ -7,7 +7,6 @@ compiled code free of floating point and division."""
 from __future__ import annotations
 
 import json
-import os
 import re
 from fractions import Fraction
 from math import floor
@@ -28,7 +27,6 @@ from controller.tcu import TCU_DW, TCU_U, make_tcu_params, tcu_step
 from tests.controller.test_controller_float32 import native_lines
 from tests.fresh_compile import probe
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 RNG = np.random.default_rng(90)
 
 
