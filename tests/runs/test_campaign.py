@@ -23,7 +23,7 @@ from hil.runs.campaign.spec import CampaignError, builtin_campaigns, load_campai
 from hil.runs.campaign.sweep import SweepError, run_sweep
 from hil.runs.campaign.variants import Template, VariantBatch, variant_scenario
 from hil.runs.metrics import compute_metrics, shift_dict
-from hil.sim.cosim import simulate
+from hil.sim.cosim import run_rig, simulate
 from hil.sim.rig import build_rig
 
 AMT = [sys.executable, "-m", "hil.cli"]
@@ -468,6 +468,45 @@ def test_a_fixed_point_sweep_on_a_dask_localcluster_is_the_local_one(campaign_fi
               reports=False, tcu_variant="fixed")
     t = pq.read_table(tmp_path / "dask" / "results.parquet")
     assert t.equals(ref) and t.column("run.tcu_overflows").null_count == 0
+
+
+# a calibration within the parameter table that cannot shift: an estimator this slow (tau_est_s
+# at the table's 0.5 s) leaves upshift-2-3 unfinished in float64 too, and in fixed point its bias
+# fit's accumulator (a filter state) leaves the format its measured range gave it
+SATURATING = '''name = "slow-estimate"
+base = ["upshift-2-3"]
+[design]
+method = "full-factorial"
+seed = 3
+[[factors]]
+key = "tcu.tau_est_s"
+levels = [0.3, 0.5]
+'''
+
+
+def test_a_real_saturation_is_counted_alike_by_the_batch_loop_and_the_rig(tmp_path):
+    """Not counters written in: a closed loop whose fixed-point TCU saturates a state. The
+    batch loop and the rig count the same stores, variant by variant, and the sweep reports them."""
+    from hil.runs.campaign.report import overflows_of
+    from hil.runs.campaign.worker import Chunk, run_one_by_one
+
+    (tmp_path / "c.toml").write_text(SATURATING)
+    c = load_campaign(tmp_path / "c.toml")
+    cols, seeds = design_columns(c), noise_seeds(c.seed, 0, 2)
+    batch = run_batch(VariantBatch.of(Template.of(c.bases[0]), cols, seeds), "fixed")
+    one = run_one_by_one(c, Chunk(0, 0, 2), cols, seeds, "fixed")
+    assert one.run.tobytes() == batch.run.tobytes() and one.shifts.tobytes() == batch.shifts.tobytes()
+    assert batch.overflows.tolist() == one.overflows.tolist()
+    assert batch.overflows[0] == 0 and batch.overflows[1] > 0  # tau_est_s = 0.3 shifts, 0.5 saturates
+    rig = build_rig(variant_scenario(c, 0, {k: v[1] for k, v in cols.items()}, int(seeds[1]), 1), tcu_variant="fixed")
+    run_rig(rig)
+    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.bias_acc"}
+    run_sweep(c, tmp_path / "o", jobs=1, progress=False, reports=False, tcu_variant="fixed")
+    t = pq.read_table(tmp_path / "o" / "results.parquet")
+    assert overflows_of(t) == {"runs": 1, "total": int(batch.overflows[1])}
+    assert t.column("completed").to_pylist() == [True, False]  # and float64 does not complete it either
+    ref = run_batch(VariantBatch.of(Template.of(c.bases[0]), cols, seeds), "float64")
+    assert ref.run["all_shifts_completed"].tolist() == [1, 0]
 
 
 def test_worst_cases_written_on_worker_processes_are_the_ones_written_in_turn(campaign_file, reference, tmp_path):
