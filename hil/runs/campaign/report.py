@@ -168,7 +168,7 @@ def type_folder(shift_type: str) -> str:
     return shift_type.replace("->", "-").replace(" ", "-")
 
 
-def worst_cases(campaign, table) -> list[tuple]:
+def worst_cases(table) -> list[tuple]:
     """[(shift type, metric, value, row as {column: value})]: the worst row of each shift type
     and metric, types in first-seen order."""
     types = shift_types(table)
@@ -268,7 +268,7 @@ def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAUL
     run, CSV and plot each) run on that many spawned processes while this one draws plots/;
     the folders are the same either way (tested)."""
     s = summary(campaign, table, tcu_variant, round_params)
-    cases = worst_cases(campaign, table)
+    cases = worst_cases(table)
     if jobs > 1 and len(cases) > 1:
         from hil.runs.campaign.engines import run_pool
 
