@@ -7,12 +7,16 @@ section 10):
   within `SLIP_ACC_TOL` (1 rad/s^2), jerk peak within `JERK_REL_TOL` (2 %).
 
 `compare(ref, var)` takes two signal tables (hil.sim.signals) and returns a dict of the
-worst differences and the list of bounds broken (empty: equivalent).
+worst differences, the transitions beyond the bound by decision (`transitions_beyond`,
+"FROM->TO": count) and the list of bounds broken (empty: equivalent).
 """
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 
+from blocks.codes import PHASE_NAMES
 from hil.runs.metrics import compute_metrics
 
 PHASE_TICKS = 1
@@ -43,9 +47,15 @@ def compare(ref, var) -> dict:
     if not same_sequence:
         out["broken"].append(f"phase sequence: {len(p_ref)} transitions in the reference, {len(p_var)} here")
         out["transition_ticks_max"] = None
+        out["transitions_beyond"] = None
     else:
-        dk = int(np.abs(k_ref - k_var).max()) if len(k_ref) else 0
+        gap = np.abs(k_ref - k_var)
+        dk = int(gap.max()) if len(k_ref) else 0
         out["transition_ticks_max"] = dk
+        # which decisions move: "FROM->TO" of each transition beyond the bound, counted
+        came_from = np.r_[np.asarray(ref["phase"])[:1], p_ref[:-1]]
+        out["transitions_beyond"] = dict(Counter(f"{PHASE_NAMES[a]}->{PHASE_NAMES[b]}"
+                                                 for a, b, g in zip(came_from, p_ref, gap) if g > PHASE_TICKS))
         if dk > PHASE_TICKS:
             out["broken"].append(f"a phase transition {dk} ticks from the reference's (bound {PHASE_TICKS})")
     m_ref, m_var = compute_metrics(ref), compute_metrics(var)

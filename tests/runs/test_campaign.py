@@ -685,9 +685,11 @@ def _row_of(cols, variant, base):
 
 
 def test_backtoback_finds_exactly_the_rows_edited_beyond_a_bound(reference, tmp_path):
-    """A copy of the float64 sweep with three shifts edited: 2 % on a duration, a request two
-    ticks late, 1.5 rad/s^2 on a lock-up's slip acceleration; 0.5 % on a fourth duration (within
-    the bound). The report names the three, and only them, with the numbers put in."""
+    """A copy of the float64 sweep with four shifts edited: 2 % on a duration, a request two
+    ticks late, 1.5 rad/s^2 on a lock-up's slip acceleration, the go-to-slipping's end three
+    ticks late with the lock-up where it was; 0.5 % on a fifth duration (within the bound). The
+    report names the four, and only them, with the numbers put in, and the boundary where each
+    moved shift first parts from the reference."""
     from hil.runs.campaign.backtoback import compare_sweeps
 
     out, t = reference
@@ -697,17 +699,24 @@ def test_backtoback_finds_exactly_the_rows_edited_beyond_a_bound(reference, tmp_
         c["t_request"][3] += 0.002
         c["slip_accel_lockup_rad_s2"][5] += 1.5
         c["duration_s"][7] *= 1.005
+        c["t_go_to_slipping"][9] += 0.003
+        c["t_slipping_closing"][9] -= 0.003
 
     var = _edited_copy(out, tmp_path / "edited", edit)
     r, rows = compare_sweeps(out, var)
     broken = {i: b for i, b in enumerate(rows["broken"]) if b}
-    assert sorted(broken) == [0, 3, 5], broken
+    assert sorted(broken) == [0, 3, 5, 9], broken
     assert rows["d.duration_rel"][0] == pytest.approx(0.02) and "duration_rel 0.02 > 0.01" in broken[0]
     assert rows["d.transition_ticks"][3] == 2 and "2 ticks from the reference's" in broken[3]
     assert rows["d.slip_accel_abs_rad_s2"][5] == pytest.approx(1.5)
     assert rows["d.duration_rel"][7] == pytest.approx(0.005) and rows["within"][7]
-    assert r["runs"]["equivalent"] == 21
-    assert r["shifts"]["broken_by"] == {"transition_ticks": 1, "same_kind_gears_outcome": 0, "missing": 0, "duration_rel": 1,
+    assert rows["d.transition_ticks"][9] == 3 and rows["d.duration_rel"][9] == 0
+    # a late request moves every boundary after it; the go-to-slipping's only its own
+    assert [rows["first_boundary_beyond"][i] for i in (0, 3, 5, 7, 9)] == ["", "request", "", "", "go_to_slipping"]
+    assert r["shifts"]["transition_first_beyond"] == {"request": 1, "slipping_opening": 0, "synchronization": 0,
+                                                      "go_to_slipping": 1, "slipping_closing": 0}
+    assert r["runs"]["equivalent"] == 20
+    assert r["shifts"]["broken_by"] == {"transition_ticks": 2, "same_kind_gears_outcome": 0, "missing": 0, "duration_rel": 1,
                                         "energy_rel": 0, "slip_accel_abs_rad_s2": 1, "jerk_rel": 0}
     assert r["worst"]["duration_rel"]["value"] == pytest.approx(0.02)
 
@@ -934,12 +943,13 @@ def test_backtoback_with_a_floor_counts_the_floors_misses_beside_the_variants(re
     rep = json.loads((tmp_path / "b" / "backtoback.json").read_text())
     rows = pq.read_table(tmp_path / "b" / "rows.parquet").to_pydict()
     # the floor's columns are its own comparison with the reference, row for row
-    _, as_variant = compare_sweeps(out, floor)
+    as_report, as_variant = compare_sweeps(out, floor)
     for m in BOUNDS:
         assert rows[f"floor.d.{m}"] == as_variant[f"d.{m}"], m
     assert rows["floor.within"] == as_variant["within"]
     f = rep["floor"]
-    assert f["shifts"] == {"total": ref.num_rows, "within": sum(as_variant["within"])}
+    assert f["shifts"] == {"total": ref.num_rows, "within": sum(as_variant["within"]),
+                           "transition_first_beyond": as_report["shifts"]["transition_first_beyond"]}
     for m in BOUNDS:
         v = np.asarray(rows[f"d.{m}"], float) > BOUNDS[m]
         w = np.asarray(as_variant[f"d.{m}"], float) > BOUNDS[m]

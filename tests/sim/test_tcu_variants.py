@@ -88,6 +88,7 @@ def _floor(ref, sc, variant) -> dict:
     runs = [compare(ref, _perturbed_run(sc, how, variant)) for how in PERTURBATIONS]
     out = {k: max(r[k] for r in runs) for k in BOUNDS}
     out["broken"] = [b for r in runs for b in r["broken"]]
+    out["transitions_beyond"] = sorted({t for r in runs for t in r["transitions_beyond"]})
     return out
 
 
@@ -156,6 +157,23 @@ def test_some_runs_are_ill_conditioned_for_any_arithmetic(results):
     assert len(floor_broken) >= 15
     c, f = results["envelope-17"]["float32"], results["envelope-17"]["floor"]["float32"]
     assert c["transition_ticks_max"] > 1000 and f["transition_ticks_max"] > 1000  # a launch decision, either way
+
+
+def test_the_one_decision_that_moves_by_more_than_a_tick_is_the_lock_up(results):
+    """Of every phase transition in the sample, only the lock-up's (SLIPPING_CLOSING -> ENGAGED)
+    lands more than a tick from float64's, in both variants and in the floors: it waits for the
+    slip's plan to reach zero, which it does at the landing's last few rad/s^2 (r_end plus the
+    tail), so plans a few 1e-3 rad/s apart lock up ticks apart (docs/controller.md 10.2). The
+    requests, the opening, the synchronization, the go-to-slipping and the neutral all land
+    within one tick, everywhere."""
+    moved: dict[str, set] = {}
+    for name, r in results.items():
+        for who, c in (*((v, r[v]) for v in VARIANTS), *((f"{f} floor", r["floor"][f]) for f in REL_LSB)):
+            for t in c["transitions_beyond"]:
+                moved.setdefault(t, set()).add(f"{name} ({who})")
+    assert set(moved) == {"SLIPPING_CLOSING->ENGAGED"}, moved
+    # and it does move: in both variants and in the float32-resolution floor
+    assert {w.split(" (")[1] for w in moved["SLIPPING_CLOSING->ENGAGED"]} >= {"float32)", "fixed)", "float32 floor)"}
 
 
 ESTIMATES = ("T_c_hat_nm", "w_c_ref_rad_s", "T_s_ref_nm")

@@ -10,7 +10,8 @@ Row by row, each shift against the reference's, with the bounds of a single run'
 (hil.runs.backtoback.compare): the same kind, gears and outcome (else nothing more is
 compared); each of the shift's phase boundaries within PHASE_TICKS ticks, from the rows' phase
 times (a results table holds no ticks: the request, then the end of each of the four phases;
-`compare` takes every phase change of the run); duration and energy within REL_TOL, the slip
+`compare` takes every phase change of the run), and the first boundary beyond it named (the
+decision where the runs part); duration and energy within REL_TOL, the slip
 acceleration at lock-up within SLIP_ACC_TOL, the jerk peak within JERK_REL_TOL. A shift on one
 side only is beyond every bound. A run (variant and base) is equivalent when it has the same
 shifts and every one is within every bound.
@@ -148,6 +149,20 @@ def _boundaries(r: dict) -> np.ndarray:
 
 
 NO_DIFFS = {"transition_ticks": math.inf, **dict.fromkeys(METRICS, math.inf)}
+# a shift's phase boundaries, named by what ends there: the request, then each phase (the end of
+# slipping_closing is the lock-up)
+BOUNDARIES = ("request", *(f.removeprefix("t_") for f in PHASE_FIELDS))
+
+
+def _first_beyond(a: dict, b: dict) -> str:
+    """The first of the shifts' phase boundaries more than PHASE_TICKS ticks apart ("" if none,
+    or if they are not the same shift): the boundaries are cumulative, so the later ones move
+    with it, and this is where the two runs' decisions part."""
+    if any(a[c] != b[c] for c in SAME_COLUMNS):
+        return ""
+    gap = np.abs(_boundaries(a) - _boundaries(b)) / TICK_S
+    beyond = np.flatnonzero(np.round(gap) > PHASE_TICKS)  # a NaN gap (no such phase) is never beyond
+    return BOUNDARIES[int(beyond[0])] if beyond.size else ""
 
 
 def _row_diffs(a: dict, b: dict) -> tuple[dict, list[str]]:
@@ -247,13 +262,15 @@ def compare_sweeps(ref_dir, var_dir, floor_dir=None) -> tuple[dict, dict]:
     n_a, n_b = Counter(k[:2] for k in a_rows), Counter(k[:2] for k in b_rows)
     differs = {r for r in runs if n_a[r] != n_b[r]}
     cols: dict[str, list] = {k: [] for k in ("variant", "base", "shift", "type", *(f"d.{m}" for m in BOUNDS),
-                                             "within", "broken")}
+                                             "first_boundary_beyond", "within", "broken")}
     run_ok = {r: r not in differs for r in runs}
     broken_by = dict.fromkeys(("transition_ticks", "same_kind_gears_outcome", "missing", *METRICS), 0)
+    first_beyond = dict.fromkeys(BOUNDARIES, 0)
     pairs: dict[str, dict[str, list]] = {}
     order = {b: i for i, b in enumerate(ref_m["bases"])}
     for key in sorted(a_rows.keys() | b_rows.keys(), key=lambda k: (k[0], order.get(k[1], len(order)), k[2])):
         a, b = a_rows.get(key), b_rows.get(key)
+        first = ""
         if a is None or b is None:
             d, broken = dict(NO_DIFFS), [f"shift {key[2]} only in the {'variant' if a is None else 'reference'}"]
             broken_by["missing"] += 1
@@ -264,6 +281,9 @@ def compare_sweeps(ref_dir, var_dir, floor_dir=None) -> tuple[dict, dict]:
             else:
                 for m, bound in BOUNDS.items():
                     broken_by[m] += d[m] > bound
+                first = _first_beyond(a, b)
+                if first:
+                    first_beyond[first] += 1
         if key[:2] in differs:
             broken.append(f"{n_b[key[:2]]} shifts in this run, {n_a[key[:2]]} in the reference")
         run_ok[key[:2]] &= not broken
@@ -272,6 +292,7 @@ def compare_sweeps(ref_dir, var_dir, floor_dir=None) -> tuple[dict, dict]:
             cols[c].append(v)
         for m, v in d.items():
             cols[f"d.{m}"].append(v)
+        cols["first_boundary_beyond"].append(first)
         cols["within"].append(not broken)
         cols["broken"].append("; ".join(broken))
         # the populations: shifts that are the same shift on both sides, completed, in runs
@@ -300,7 +321,8 @@ def compare_sweeps(ref_dir, var_dir, floor_dir=None) -> tuple[dict, dict]:
         "campaign": ref_m["campaign"], "seed": ref_m["seed"], "variants": ref_m["variants"], "bases": ref_m["bases"],
         "bounds": dict(BOUNDS),
         "runs": {"total": len(runs), "equivalent": sum(run_ok.values()), "shift_count_differs": len(differs)},
-        "shifts": {"total": int(within.size), "within": int(within.sum()), "broken_by": broken_by},
+        "shifts": {"total": int(within.size), "within": int(within.sum()), "broken_by": broken_by,
+                   "transition_first_beyond": first_beyond},
         "worst": worst,
         "populations": populations,
     }
@@ -362,9 +384,12 @@ def _floor(floor: tuple, a_rows: dict, cols: dict) -> dict:
     n = len(cols["variant"])
     fd = {m: np.empty(n) for m in BOUNDS}
     f_within = np.empty(n, bool)
+    first_beyond = dict.fromkeys(BOUNDARIES, 0)
     for i, key in enumerate(zip(cols["variant"], cols["base"], cols["shift"])):
         a, f = a_rows.get(key), f_rows.get(key)
         d, broken = (dict(NO_DIFFS), ["missing"]) if a is None or f is None else _row_diffs(a, f)
+        if a is not None and f is not None and (first := _first_beyond(a, f)):
+            first_beyond[first] += 1
         for m in BOUNDS:
             fd[m][i] = d[m]
         f_within[i] = not broken and n_a[key[:2]] == n_f[key[:2]]
@@ -378,7 +403,8 @@ def _floor(floor: tuple, a_rows: dict, cols: dict) -> dict:
     cols["floor.within"] = f_within.tolist()
     beyond = {m: (vd[m] > BOUNDS[m], fd[m] > BOUNDS[m]) for m in BOUNDS}
     out = {"folder": str(folder), "tcu_variant": manifest["tcu_variant"], "param_rounding": manifest["param_rounding"],
-           "shifts": {"total": int(ref_has.sum()), "within": int(np.sum(f_within & ref_has))},
+           "shifts": {"total": int(ref_has.sum()), "within": int(np.sum(f_within & ref_has)),
+                      "transition_first_beyond": first_beyond},
            "bounds": {m: _two_by_two(v[ref_has], f[ref_has]) for m, (v, f) in beyond.items()},
            "any_bound": _two_by_two(~v_within[ref_has], ~f_within[ref_has]), "types": {}}
     for t in sorted(set(types[ref_has])):
@@ -467,7 +493,9 @@ def format_report(r: dict) -> str:
              f"runs equivalent on every bound: {r['runs']['equivalent']} of {r['runs']['total']}"
              f" ({r['runs']['shift_count_differs']} with another number of shifts)",
              f"shifts within every bound: {r['shifts']['within']} of {r['shifts']['total']}; beyond: "
-             + ", ".join(f"{k} {v}" for k, v in r["shifts"]["broken_by"].items())]
+             + ", ".join(f"{k} {v}" for k, v in r["shifts"]["broken_by"].items()),
+             "the first phase boundary beyond, by the phase that ends there: "
+             + ", ".join(f"{k} {v}" for k, v in r["shifts"]["transition_first_beyond"].items())]
     over = r["variant"]["tcu_overflows"]
     if over is not None:
         lines.append(f"fixed-point overflows: {over['total']} in {over['runs']} run(s)")
@@ -481,7 +509,8 @@ def format_report(r: dict) -> str:
     f = r.get("floor")
     if f is not None:
         lines.append(f"floor: {f['tcu_variant']} with its parameters rounded to {f['param_rounding']}: "
-                     f"shifts within every bound {f['shifts']['within']} of {f['shifts']['total']}")
+                     f"shifts within every bound {f['shifts']['within']} of {f['shifts']['total']}; the first phase "
+                     "boundary beyond: " + ", ".join(f"{k} {v}" for k, v in f["shifts"]["transition_first_beyond"].items()))
         lines.append(f"{'beyond':<22} {'variant':>8} {'floor':>8} {'both':>8} {'McNemar p':>10}  variant beyond more often?")
         for name, c in (*f["bounds"].items(), ("any bound", f["any_bound"])):
             p = "-" if c["mcnemar_p"] is None else f"{c['mcnemar_p']:.2g}"
