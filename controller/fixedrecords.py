@@ -193,3 +193,52 @@ def overflow_counts(records: dict) -> dict:
             if n:
                 by[f"{prefix}.{name}"] = n
     return {"total": sum(by.values()), "by_signal": by}
+
+
+def stored_formats() -> dict:
+    """{signal of controller.qformats: (storage, m, f)}: the format the fixed-point records
+    really store each signal in, read from their dtypes' titles: "int32", or "int64" for a
+    state with guard bits (`guard_bits`), an element of a nested array in its array's format
+    (loop_info's twelve share one, the bias fit's five have one each), "int" for an integer
+    field; "typed" for an intermediate (int.), which no record stores and typing formats
+    operation by operation (controller.qtype), with the format the table says its range needs."""
+    from controller.qformats import FORMATS
+    from controller.qtype import qfields_of
+    from controller.tcu import make_tcu_params
+
+    dts = dict(zip(("p", "dw", "u", "y"), fixed_dtypes(make_tcu_params(None))))
+    out = {}
+    for name, (_, _, storage, frac, _) in FORMATS.items():
+        rec, field, *sub = name.split(".")
+        q = qfields_of(dts[rec]).get(field) if rec in dts else None
+        if q is None:
+            out[name] = ("typed" if rec == "int" else storage, 31 - frac, frac)
+            continue
+        m, f, _, elems = q
+        if elems is not None:
+            m, f = elems[BIAS_SUMS.index(sub[0])]
+        wide = dts[rec].fields[field][0].base == np.int64
+        out[name] = ("int64" if wide else "int32", m, f)
+    return out
+
+
+def signal_table() -> str:
+    """docs/controller.md 10.4: every signal's range and where it came from (controller.qformats)
+    beside the format its record stores it in (`stored_formats`)."""
+    from controller.qformats import FORMATS, q_name
+
+    rows = ["| signal | range | Q format | resolution | range from |", "|---|---|---|---|---|"]
+    for name, (storage, m, f) in stored_formats().items():
+        lo, hi, t_storage, t_frac, src = FORMATS[name]
+        if storage == "int":
+            q, res = q_name("int", 0), "1"
+        elif storage == "typed":
+            q, res = f"not stored: typed per operation (its range needs {q_name(t_storage, t_frac)})", "-"
+        else:
+            q, res = f"Q{m}.{f}", f"2^{-f} = {2.0 ** -f:.3g}"
+            if storage == "int64":
+                q += f" in an int64 (its range's {q_name(t_storage, t_frac)} and {f - t_frac} guard bits)"
+            elif f != t_frac:
+                q += f" (the array's one format; this element's range needs {q_name(t_storage, t_frac)})"
+        rows.append(f"| `{name}` | [{lo:.6g}, {hi:.6g}] | {q} | {res} | {src} |")
+    return "\n".join(rows) + "\n"

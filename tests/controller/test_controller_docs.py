@@ -10,7 +10,7 @@ def test_the_doc_parameter_table_is_the_generated_one():
 
 
 def test_the_doc_fixed_point_signal_table_is_the_generated_one():
-    from controller.qformats import markdown
+    from controller.fixedrecords import signal_table
 
     doc = (Path(__file__).resolve().parents[2] / "docs" / "controller.md").read_text()
-    assert markdown() in doc
+    assert signal_table() in doc

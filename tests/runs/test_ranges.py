@@ -99,3 +99,27 @@ def test_int_bits_hold_the_magnitude_itself():
     # 2^m is just out of reach of m integer bits (its largest value is 2^m - 1 LSB)
     assert [ranges.int_bits(a) for a in (0.0, 0.5, 1.0, 1.5, 2.0, 255.9, 256.0, 1e9)] == \
         [0, 0, 1, 1, 2, 8, 9, math.ceil(math.log2(1e9))]
+
+
+def test_what_the_records_store_holds_each_signals_range():
+    """The formats the fixed-point records really store (their dtypes' titles, as the docs'
+    table shows them): each holds its signal's range; a state with guard bits keeps its range's
+    integer bits and adds fraction bits; only an array that shares one format is coarser than
+    an element's own."""
+    from controller.fixedrecords import stored_formats
+
+    stored = stored_formats()
+    assert stored.keys() == qformats.FORMATS.keys()
+    kinds = {}
+    for name, (storage, m, f) in stored.items():
+        lo, hi, t_storage, t_frac, _ = qformats.FORMATS[name]
+        kinds[storage] = kinds.get(storage, 0) + 1
+        if storage in ("int", "typed"):
+            assert t_storage == storage or storage == "typed", name
+            continue
+        assert max(abs(lo), abs(hi)) < 2.0 ** m, name
+        if storage == "int64":
+            assert (m, f - t_frac) == (31 - t_frac, qformats.GUARD), name
+        elif ".loop_info." not in name:
+            assert (m, f) == (31 - t_frac, t_frac), name
+    assert kinds["int64"] >= 20 and kinds["typed"] == 6, kinds
