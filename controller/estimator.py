@@ -65,16 +65,21 @@ def _learn_bias(p, dw, T, d):
     """With the clutch surely open d = b, the estimate's bias; fit b = b0 + b1 T_e_est by least
     squares with forgetting (tau_bias): an ECU's error has a gain and an offset part, and the
     engine's torque swings through a wide range in every synchronization (cut, blip), which
-    tells them apart. With too little spread in T only the offset moves. One division per
-    tick while open (the fit's determinant): a fixed-point port divides without a divide
-    (controller.fixedpoint.q_div)."""
+    tells them apart. With too little spread in T only the offset moves. The five sums are
+    weighted means (weights (1 - f) f^j, j ticks back, over the k ticks learnt so far): n =
+    1 - f^k, then the means of T, T^2, d and T d. One division per tick while open (the fit's
+    determinant): a fixed-point port divides without a divide (controller.fixedpoint.q_div)."""
     acc = dw["bias_acc"]
     f = p["bias_forget"]
-    acc[0] = f * acc[0] + lit(f, 1.0)
-    acc[1] = f * acc[1] + T
-    acc[2] = f * acc[2] + T * T
-    acc[3] = f * acc[3] + d
-    acc[4] = f * acc[4] + T * d
+    # weighted means, not sums: each stays within what it averages whatever tau_bias (a sum
+    # with forgetting grows to tau_bias / dt samples' worth), which sizes its fixed-point
+    # format; the fit below is the same, its ratios are homogeneous in the sums
+    w = lit(f, 1.0) - f
+    acc[0] = f * acc[0] + w
+    acc[1] = f * acc[1] + w * T
+    acc[2] = f * acc[2] + w * (T * T)
+    acc[3] = f * acc[3] + w * d
+    acc[4] = f * acc[4] + w * (T * d)
     n = acc[0]
     var = acc[2] * n - acc[1] * acc[1]  # n^2 times the variance of T
     if var > p["bias_spread_nm2"] * n * n:

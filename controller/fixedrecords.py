@@ -8,7 +8,8 @@ the rule below):
 
 - a field the table has: its format (every parameter, the derived ones included: their
   ranges are measured over the sample's parameter sets, hil.runs.ranges);
-- the bias fit's five sums (`bias_acc`, ranges 1e2 to 1e7 apart): one format per element;
+- the bias fit's five weighted means (`bias_acc`, ranges 1 to 3e4 apart): one format per
+  element, in an int64 with guard bits as the other filters' states;
 - a nested array (loop telemetry): the finest format that holds all its elements' entries.
 
 So every parameter set gets the same formats, and a campaign's fixed-point variants share one
@@ -82,14 +83,18 @@ GUARDED = ("T_e_ref_nm", "T_slope", "w_e_ref_rad_s", "w_e_slope", "s_ref_rad_s",
 
 
 def guard_bits(dtype) -> dict:
-    """{scalar float state of `dtype`: GUARD} for the states that accumulate their increments
-    (GUARDED, and the table's INTEGRATORS and FILTERS)."""
+    """{float state of `dtype`: GUARD} for the states that accumulate their increments
+    (GUARDED, and the table's INTEGRATORS and FILTERS, the bias fit's five means among them)."""
     from controller.fixedpoint import GUARD
     from controller.qformats import FILTERS, INTEGRATORS
 
     names = set(GUARDED) | set(INTEGRATORS) | set(FILTERS)
-    return {n: GUARD for n in dtype.names if n in names and not dtype.fields[n][0].subdtype
-            and dtype.fields[n][0].kind == "f"}
+    out = {}
+    for n in dtype.names:
+        sub = dtype.fields[n][0]
+        if n in names and (sub.subdtype[0] if sub.subdtype else sub).kind == "f":
+            out[n] = GUARD
+    return out
 
 
 def fixed_dtypes(p64):

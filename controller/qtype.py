@@ -900,7 +900,7 @@ def _qarray_setitem(v, i, x):
 
 @numba.njit(inline="always")
 def _store(data, i, raw):
-    data[i] = raw  # in int32 range: sat32 clamped it
+    data[i] = raw  # within the element's storage: the store saturated it
 
 
 @overload(operator.getitem, prefer_literal=True)
@@ -918,18 +918,22 @@ def _qvec_setitem(v, i, x):
     if not isinstance(v, QVec):
         return None
     slot = v.slot
+    # int32 elements saturate to int32, int64 ones (guard bits) to their format's m + f bits
+    wide = v.data.dtype == types.int64
+    bounds = [(-((1 << (m + f)) - 1), (1 << (m + f)) - 1) if wide else (INT32_MIN, INT32_MAX) for m, f in v.elems]
     if isinstance(i, types.IntegerLiteral):
         conv = _converter(x, QType(*v.elems[i.literal_value]))
-        return lambda v, i, x: _store(_data(v), i, sat32(conv(x), _overflows(v), slot))
+        lo, hi = bounds[i.literal_value]
+        return lambda v, i, x: _store(_data(v), i, sat_range(conv(x), lo, hi, _overflows(v), slot))
     # a ladder: each element's conversion under its index; an index past the elements stores
     # nothing (a step raises nothing; the one run-time index, the bias fit's reset, runs over them)
     if isinstance(i, types.Integer):
-        ns = {"_store": _store, "_data": _data, "_overflows": _overflows, "sat32": sat32}
+        ns = {"_store": _store, "_data": _data, "_overflows": _overflows, "sat_range": sat_range}
         lines = ["def impl(v, i, x):"]
         for k, e in enumerate(v.elems):
             ns[f"c{k}"] = _converter(x, QType(*e))
             lines += [f"    {'if' if k == 0 else 'elif'} i == {k}:",
-                      f"        _store(_data(v), {k}, sat32(c{k}(x), _overflows(v), {slot}))"]
+                      f"        _store(_data(v), {k}, sat_range(c{k}(x), {bounds[k][0]}, {bounds[k][1]}, _overflows(v), {slot}))"]
         exec("\n".join(lines), ns)
         return ns["impl"]
     return None
@@ -942,7 +946,8 @@ def fixed_dtype(dtype: np.dtype, fracs: dict, guard: dict | None = None) -> np.d
     Q(31 - f).f raws (a nested array: one format for its elements, or a list: one per element),
     titled with its format; a scalar field named in `guard` ({field: g}) as an int64
     Q(31 - f).(f + g) raw instead (a state that accumulates its own increments: g guard bits
-    past what its range leaves in an int32); the other fields as they are; plus `q_overflow`,
+    past what its range leaves in an int32), and an array with a format per element alike,
+    element by element; the other fields as they are; plus `q_overflow`,
     one int32 counter per Q field (an array's elements share theirs)."""
     guard = guard or {}
     names, formats, titles = [], [], []
@@ -953,10 +958,12 @@ def fixed_dtype(dtype: np.dtype, fracs: dict, guard: dict | None = None) -> np.d
         if name in fracs and base.kind == "f":
             fr = fracs[name]
             names.append(name)
-            g = int(guard.get(name, 0)) if not shape and not isinstance(fr, (list, tuple)) else 0
-            formats.append((np.int32, shape) if shape else (np.int64 if g else np.int32))
-            if isinstance(fr, (list, tuple)):  # one format per element (flattened order)
-                titles.append(f"{name} " + "|".join(f"Q{31 - int(f)}.{int(f)}" for f in fr))
+            per_element = isinstance(fr, (list, tuple))
+            # guard bits: a scalar state, or a 1-d array whose elements have formats of their own
+            g = int(guard.get(name, 0)) if not shape or per_element else 0
+            formats.append((np.int64 if g else np.int32, shape) if shape else (np.int64 if g else np.int32))
+            if per_element:  # one format per element (flattened order)
+                titles.append(f"{name} " + "|".join(f"Q{31 - int(f)}.{int(f) + g}" for f in fr))
             else:
                 titles.append(f"{name} Q{31 - int(fr)}.{int(fr) + g}")
             n_q += 1
@@ -1026,7 +1033,9 @@ def to_fixed(record, dtype: np.dtype):
             continue
         if name in q and q[name][3] is not None:
             fs = np.array([f for _, f in q[name][3]]).reshape(dtype.fields[name][0].shape)
-            out[name] = to_q_raws(src[name], fs)
+            m0, f0 = q[name][3][0]  # an int64 array's elements saturate to their format's m + f
+            wide = dtype.fields[name][0].base == np.int64
+            out[name] = to_q_raws(src[name], fs, m0 + f0 if wide else 31)
         elif name in q:
             out[name] = to_q_raws(src[name], q[name][1], _raw_bits(dtype, name))
         else:

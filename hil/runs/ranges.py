@@ -227,7 +227,19 @@ def propose(measured: dict) -> dict:
         top = out[f"p.{lim}"][1]
         lo, hi = min(lo, -top), max(hi, top)
         out[f"dw.{integ}"] = (lo, hi, *_fmt(lo, hi), f"{src} + clamp +-p.{lim} [{-top:g}, {top:g}]")
+    _bias_means(out)
     return out
+
+
+def _bias_means(out: dict) -> None:
+    """The bias fit's five sums (controller.estimator._learn_bias) are weighted means: their
+    count n = 1 - f^k is within [0, 1] whatever tau_bias, which is its design range; the means
+    of T, T^2, d and T d lie within what they average, measured as every state is. As sums with
+    forgetting they grew to tau_bias / dt samples' worth instead, and the sample's tau_bias
+    (0.3 s) sized them for no other (the parameter table's reaches 5 s)."""
+    m_lo, m_hi, _, _, m_src = out["dw.bias_acc.n"]
+    lo, hi = min(m_lo, 0.0), max(m_hi, 1.0)
+    out["dw.bias_acc.n"] = (lo, hi, *_fmt(lo, hi), f"{m_src} + bound: a weighted mean of 1 [0, 1]")
 
 
 def qformats_source(formats: dict) -> str:

@@ -290,6 +290,40 @@ def test_array_elements_with_their_own_formats_bit_for_bit():
     np.testing.assert_allclose(qt.value_of(r, "v"), np.array(r["v"], float) * [2.0 ** -30, 2.0 ** -20, 2.0 ** -8])
 
 
+GVEC_DT = qt.fixed_dtype(np.dtype([("v", "f8", (3,)), ("x", "f8")]), {"v": [30, 20, 8], "x": 22}, {"v": GUARD})
+
+
+def test_array_elements_with_guard_bits_are_int64_raws_bit_for_bit():
+    """The same array with GUARD more fraction bits per element (the bias fit's five means,
+    fixedrecords.guard_bits): int64 elements in Q1.38 / Q11.28 / Q23.16, each store rounded to
+    its element's format and saturated to that format's range (m + f = 31 + GUARD bits), every
+    clamp counted in the field's one slot."""
+    assert qt.qfields_of(GVEC_DT)["v"][3] == ((1, 30 + GUARD), (11, 20 + GUARD), (23, 8 + GUARD))
+    assert GVEC_DT.fields["v"][0].base == np.int64
+    top = (1 << (31 + GUARD)) - 1
+    for a, b, c, x in ((1 << 36, 3 << 27, 5, 3 << 21), (-(1 << 37), -(7 << 28), -1, -(1 << 20)), (top, 1, 0, 1 << 22)):
+        for i in (0, 1, 2):
+            r = np.zeros(1, GVEC_DT)[0]
+            r["v"] = [a, b, c]
+            r["x"] = x
+            got = _vec(r, i)
+            # the product takes the int64 element narrowed to 31 significant bits (Q11.20), as
+            # every product of a guarded state does: int64 products of 31-bit factors
+            stores = [a + (x << 16), nearest_up(Fraction(nearest_up(Fraction(b, 1 << GUARD)) * x, 1 << (22 - GUARD)))]
+            stores.append([x << 16, x << 6, nearest_up(Fraction(x, 1 << 6))][i])
+            want = [stores[0], stores[1], c]
+            want[i] = stores[2]
+            want = [min(max(w, -top), top) for w in want]
+            assert [int(w) for w in r["v"]] == want, (a, b, c, x, i)
+            assert got == want[2]
+            clamps = sum(not -top <= w <= top for w in stores)
+            assert r["q_overflow"][qt.overflow_slots(GVEC_DT)["v"]] == clamps, (a, b, c, x, i)
+    np.testing.assert_allclose(qt.value_of(r, "v"), np.array(r["v"], float) * [2.0 ** -38, 2.0 ** -28, 2.0 ** -16])
+    # made from float values as the records are: rounded to nearest, saturated to the format
+    f = qt.to_fixed(np.array([((0.5 + 2.0 ** -40, 1000.0, -1e9), 1.0)], [("v", "f8", (3,)), ("x", "f8")])[0], GVEC_DT)
+    assert [int(w) for w in f["v"]] == [1 << 37, 1000 << 28, -top]
+
+
 ARR_DT = qt.fixed_dtype(np.dtype([("m", "f8", (2, 3)), ("x", "f8")]), {"m": 20, "x": 22})
 
 

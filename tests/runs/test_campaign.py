@@ -472,7 +472,7 @@ def test_a_fixed_point_sweep_on_a_dask_localcluster_is_the_local_one(campaign_fi
 
 # a calibration within the parameter table that cannot shift: an estimator this slow (tau_est_s
 # at the table's 0.5 s) leaves upshift-2-3 unfinished in float64 too, and in fixed point its bias
-# fit's accumulator (a filter state) leaves the format its measured range gave it
+# fit's mean of the disturbance d (a filter state) leaves the format its measured range gave it
 SATURATING = '''name = "slow-estimate"
 base = ["upshift-2-3"]
 [design]
@@ -599,8 +599,11 @@ def test_a_fixed_point_sweep_says_so_never_saturates_and_agrees_with_float64(fix
 
 KNOWN_FIXED_OVER = {(2, "short-down", "duration_s"): 0.0316}  # measured: {(variant, base, metric): relative error}
 # measured with amt-hil backtoback: the rows beyond a bound and which (duration 3.2 %, lock-up slip
-# acceleration 71 rad/s^2 apart; a jerk peak 14 % apart)
-KNOWN_FIXED_BEYOND = {(2, "short-down"): ("duration_rel", "slip_accel_abs_rad_s2"), (6, "short-up"): ("jerk_rel",)}
+# acceleration 71 rad/s^2 apart; a jerk peak 14 % apart; three more lock-ups, 28 and 2.3 rad/s^2
+# apart and 2 ticks late, since the bias fit keeps weighted means: docs/controller.md 10.5)
+KNOWN_FIXED_BEYOND = {(2, "short-down"): ("duration_rel", "slip_accel_abs_rad_s2"), (4, "short-down"): ("slip_accel_abs_rad_s2",),
+                      (6, "short-up"): ("jerk_rel",), (9, "short-down"): ("slip_accel_abs_rad_s2",),
+                      (11, "short-down"): ("transition_ticks",)}
 KNOWN_B2B_BEYOND_METRICS = ("transition_ticks", "duration_rel", "energy_rel", "slip_accel_abs_rad_s2", "jerk_rel")
 
 
@@ -797,7 +800,7 @@ def test_backtoback_cli_fixed_point_against_float64(reference, fixed_sweep, tmp_
     assert rep["variant"]["tcu_overflows"] == {"runs": 0, "total": 0}
     rows = pq.read_table(tmp_path / "b" / "rows.parquet").to_pydict()
     assert len(rows["variant"]) == ref.num_rows
-    # beyond a bound: the row the sweep test lists (its lock-up 33 ms later), and two more
+    # beyond a bound: the row the sweep test lists (its lock-up 33 ms later), and four more
     # numbers it does not check, listed here with what they measured
     beyond = {(v, b): tuple(m for m in KNOWN_B2B_BEYOND_METRICS if rows[f"d.{m}"][i] > rep["bounds"][m])
               for i, (v, b) in enumerate(zip(rows["variant"], rows["base"])) if not rows["within"][i]}

@@ -91,8 +91,10 @@ def test_every_record_field_and_float_parameter_has_a_format():
         if p.dtype is not np.int64:
             assert f"p.{p.name}" in names
     assert set(ranges.INTERMEDIATES) <= names
-    # the bias fit's n^2 var(T) is the one product of the laws measured near int32's limit
-    assert qformats.FORMATS["int.bias_var"][3] <= 4
+    # the bias fit's sums are weighted means: its n^2 var(T) is T's own variance, far inside an
+    # int32 (as sums with forgetting it reached 2^28 at tau_bias_s = 0.3 s, and grew with it)
+    lo, hi = qformats.FORMATS["dw.bias_acc.n"][:2]
+    assert qformats.FORMATS["int.bias_var"][3] >= 16 and lo == 0.0 and 1.0 <= hi < 2.0
 
 
 def test_int_bits_hold_the_magnitude_itself():

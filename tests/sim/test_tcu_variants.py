@@ -33,11 +33,11 @@ N_CAMPAIGN = 18  # two variants of each of the envelope's nine bases
 # measured (commit of this file) where a variant is beyond bound + 2 x floor: {run: {metric: ceiling}}
 KNOWN_OVER = {"float32": {
     "robust-downshift": {"slip_accel_abs_rad_s2": 3.2},  # 2.85 (floor 0.39)
-    "envelope-0": {"slip_accel_abs_rad_s2": 1.5},     # 1.31 (floor 0.06)
-    "envelope-9": {"slip_accel_abs_rad_s2": 10.0},    # 8.9: its floor, 3.7 before main's plausibility checks, now covers it
+    "envelope-0": {"slip_accel_abs_rad_s2": 1.7},     # 1.55 (floor 0.06)
     "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41 (floor 0.07)
 }, "fixed": {
     "envelope-14": {"slip_accel_abs_rad_s2": 17.5},   # 15.7 (floors 4.56 at float32's resolution, 2e-5 at int32's)
+    "envelope-7": {"transition_ticks_max": 2},        # its lock-up 2 ticks from float64's (no perturbed run moved it)
 }}
 VARIANTS = tuple(KNOWN_OVER)
 # the resolutions whose floors judge a variant: a fixed-point value's relative resolution is
@@ -174,6 +174,40 @@ def test_the_one_decision_that_moves_by_more_than_a_tick_is_the_lock_up(results)
     assert set(moved) == {"SLIPPING_CLOSING->ENGAGED"}, moved
     # and it does move: in both variants and in the float32-resolution floor
     assert {w.split(" (")[1] for w in moved["SLIPPING_CLOSING->ENGAGED"]} >= {"float32)", "fixed)", "float32 floor)"}
+
+
+# a long drive: up to 5th and down, twice, with the bias fit's memory at 2 s (tau_bias_s, in
+# the parameter table's [0.005, 5])
+LONG_DRIVE_EVENTS = ((0.0, "pedal", 0.7), (1.0, "shift_to", 2), (3.0, "shift_to", 3), (5.5, "shift_to", 4),
+                     (8.5, "shift_to", 5), (11.0, "pedal", 0.2), (12.0, "shift_to", 4), (15.0, "shift_to", 3),
+                     (18.0, "shift_to", 2), (21.0, "pedal", 0.7), (22.0, "shift_to", 3), (25.0, "shift_to", 4),
+                     (28.5, "shift_to", 5), (32.0, "pedal", 0.2), (33.0, "shift_to", 4), (36.0, "shift_to", 3),
+                     (39.0, "shift_to", 2))
+LONG_DRIVE = ('name = "long-drive"\nduration_s = 44.0\n[initial]\ngear = 1\nw_e = 250.0\n[clutch]\nwear = "b"\n'
+              '[tcu]\ntau_bias_s = 2.0\n' + "".join(f"[[events]]\nt = {t}\n{k} = {v}\n" for t, k, v in LONG_DRIVE_EVENTS))
+
+
+def test_the_bias_fits_means_hold_their_formats_for_any_memory(tmp_path):
+    """The bias fit learns while the clutch is open, shift after shift. As sums with forgetting
+    its count grew to tau_bias / dt, and its format (sized on the sample's 0.3 s) held 512:
+    this drive saturated it 600 times in fixed point. As weighted means (controller.estimator)
+    the count is 1 - f^k < 1 whatever tau_bias: zero overflows, and the same shifts as float64."""
+    from controller.fixedrecords import overflow_counts
+    from hil.runs.metrics import compute_metrics
+
+    (tmp_path / "d.toml").write_text(LONG_DRIVE)
+    sc = load_scenario(tmp_path / "d.toml")
+    ref = build_rig(sc)
+    sig = run_rig(ref).signals
+    n = float(ref.tcu.tcu_dw["bias_acc"][0])
+    assert 0.3 < n < 1.0 and n * 2.0 / 1e-3 > 512  # as a sum: n tau_bias / dt, past the old format
+    rig = build_rig(sc, tcu_variant="fixed")
+    fx = run_rig(rig).signals
+    ts = rig.tcu
+    assert overflow_counts({"dw": ts.tcu_dw, "u": ts.tcu_u, "y": ts.tcu_y})["total"] == 0
+    kinds = [[(x["from_gear"], x["to_gear"], x["outcome"]) for x in compute_metrics(r)["shifts"]] for r in (sig, fx)]
+    assert kinds[0] == kinds[1] and len(kinds[0]) >= 8 and all(k[2] == "completed" for k in kinds[0])
+    assert compare(sig, fx)["phase_sequence_equal"]
 
 
 ESTIMATES = ("T_c_hat_nm", "w_c_ref_rad_s", "T_s_ref_nm")
