@@ -73,13 +73,15 @@ def _learn_bias(p, dw, T, d):
     f = p["bias_forget"]
     # weighted means, not sums: each stays within what it averages whatever tau_bias (a sum
     # with forgetting grows to tau_bias / dt samples' worth), which sizes its fixed-point
-    # format; the fit below is the same, its ratios are homogeneous in the sums
+    # format; the fit below is the same, its ratios are homogeneous in the sums. Each mean
+    # moves by w (x - mean): the state is summed, not multiplied, so a fixed-point state keeps
+    # its guard bits (a product takes 31 significant bits of each factor)
     w = lit(f, 1.0) - f
-    acc[0] = f * acc[0] + w
-    acc[1] = f * acc[1] + w * T
-    acc[2] = f * acc[2] + w * (T * T)
-    acc[3] = f * acc[3] + w * d
-    acc[4] = f * acc[4] + w * (T * d)
+    acc[0] = acc[0] + w * (lit(f, 1.0) - acc[0])
+    acc[1] = acc[1] + w * (T - acc[1])
+    acc[2] = acc[2] + w * (T * T - acc[2])
+    acc[3] = acc[3] + w * (d - acc[3])
+    acc[4] = acc[4] + w * (T * d - acc[4])
     n = acc[0]
     var = acc[2] * n - acc[1] * acc[1]  # n^2 times the variance of T
     if var > p["bias_spread_nm2"] * n * n:

@@ -29,7 +29,9 @@ import numpy as np
 
 MARGIN = 2.0       # measured ranges are widened by this factor (one bit of headroom)
 FRAC_MAX = 40      # a signal whose range is tiny still gets no more than this many fraction bits
-BIAS_SUMS = ("n", "sum_T", "sum_T2", "sum_d", "sum_Td")  # controller.estimator's bias_acc, in order
+# controller.estimator's bias_acc, in order: the count and four weighted means (the names are
+# the table's and the docs', from when they were sums)
+BIAS_SUMS = ("n", "sum_T", "sum_T2", "sum_d", "sum_Td")
 
 
 def int_bits(a: float) -> int:
@@ -84,7 +86,8 @@ GUARDED = ("T_e_ref_nm", "T_slope", "w_e_ref_rad_s", "w_e_slope", "s_ref_rad_s",
 
 def guard_bits(dtype) -> dict:
     """{float state of `dtype`: GUARD} for the states that accumulate their increments
-    (GUARDED, and the table's INTEGRATORS and FILTERS, the bias fit's five means among them)."""
+    (GUARDED, and the table's INTEGRATORS and FILTERS, the bias fit's five means among them:
+    controller.qtype.fixed_dtype guards a scalar, or an array with a format per element)."""
     from controller.fixedpoint import GUARD
     from controller.qformats import FILTERS, INTEGRATORS
 
@@ -207,20 +210,22 @@ def stored_formats() -> dict:
     (loop_info's twelve share one, the bias fit's five have one each), "int" for an integer
     field; "typed" for an intermediate (int.), which no record stores and typing formats
     operation by operation (controller.qtype), with the format the table says its range needs."""
+    from controller.params import check_tcu_params
     from controller.qformats import FORMATS
     from controller.qtype import qfields_of
-    from controller.tcu import make_tcu_params
 
-    dts = dict(zip(("p", "dw", "u", "y"), fixed_dtypes(make_tcu_params(None))))
+    dts = dict(zip(("p", "dw", "u", "y"), fixed_dtypes(check_tcu_params(None))))  # the dtypes only
     out = {}
     for name, (_, _, storage, frac, _) in FORMATS.items():
         rec, field, *sub = name.split(".")
         q = qfields_of(dts[rec]).get(field) if rec in dts else None
-        if q is None:
+        if q is None:  # an intermediate, or an integer field (stored as it is)
+            if rec != "int" and storage != "int":
+                raise KeyError(f"{name}: a Q format in controller.qformats that no fixed-point record has")
             out[name] = ("typed" if rec == "int" else storage, 31 - frac, frac)
             continue
         m, f, _, elems = q
-        if elems is not None:
+        if field == "bias_acc":
             m, f = elems[BIAS_SUMS.index(sub[0])]
         wide = dts[rec].fields[field][0].base == np.int64
         out[name] = ("int64" if wide else "int32", m, f)

@@ -47,7 +47,7 @@ metadata is not compared and would not). numba types the record as a `QRecord`: 
 to the field's format (rounded), saturates it to int32 with `fixedpoint.sat32` and counts each
 clamp in the record's own `q_overflow` counters (one per scalar Q field, `overflow_slots`). A
 nested array field is a `QArray` (one format for all its elements) or a `QVec` (a format per
-element): the int32 array and the record's counters together, so that a write to an element
+element): the int32 array (int64 with guard bits) and the record's counters together, so that a write to an element
 rounds, saturates and counts in the field's one slot as a scalar field's store does.
 """
 from __future__ import annotations
@@ -742,7 +742,7 @@ def _wide(typ, attr) -> bool:
 
 
 class _QElements(types.Type):
-    """A nested array field of Q elements: the int32 array in the record and the record's
+    """A nested array field of Q elements: the int32 (or int64) array in the record and the record's
     `q_overflow`, so that a store into an element saturates and counts in the field's slot as
     a store into a scalar field does."""
 
@@ -760,7 +760,7 @@ class QArray(_QElements):
 
 
 class QVec(_QElements):
-    """A 1-d nested array whose elements have formats of their own (the bias fit's five sums: a
+    """A 1-d nested array whose elements have formats of their own (the bias fit's five means: a
     count, a torque sum, a sum of squares ...), indexed by a constant (each element read in
     its format), or set by a run-time int (a ladder over the elements)."""
 
@@ -777,7 +777,7 @@ class _QElementsModel(models.StructModel):
 
 
 def _member(name: str):
-    """An intrinsic that reads member `name` ("data": the int32 array, "ovf": the record's
+    """An intrinsic that reads member `name` ("data": the int32 or int64 array, "ovf": the record's
     counters) of a QArray or QVec."""
     @intrinsic
     def get(typingctx, v):
@@ -800,7 +800,7 @@ def _qrecord_getattr(context, builder, typ, val, attr):
     if q is None:
         return record_getattr(context, builder, typ, val, attr)  # numba's
     elem = typ.typeof(attr)
-    if isinstance(elem, _QElements):  # the int32 array and the counters, as numba reads them
+    if isinstance(elem, _QElements):  # the raws' array and the counters, as numba reads them
         out = cgutils.create_struct_proxy(elem)(context, builder)
         out.data = record_getattr(context, builder, typ.plain, val, attr)
         out.ovf = record_getattr(context, builder, typ.plain, val, OVERFLOW_FIELD)
@@ -847,7 +847,7 @@ _CONVERTERS: dict = {}
 
 def _converter(t, to: QType):
     """A jitted function: a value of type t as the raw of format `to`, int64, not yet
-    saturated to int32 (the element store saturates and counts)."""
+    saturated (the element store saturates and counts)."""
     key = (t, to)
     if key in _CONVERTERS:
         return _CONVERTERS[key]
@@ -1033,9 +1033,10 @@ def to_fixed(record, dtype: np.dtype):
             continue
         if name in q and q[name][3] is not None:
             fs = np.array([f for _, f in q[name][3]]).reshape(dtype.fields[name][0].shape)
-            m0, f0 = q[name][3][0]  # an int64 array's elements saturate to their format's m + f
-            wide = dtype.fields[name][0].base == np.int64
-            out[name] = to_q_raws(src[name], fs, m0 + f0 if wide else 31)
+            bits = {m + f for m, f in q[name][3]}  # an int64 array's elements saturate to their m + f
+            if dtype.fields[name][0].base == np.int64 and len(bits) != 1:
+                raise ValueError(f"{name}: int64 elements of different widths ({sorted(bits)}), which fixed_dtype never makes")
+            out[name] = to_q_raws(src[name], fs, bits.pop() if dtype.fields[name][0].base == np.int64 else 31)
         elif name in q:
             out[name] = to_q_raws(src[name], q[name][1], _raw_bits(dtype, name))
         else:

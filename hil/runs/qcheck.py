@@ -1,6 +1,6 @@
 """The Q formats of controller.qformats put to the closed loop: the float64 TCU with every
 float state word (DW: integrators, observer and filter states, references, loop telemetry, the
-bias fit's sums, the kiss buffer) stored in its Q format after every step, round to nearest on
+bias fit's means, the kiss buffer) stored in its Q format after every step, round to nearest on
 the format's grid and saturated into its integer range, each clamp counted per signal.
 
 This is a storage check of the formats, not the fixed-point TCU: the arithmetic between two

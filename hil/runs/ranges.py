@@ -6,13 +6,14 @@ add the design ranges, propose a format per signal with a stated margin.
   compiled `run_ticks` as `amt-hil sim`), and after every tick the TCU's inputs, states and
   outputs are logged; `measured` is {name: (min, max)} over all runs, for every field (array
   fields per row where the rows are different quantities: loop_info per loop and part, the
-  bias fit's five sums), plus intermediates the laws form from them (`INTERMEDIATES`: the
+  bias fit's five weighted means), plus intermediates the laws form from them (`INTERMEDIATES`: the
   inverse clutch table's index, the slip and its error, the bias fit's variance product), and
   the derived parameters (`tcu_init`'s constants: gains times the tick, reciprocals, per-gear
   inertias) of each run's parameter set, an array as one quantity.
 - `propose(measured)`: per signal a range, the measured one widened by `MARGIN` around zero,
   joined with the design range where there is one (the DBC's range of a CAN signal, the
-  parameter table's [lo, hi] of a parameter, a PI integrator's clamp; a derived parameter has
+  parameter table's [lo, hi] of a parameter, a PI integrator's clamp, the bound of each of the
+  bias fit's means by what it averages, `_bias_means`; a derived parameter has
   only its measured range: a parameter set whose derived constant leaves its format is refused
   when the fixed-point records are made, controller.fixedrecords); its Q format has the integer bits that range
   needs and the rest of an int32's 31 bits as fraction. Integer fields stay integers.
@@ -191,8 +192,8 @@ def _is_integer(name: str) -> bool:
 
 
 def _fmt(lo, hi):
-    """(storage, fraction bits) for a range: int32 when its integer bits fit, else int64 (the
-    products the laws form, e.g. the bias fit's n^2 var(T), held in int64 as products are)."""
+    """(storage, fraction bits) for a range: int32 when its integer bits fit, else int64 (a
+    product of the laws past 31 integer bits, held in int64 as products are; none measured)."""
     m = int_bits(max(abs(lo), abs(hi)))
     return ("int32", 31 - m) if m <= 31 else ("int64", 63 - m)
 
@@ -232,14 +233,27 @@ def propose(measured: dict) -> dict:
 
 
 def _bias_means(out: dict) -> None:
-    """The bias fit's five sums (controller.estimator._learn_bias) are weighted means: their
-    count n = 1 - f^k is within [0, 1] whatever tau_bias, which is its design range; the means
-    of T, T^2, d and T d lie within what they average, measured as every state is. As sums with
-    forgetting they grew to tau_bias / dt samples' worth instead, and the sample's tau_bias
-    (0.3 s) sized them for no other (the parameter table's reaches 5 s)."""
-    m_lo, m_hi, _, _, m_src = out["dw.bias_acc.n"]
-    lo, hi = min(m_lo, 0.0), max(m_hi, 1.0)
-    out["dw.bias_acc.n"] = (lo, hi, *_fmt(lo, hi), f"{m_src} + bound: a weighted mean of 1 [0, 1]")
+    """The bias fit's five sums (controller.estimator._learn_bias) are weighted means, each
+    within what it averages whatever tau_bias_s: the count 1 - f^k within [0, 1]; the means of
+    T_e_est and of its square within u.T_e_est_nm's range (the DBC's and the sample's); the
+    means of d = T_c_hat + bias and of T d within the ranges those two states' formats give
+    their sum and product. Joined with the measured ranges, as the integrators' clamps are: a
+    mean measured at the sample's tau_bias_s (0.3 s) would hold no other (a short memory
+    tracks each sample: a downshift's blip with tau_bias_s = 0.005 s saturated it), and sums
+    with forgetting grew to tau_bias_s / dt samples' worth."""
+    t_lo, t_hi = out["u.T_e_est_nm"][:2]
+    d_lo = out["dw.T_c_hat_nm"][0] + out["dw.bias_nm"][0]
+    d_hi = out["dw.T_c_hat_nm"][1] + out["dw.bias_nm"][1]
+    corners = [a * b for a in (t_lo, t_hi) for b in (d_lo, d_hi)]
+    bounds = {"n": (0.0, 1.0, "1"),
+              "sum_T": (t_lo, t_hi, "u.T_e_est_nm"),
+              "sum_T2": (0.0, max(t_lo * t_lo, t_hi * t_hi), "u.T_e_est_nm^2"),
+              "sum_d": (d_lo, d_hi, "d = dw.T_c_hat_nm + dw.bias_nm"),
+              "sum_Td": (min(corners), max(corners), "u.T_e_est_nm d")}
+    for name, (b_lo, b_hi, what) in bounds.items():
+        m_lo, m_hi, _, _, m_src = out[f"dw.bias_acc.{name}"]
+        lo, hi = min(m_lo, b_lo), max(m_hi, b_hi)
+        out[f"dw.bias_acc.{name}"] = (lo, hi, *_fmt(lo, hi), f"{m_src} + bound: a weighted mean of {what} [{b_lo:.6g}, {b_hi:.6g}]")
 
 
 def qformats_source(formats: dict) -> str:

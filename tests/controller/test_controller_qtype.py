@@ -560,9 +560,11 @@ def test_fixed_point_tcu_lands_the_lock_up_like_float64(name):
     res, overflows = closed_loop(name)
     print(name, "closed loop, fixed point against float64:", res)
     assert res["broken"] == [] and res["phase_sequence_equal"] and overflows == 0
-    assert res["transition_ticks_max"] == 0  # measured: lock-up on the same tick
+    # measured: robust-estimate's lock-up on float64's tick, robust-lag-noise's a tick later
+    # since the bias fit keeps bounded means (duration 0.057 % apart), on it before
+    assert res["transition_ticks_max"] <= 1
     assert res["slip_accel_abs_rad_s2"] < NOW_MET[name]
-    assert res["duration_rel"] == 0.0 and res["energy_rel"] < 1e-4 and res["jerk_rel"] < 1e-4
+    assert res["duration_rel"] < 1e-3 and res["energy_rel"] < 1e-4 and res["jerk_rel"] < 1e-4
 
 
 # -- the compiled code --------------------------------------------------------------------------

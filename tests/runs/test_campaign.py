@@ -470,17 +470,19 @@ def test_a_fixed_point_sweep_on_a_dask_localcluster_is_the_local_one(campaign_fi
     assert t.equals(ref) and t.column("run.tcu_overflows").null_count == 0
 
 
-# a calibration within the parameter table that cannot shift: an estimator this slow (tau_est_s
-# at the table's 0.5 s) leaves upshift-2-3 unfinished in float64 too, and in fixed point its bias
-# fit's mean of the disturbance d (a filter state) leaves the format its measured range gave it
-SATURATING = '''name = "slow-estimate"
+# a plant beyond the TCU's model: engine drag growing with speed at the plant table's maximum
+# (1 N m s/rad), which the ECU's torque estimate leaves out, so the TCU sees it as the
+# estimate's bias; upshift-2-3 does not finish in float64 either, and in fixed point the bias
+# fit's outputs leave the formats the sample's ranges gave them (its five means cannot: they
+# are bounded by what they average)
+SATURATING = '''name = "engine-drag"
 base = ["upshift-2-3"]
 [design]
 method = "full-factorial"
 seed = 3
 [[factors]]
-key = "tcu.tau_est_s"
-levels = [0.3, 0.5]
+key = "plant.T_drag_1_nm_s_rad"
+levels = [0.0, 1.0]
 '''
 
 
@@ -497,10 +499,10 @@ def test_a_real_saturation_is_counted_alike_by_the_batch_loop_and_the_rig(tmp_pa
     one = run_one_by_one(c, Chunk(0, 0, 2), cols, seeds, "fixed")
     assert one.run.tobytes() == batch.run.tobytes() and one.shifts.tobytes() == batch.shifts.tobytes()
     assert batch.overflows.tolist() == one.overflows.tolist()
-    assert batch.overflows[0] == 0 and batch.overflows[1] > 0  # tau_est_s = 0.3 shifts, 0.5 saturates
+    assert batch.overflows[0] == 0 and batch.overflows[1] > 0  # no drag shifts, the table's most saturates
     rig = build_rig(variant_scenario(c, 0, {k: v[1] for k, v in cols.items()}, int(seeds[1]), 1), tcu_variant="fixed")
     run_rig(rig)
-    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.bias_acc"}
+    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.bias_nm", "dw.bias0_nm", "dw.bias1"}
     run_sweep(c, tmp_path / "o", jobs=1, progress=False, reports=False, tcu_variant="fixed")
     t = pq.read_table(tmp_path / "o" / "results.parquet")
     assert overflows_of(t) == {"runs": 1, "total": int(batch.overflows[1])}
@@ -581,8 +583,7 @@ def test_a_fixed_point_sweep_says_so_never_saturates_and_agrees_with_float64(fix
         m = json.loads(w.read_text())
         assert m["tcu_variant"] == "fixed" and m["tcu_overflows"]["total"] == 0, w
     # the same variants, shifts and outcomes as float64; duration and energy within the issue's
-    # 1 % on every row but the one listed with what it measured (22 of the 24 durations are
-    # equal to the tick; the one listed locks up 33 ms later: not traced)
+    # 1 % on every row but those listed with what they measured
     for col in ("variant", "base", "noise_seed", "shift", "kind", "outcome", "from_gear", "to_gear", "completed"):
         assert t.column(col).equals(ref.column(col)), col
     rows = list(zip(ref.column("variant").to_pylist(), ref.column("base").to_pylist()))
@@ -597,13 +598,12 @@ def test_a_fixed_point_sweep_says_so_never_saturates_and_agrees_with_float64(fix
     assert over == KNOWN_FIXED_OVER, over
 
 
-KNOWN_FIXED_OVER = {(2, "short-down", "duration_s"): 0.0316}  # measured: {(variant, base, metric): relative error}
-# measured with amt-hil backtoback: the rows beyond a bound and which (duration 3.2 %, lock-up slip
-# acceleration 71 rad/s^2 apart; a jerk peak 14 % apart; three more lock-ups, 28 and 2.3 rad/s^2
-# apart and 2 ticks late, since the bias fit keeps weighted means: docs/controller.md 10.5)
-KNOWN_FIXED_BEYOND = {(2, "short-down"): ("duration_rel", "slip_accel_abs_rad_s2"), (4, "short-down"): ("slip_accel_abs_rad_s2",),
-                      (6, "short-up"): ("jerk_rel",), (9, "short-down"): ("slip_accel_abs_rad_s2",),
-                      (11, "short-down"): ("transition_ticks",)}
+# measured: {(variant, base, metric): relative error} over 1 % (none since the bias fit keeps
+# bounded means; with sums, (2, "short-down")'s duration was 3.16 % off)
+KNOWN_FIXED_OVER: dict = {}
+# measured with amt-hil backtoback: the rows beyond a bound and which (a lock-up slip acceleration
+# 28.1 rad/s^2 apart, a jerk peak 14 % apart)
+KNOWN_FIXED_BEYOND = {(4, "short-down"): ("slip_accel_abs_rad_s2",), (6, "short-up"): ("jerk_rel",)}
 KNOWN_B2B_BEYOND_METRICS = ("transition_ticks", "duration_rel", "energy_rel", "slip_accel_abs_rad_s2", "jerk_rel")
 
 
@@ -718,6 +718,8 @@ def test_backtoback_finds_exactly_the_rows_edited_beyond_a_bound(reference, tmp_
     assert [rows["first_boundary_beyond"][i] for i in (0, 3, 5, 7, 9)] == ["", "request", "", "", "go_to_slipping"]
     assert r["shifts"]["transition_first_beyond"] == {"request": 1, "slipping_opening": 0, "synchronization": 0,
                                                       "go_to_slipping": 1, "slipping_closing": 0}
+    # every shift beyond the transition bound has its first boundary beyond named, and no other
+    assert sum(r["shifts"]["transition_first_beyond"].values()) == r["shifts"]["broken_by"]["transition_ticks"]
     assert r["runs"]["equivalent"] == 20
     assert r["shifts"]["broken_by"] == {"transition_ticks": 2, "same_kind_gears_outcome": 0, "missing": 0, "duration_rel": 1,
                                         "energy_rel": 0, "slip_accel_abs_rad_s2": 1, "jerk_rel": 0}
@@ -800,13 +802,12 @@ def test_backtoback_cli_fixed_point_against_float64(reference, fixed_sweep, tmp_
     assert rep["variant"]["tcu_overflows"] == {"runs": 0, "total": 0}
     rows = pq.read_table(tmp_path / "b" / "rows.parquet").to_pydict()
     assert len(rows["variant"]) == ref.num_rows
-    # beyond a bound: the row the sweep test lists (its lock-up 33 ms later), and four more
-    # numbers it does not check, listed here with what they measured
+    # beyond a bound: the rows listed with what they measured, numbers the sweep test does not check
     beyond = {(v, b): tuple(m for m in KNOWN_B2B_BEYOND_METRICS if rows[f"d.{m}"][i] > rep["bounds"][m])
               for i, (v, b) in enumerate(zip(rows["variant"], rows["base"])) if not rows["within"][i]}
     assert beyond == {k: tuple(v) for k, v in KNOWN_FIXED_BEYOND.items()}, beyond
-    i = _row_of(rows, 2, "short-down")
-    assert rows["d.duration_rel"][i] == pytest.approx(KNOWN_FIXED_OVER[(2, "short-down", "duration_s")], abs=1e-4)
+    i = _row_of(rows, 4, "short-down")
+    assert rows["d.slip_accel_abs_rad_s2"][i] == pytest.approx(28.1, abs=0.1)
     assert rep["runs"]["equivalent"] == ref.num_rows - len(KNOWN_FIXED_BEYOND)  # a shift per run
     # as populations, the durations and energies of each shift type are equivalent within the
     # bounds, and the jerk peaks but where the one row beyond its bound (14 %) widens the interval

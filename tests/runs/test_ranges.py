@@ -91,8 +91,8 @@ def test_every_record_field_and_float_parameter_has_a_format():
         if p.dtype is not np.int64:
             assert f"p.{p.name}" in names
     assert set(ranges.INTERMEDIATES) <= names
-    # the bias fit's sums are weighted means: its n^2 var(T) is T's own variance, far inside an
-    # int32 (as sums with forgetting it reached 2^28 at tau_bias_s = 0.3 s, and grew with it)
+    # the bias fit's sums are weighted means: its n^2 var(T) is at most T's own variance, far
+    # inside an int32 (as sums with forgetting it reached 2^28 at tau_bias_s = 0.3 s, and grew with it)
     lo, hi = qformats.FORMATS["dw.bias_acc.n"][:2]
     assert qformats.FORMATS["int.bias_var"][3] >= 16 and lo == 0.0 and 1.0 <= hi < 2.0
 
@@ -116,8 +116,11 @@ def test_what_the_records_store_holds_each_signals_range():
     for name, (storage, m, f) in stored.items():
         lo, hi, t_storage, t_frac, _ = qformats.FORMATS[name]
         kinds[storage] = kinds.get(storage, 0) + 1
-        if storage in ("int", "typed"):
-            assert t_storage == storage or storage == "typed", name
+        if storage == "int":
+            assert t_storage == "int", name
+            continue
+        if storage == "typed":
+            assert name.startswith("int."), name
             continue
         assert max(abs(lo), abs(hi)) < 2.0 ** m, name
         if storage == "int64":

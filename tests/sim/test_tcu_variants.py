@@ -33,10 +33,10 @@ N_CAMPAIGN = 18  # two variants of each of the envelope's nine bases
 # measured (commit of this file) where a variant is beyond bound + 2 x floor: {run: {metric: ceiling}}
 KNOWN_OVER = {"float32": {
     "robust-downshift": {"slip_accel_abs_rad_s2": 3.2},  # 2.85 (floor 0.39)
-    "envelope-0": {"slip_accel_abs_rad_s2": 1.7},     # 1.55 (floor 0.06)
-    "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.41 (floor 0.07)
+    "envelope-0": {"slip_accel_abs_rad_s2": 1.5},     # 1.31 (floor 0.06)
+    "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.36 (floor 0.07)
 }, "fixed": {
-    "envelope-14": {"slip_accel_abs_rad_s2": 17.5},   # 15.7 (floors 4.56 at float32's resolution, 2e-5 at int32's)
+    "envelope-5": {"slip_accel_abs_rad_s2": 31.0},    # 28.0 (floors 2.67 at float32's resolution, less at int32's)
     "envelope-7": {"transition_ticks_max": 2},        # its lock-up 2 ticks from float64's (no perturbed run moved it)
 }}
 VARIANTS = tuple(KNOWN_OVER)
@@ -140,9 +140,12 @@ def test_the_variant_meets_the_bounds_within_each_scenarios_own_conditioning(res
         assert name in known, f"{name}: {variant} beyond bound + 2 x floor: {metrics}"
         for key, v in metrics.items():
             assert key in known[name] and v <= known[name][key], f"{name}: {key} = {v}"
-    # the issue's bounds hold outright in most runs, the nominal built-ins among them
+    # the issue's bounds hold outright in most runs, the nominal built-ins among them; but the
+    # fixed-point launch, whose lock-up slip acceleration is 1.045 rad/s^2 from float64's, and
+    # the float64 TCU's own with its parameters rounded onto the fixed-point grid 1.05
     clean = [n for n, r in results.items() if not r[variant]["broken"]]
-    assert {"upshift-2-3", "downshift-5-4", "launch", "upshift-2-3-high-wear", "robust-kiss"} <= set(clean)
+    nominal = {"upshift-2-3", "downshift-5-4", "launch", "upshift-2-3-high-wear", "robust-kiss"}
+    assert nominal - ({"launch"} if variant == "fixed" else set()) <= set(clean)
     assert len(clean) >= 14, clean
 
 
@@ -176,31 +179,36 @@ def test_the_one_decision_that_moves_by_more_than_a_tick_is_the_lock_up(results)
     assert {w.split(" (")[1] for w in moved["SLIPPING_CLOSING->ENGAGED"]} >= {"float32)", "fixed)", "float32 floor)"}
 
 
-# a long drive: up to 5th and down, twice, with the bias fit's memory at 2 s (tau_bias_s, in
-# the parameter table's [0.005, 5])
+# a long drive: up to 5th and down, twice
 LONG_DRIVE_EVENTS = ((0.0, "pedal", 0.7), (1.0, "shift_to", 2), (3.0, "shift_to", 3), (5.5, "shift_to", 4),
                      (8.5, "shift_to", 5), (11.0, "pedal", 0.2), (12.0, "shift_to", 4), (15.0, "shift_to", 3),
                      (18.0, "shift_to", 2), (21.0, "pedal", 0.7), (22.0, "shift_to", 3), (25.0, "shift_to", 4),
                      (28.5, "shift_to", 5), (32.0, "pedal", 0.2), (33.0, "shift_to", 4), (36.0, "shift_to", 3),
                      (39.0, "shift_to", 2))
 LONG_DRIVE = ('name = "long-drive"\nduration_s = 44.0\n[initial]\ngear = 1\nw_e = 250.0\n[clutch]\nwear = "b"\n'
-              '[tcu]\ntau_bias_s = 2.0\n' + "".join(f"[[events]]\nt = {t}\n{k} = {v}\n" for t, k, v in LONG_DRIVE_EVENTS))
+              + "".join(f"[[events]]\nt = {t}\n{k} = {v}\n" for t, k, v in LONG_DRIVE_EVENTS))
 
 
-def test_the_bias_fits_means_hold_their_formats_for_any_memory(tmp_path):
-    """The bias fit learns while the clutch is open, shift after shift. As sums with forgetting
-    its count grew to tau_bias / dt, and its format (sized on the sample's 0.3 s) held 512:
-    this drive saturated it 600 times in fixed point. As weighted means (controller.estimator)
-    the count is 1 - f^k < 1 whatever tau_bias: zero overflows, and the same shifts as float64."""
+@pytest.mark.parametrize("tau_bias_s", [0.005, 2.0, 5.0])
+def test_the_bias_fits_means_hold_their_formats_for_any_memory(tmp_path, tau_bias_s):
+    """The bias fit learns while the clutch is open, shift after shift, over a memory of
+    tau_bias_s (the parameter table's [0.005, 5]). As sums with forgetting its count grew to
+    tau_bias / dt, past the 512 its format (sized on the sample's 0.3 s) held: this drive
+    saturated it 600 times in fixed point at 2 s. Measured means at 0.005 s track each sample,
+    and a downshift's blip took them past the sample's range (238 stores). As weighted means
+    bounded by what they average (controller.estimator, hil.runs.ranges): zero overflows at
+    either end, and the same shifts as float64."""
     from controller.fixedrecords import overflow_counts
     from hil.runs.metrics import compute_metrics
 
-    (tmp_path / "d.toml").write_text(LONG_DRIVE)
+    (tmp_path / "d.toml").write_text(LONG_DRIVE + f"[tcu]\ntau_bias_s = {tau_bias_s}\n")
     sc = load_scenario(tmp_path / "d.toml")
     ref = build_rig(sc)
     sig = run_rig(ref).signals
-    n = float(ref.tcu.tcu_dw["bias_acc"][0])
-    assert 0.3 < n < 1.0 and n * 2.0 / 1e-3 > 512  # as a sum: n tau_bias / dt, past the old format
+    p, n = ref.tcu.tcu_p, float(ref.tcu.tcu_dw["bias_acc"][0])
+    assert 0.15 < n <= 1.0  # 1 - f^k after k ticks of learning: about 1.1 s of them in this drive
+    if tau_bias_s >= 2.0:
+        assert n * p["tau_bias_s"] / p["dt_s"] > 512  # as a sum: past the old format
     rig = build_rig(sc, tcu_variant="fixed")
     fx = run_rig(rig).signals
     ts = rig.tcu

@@ -161,7 +161,7 @@ def _first_beyond(a: dict, b: dict) -> str:
     if any(a[c] != b[c] for c in SAME_COLUMNS):
         return ""
     gap = np.abs(_boundaries(a) - _boundaries(b)) / TICK_S
-    beyond = np.flatnonzero(np.round(gap) > PHASE_TICKS)  # a NaN gap (no such phase) is never beyond
+    beyond = np.flatnonzero(np.round(gap) > PHASE_TICKS)  # NaN (a shift without a request time) is never beyond
     return BOUNDARIES[int(beyond[0])] if beyond.size else ""
 
 
