@@ -154,27 +154,20 @@ NO_DIFFS = {"transition_ticks": math.inf, **dict.fromkeys(METRICS, math.inf)}
 BOUNDARIES = ("request", *(f.removeprefix("t_") for f in PHASE_FIELDS))
 
 
-def _first_beyond(a: dict, b: dict) -> str:
-    """The first of the shifts' phase boundaries more than PHASE_TICKS ticks apart ("" if none,
-    or if they are not the same shift): the boundaries are cumulative, so the later ones move
-    with it, and this is where the two runs' decisions part."""
-    if any(a[c] != b[c] for c in SAME_COLUMNS):
-        return ""
-    gap = np.abs(_boundaries(a) - _boundaries(b)) / TICK_S
-    beyond = np.flatnonzero(np.round(gap) > PHASE_TICKS)  # NaN (a shift without a request time) is never beyond
-    return BOUNDARIES[int(beyond[0])] if beyond.size else ""
-
-
-def _row_diffs(a: dict, b: dict) -> tuple[dict, list[str]]:
-    """The differences of shift b from reference shift a, and the bounds it breaks. As in
-    hil.runs.backtoback.compare: a shift of another kind, gears or outcome is that and nothing
-    more (inf differences), and a metric the reference does not have (NaN: a shift to neutral
-    has no lock-up) is no difference."""
+def _row_diffs(a: dict, b: dict) -> tuple[dict, list[str], str]:
+    """The differences of shift b from reference shift a, the bounds it breaks, and the first of
+    its phase boundaries more than PHASE_TICKS ticks apart ("" if none): the boundaries are
+    cumulative, so the later ones move with it, and this is where the two runs' decisions part.
+    As in hil.runs.backtoback.compare: a shift of another kind, gears or outcome is that and
+    nothing more (inf differences), and a metric the reference does not have (NaN: a shift to
+    neutral has no lock-up) is no difference."""
     broken = [f"{c} {b[c]!r}, reference {a[c]!r}" for c in SAME_COLUMNS if a[c] != b[c]]
     if broken:
-        return dict(NO_DIFFS), broken
+        return dict(NO_DIFFS), broken, ""
     gap = np.abs(_boundaries(a) - _boundaries(b))
     d = {"transition_ticks": round(float(np.nanmax(gap)) / TICK_S) if np.any(~np.isnan(gap)) else math.nan}
+    beyond = np.flatnonzero(np.round(gap / TICK_S) > PHASE_TICKS)  # NaN (no request time) is never beyond
+    first = BOUNDARIES[int(beyond[0])] if beyond.size else ""
     if d["transition_ticks"] > BOUNDS["transition_ticks"]:
         broken.append(f"a phase boundary {d['transition_ticks']} ticks from the reference's (bound {PHASE_TICKS})")
     for key, (col, rel, bound) in METRICS.items():
@@ -187,7 +180,7 @@ def _row_diffs(a: dict, b: dict) -> tuple[dict, list[str]]:
             d[key] = abs(y - x) / abs(x) if rel and x != 0 else abs(y - x)
         if d[key] > bound:
             broken.append(f"{key} {d[key]:.4g} > {bound:g}")
-    return d, broken
+    return d, broken, first
 
 
 def _paired(x: np.ndarray, y: np.ndarray, rel: bool, bound: float) -> dict:
@@ -275,13 +268,12 @@ def compare_sweeps(ref_dir, var_dir, floor_dir=None) -> tuple[dict, dict]:
             d, broken = dict(NO_DIFFS), [f"shift {key[2]} only in the {'variant' if a is None else 'reference'}"]
             broken_by["missing"] += 1
         else:
-            d, broken = _row_diffs(a, b)
+            d, broken, first = _row_diffs(a, b)
             if any(a[c] != b[c] for c in SAME_COLUMNS):
                 broken_by["same_kind_gears_outcome"] += 1
             else:
                 for m, bound in BOUNDS.items():
                     broken_by[m] += d[m] > bound
-                first = _first_beyond(a, b)
                 if first:
                     first_beyond[first] += 1
         if key[:2] in differs:
@@ -387,8 +379,8 @@ def _floor(floor: tuple, a_rows: dict, cols: dict) -> dict:
     first_beyond = dict.fromkeys(BOUNDARIES, 0)
     for i, key in enumerate(zip(cols["variant"], cols["base"], cols["shift"])):
         a, f = a_rows.get(key), f_rows.get(key)
-        d, broken = (dict(NO_DIFFS), ["missing"]) if a is None or f is None else _row_diffs(a, f)
-        if a is not None and f is not None and (first := _first_beyond(a, f)):
+        d, broken, first = (dict(NO_DIFFS), ["missing"], "") if a is None or f is None else _row_diffs(a, f)
+        if first:
             first_beyond[first] += 1
         for m in BOUNDS:
             fd[m][i] = d[m]
