@@ -57,6 +57,13 @@ def _jitted_loop(p, dw0, dw, us, y):
     return acc
 
 
+def _one_element(record):
+    """The one-element array behind `record` (a record made from a 0-d array, as the float32 and
+    fixed-point parameter records are, is viewed as one)."""
+    b = record.base
+    return b if b.ndim == 1 else b.reshape(1)
+
+
 def _inputs(u_dtype, variant):
     """The recorded float64 inputs as records of `u_dtype`."""
     if variant != "fixed":
@@ -75,10 +82,11 @@ def test_tcu_step_in_a_jitted_loop(benchmark, variant):
     side = build_tcu_side(load_scenario("upshift-2-3"), variant=variant)
     p, dw0, y0 = side.tcu_p, side.tcu_dw, side.tcu_y
     us = _inputs(side.tcu_u.dtype, variant)
-    dw, y = dw0.base.copy(), y0.base.copy()
+    p, dw0 = _one_element(p), _one_element(dw0)
+    dw, y = dw0.copy(), _one_element(y0).copy()
 
     def run():
-        _jitted_loop(p.base, dw0.base, dw, us, y)
+        _jitted_loop(p, dw0, dw, us, y)
         return y[0]
 
     run()  # compile outside the timing
