@@ -12,8 +12,9 @@ add the design ranges, propose a format per signal with a stated margin.
   inertias) of each run's parameter set, an array as one quantity.
 - `propose(measured)`: per signal a range, the measured one widened by `MARGIN` around zero,
   joined with the design range where there is one (the DBC's range of a CAN signal, the
-  parameter table's [lo, hi] of a parameter, a PI integrator's clamp, the bound of each of the
-  bias fit's means by what it averages, `_bias_means`; a derived parameter has
+  parameter table's [lo, hi] of a parameter, a PI integrator's clamp and a clamped state's
+  (`STATE_CLAMPS`), the speeds' range for the lock detection's low-passed slip, the bound of
+  each of the bias fit's means by what it averages, `_bias_means`; a derived parameter has
   only its measured range: a parameter set whose derived constant leaves its format is refused
   when the fixed-point records are made, controller.fixedrecords); its Q format has the integer bits that range
   needs and the rest of an int32's 31 bits as fraction. Integer fields stay integers.
@@ -46,6 +47,8 @@ INTEGRATORS = ("i2", "i3", "i4", "i5", "is_", "obs_ve", "obs_ac", "obs_aw")
 # the PI integrators that controller.laws clamps, and the limit each is clamped to
 INTEGRATOR_CLAMPS = {"i3": "i3_lim", "i5": "i5_lim", "is_": "i2_lim"}
 FILTERS = ("obs_we", "obs_wc", "obs_ww", "est_xc", "x_c_lp_mm", "slip_lock_f", "bias_acc")
+# states the TCU clamps to +-a parameter (the bias fit's gain part, controller.estimator)
+STATE_CLAMPS = {"bias1": "bias_gain_max"}
 
 
 def _columns(prefix, rec_dtype):
@@ -228,6 +231,21 @@ def propose(measured: dict) -> dict:
         top = out[f"p.{lim}"][1]
         lo, hi = min(lo, -top), max(hi, top)
         out[f"dw.{integ}"] = (lo, hi, *_fmt(lo, hi), f"{src} + clamp +-p.{lim} [{-top:g}, {top:g}]")
+    # so is a state clamped to +-a parameter; and the lock detection's low-pass of the slip
+    # w_e - w_c stays within the slip's range, which the two speeds' (the DBC's) give. Both were
+    # inside the sample's x2 and beyond it in a second sample of the envelope (the
+    # envelope-fine-sensors campaign: 85 saturating stores of slip_lock_f in a launch whose
+    # engine flared, bias1 on its clamp of 0.25 in three downshifts)
+    for state, lim in STATE_CLAMPS.items():
+        lo, hi, _, _, src = out[f"dw.{state}"]
+        top = out[f"p.{lim}"][1]
+        lo, hi = min(lo, -top), max(hi, top)
+        out[f"dw.{state}"] = (lo, hi, *_fmt(lo, hi), f"{src} + clamp +-p.{lim} [{-top:g}, {top:g}]")
+    (we_lo, we_hi), (wc_lo, wc_hi) = out["u.w_e_meas_rad_s"][:2], out["u.w_c_meas_rad_s"][:2]
+    lo, hi, _, _, src = out["dw.slip_lock_f"]
+    s_lo, s_hi = we_lo - wc_hi, we_hi - wc_lo
+    lo, hi = min(lo, s_lo), max(hi, s_hi)
+    out["dw.slip_lock_f"] = (lo, hi, *_fmt(lo, hi), f"{src} + a low-pass of u.w_e_meas_rad_s - u.w_c_meas_rad_s [{s_lo:g}, {s_hi:g}]")
     _bias_means(out)
     return out
 

@@ -68,6 +68,25 @@ def test_every_clamped_pi_integrator_holds_its_clamp():
         assert lo <= -top and top <= hi, integ
 
 
+def test_a_clamped_state_and_the_low_passed_slip_hold_their_design_ranges():
+    """The bias fit's gain part may sit on its clamp, +-bias_gain_max, up to the table's maximum;
+    the lock detection's low-passed slip anywhere the two speeds' ranges allow. Sized on the
+    sample alone, a second sample of the envelope saturated both (85 and 48 stores)."""
+    import inspect
+
+    from controller import estimator
+
+    src = inspect.getsource(estimator._learn_bias)
+    for state, lim in ranges.STATE_CLAMPS.items():
+        assert f'if b1 > p["{lim}"]' in src and f'dw["{state}"] = b1' in src  # the clamp this range stands for
+        lo, hi = qformats.FORMATS[f"dw.{state}"][:2]
+        top = qformats.FORMATS[f"p.{lim}"][1]
+        assert lo <= -top and top <= hi and top == 1.0, state
+    (we_lo, we_hi), (wc_lo, wc_hi) = (qformats.FORMATS[f"u.{n}"][:2] for n in ("w_e_meas_rad_s", "w_c_meas_rad_s"))
+    lo, hi = qformats.FORMATS["dw.slip_lock_f"][:2]
+    assert lo <= we_lo - wc_hi and we_hi - wc_lo <= hi
+
+
 def test_can_signals_hold_the_dbcs_range_and_resolve_its_scale():
     from hil.can.dbc import load_dbc
 

@@ -179,6 +179,83 @@ def test_the_one_decision_that_moves_by_more_than_a_tick_is_the_lock_up(results)
     assert {w.split(" (")[1] for w in moved["SLIPPING_CLOSING->ENGAGED"]} >= {"float32)", "fixed)", "float32 floor)"}
 
 
+# The same runs with the rig's sensors read at 1/100 of their CAN signals' resolution: the
+# resolutions of the built-in campaign made for number-format proofs (its one-level factors).
+FINE_CAMPAIGN = "envelope-fine-sensors"
+# measured (commit of this file): the runs that still miss a bound outright at the fine
+# resolutions, with what they miss by (the CAN resolutions' are 10 for fixed point, 15 for float32)
+KNOWN_FINE = {"float32": {"robust-lag-noise", "envelope-9", "envelope-10", "envelope-13", "envelope-16", "envelope-17"},
+              "fixed": {"envelope-10", "envelope-17"}}  # lock-ups 3 and 206 ticks apart (slip acc. 4.2, 3.8 rad/s^2)
+
+
+def _fine_overrides() -> dict:
+    c = load_campaign(FINE_CAMPAIGN)
+    out = {f.key.removeprefix("plant."): f.levels[0] for f in c.factors if f.key.startswith("plant.res_")}
+    assert len(out) == 5 and all(len(f.levels) == 1 for f in c.factors if f.key.startswith("plant.res_"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def fine_results():
+    """The sample's runs on sensors at 1/100 of the CAN resolution: {run: {variant: compare,
+    "floor": {"float32": the float32-resolution floor}}}."""
+    import dataclasses
+
+    fine = _fine_overrides()
+    scenarios = {n: load_scenario(n) for n in builtin_names()} | _campaign_scenarios()
+    out = {}
+    for name, sc in scenarios.items():
+        sc = dataclasses.replace(sc, plant_overrides={**sc.plant_overrides, **fine})
+        ref = run_rig(build_rig(sc)).signals
+        out[name] = {"floor": {"float32": _floor(ref, sc, "float32")}} | {v: compare(ref, run_rig(build_rig(sc, tcu_variant=v)).signals)
+                                                              for v in VARIANTS}
+    return out
+
+
+def test_the_rigs_sensor_quantization_is_what_turns_roundings_into_ticks(results, fine_results):
+    """On the rig's CAN resolutions one sample a quantization step apart (0.02 rad/s of engine
+    speed) is more than the bounds can take: at r_end = 2 rad/s^2 the lock-up moves a tick per
+    0.002 rad/s of slip, and two closed loops that differ at all meet such a sample somewhere
+    (docs/controller.md 10.3, the launch). Read 100 times finer, the same runs miss far less
+    often, float64 with its parameters rounded too: what is left of a format's misses is its
+    arithmetic and the thresholds, not the rig's sensors."""
+    def broken(res, who):
+        return {n for n, r in res.items() if (r["floor"]["float32"] if who == "floor" else r[who])["broken"]}
+
+    for who in (*VARIANTS, "floor"):
+        coarse, fine = broken(results, who), broken(fine_results, who)
+        assert len(fine) <= len(coarse) // 2, (who, sorted(coarse), sorted(fine))
+    for v in VARIANTS:
+        assert broken(fine_results, v) <= KNOWN_FINE[v], (v, sorted(broken(fine_results, v)))
+        assert all(fine_results[n][v]["phase_sequence_equal"] for n in fine_results), v
+    # the fixed point meets every bound outright in 34 of the 36 runs on fine sensors, and the
+    # float64 TCU with its parameters rounded through float32 misses those two as well (the
+    # CAN resolutions: 19 runs; measured here, fine: 5; float32 6, of which 3 the floor's)
+    assert len(fine_results) - len(broken(fine_results, "fixed")) >= 34
+    assert broken(fine_results, "fixed") <= broken(fine_results, "floor")
+
+
+# the runs of envelope-fine-sensors (variant, base) in which the fixed-point TCU saturated
+# dw.slip_lock_f (a launch whose engine flared: 85 stores) and dw.bias1 (on its clamp: 15, 5,
+# 28), their formats then sized on the sample's ranges alone
+FINE_SATURATED = ((55, "launch"), (528, "down-3-2"), (557, "down-2-1"), (557, "down-3-2"))
+
+
+def test_the_fixed_point_tcu_holds_where_a_second_envelope_sample_saturated_it():
+    from controller.fixedrecords import overflow_counts
+
+    c = load_campaign(FINE_CAMPAIGN)
+    cols = design_columns(c)
+    seeds = noise_seeds(c.seed, 0, max(i for i, _ in FINE_SATURATED) + 1)
+    for i, base in FINE_SATURATED:
+        b = next(k for k, sc in enumerate(c.bases) if sc.name == base)
+        sc = variant_scenario(c, b, {k: v[i] for k, v in cols.items()}, int(seeds[i]), i)
+        rig = build_rig(sc, tcu_variant="fixed")
+        run_rig(rig)
+        ts = rig.tcu
+        assert overflow_counts({"dw": ts.tcu_dw, "u": ts.tcu_u, "y": ts.tcu_y})["total"] == 0, (i, base)
+
+
 # a long drive: up to 5th and down, twice
 LONG_DRIVE_EVENTS = ((0.0, "pedal", 0.7), (1.0, "shift_to", 2), (3.0, "shift_to", 3), (5.5, "shift_to", 4),
                      (8.5, "shift_to", 5), (11.0, "pedal", 0.2), (12.0, "shift_to", 4), (15.0, "shift_to", 3),
