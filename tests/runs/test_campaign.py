@@ -502,7 +502,9 @@ def test_a_real_saturation_is_counted_alike_by_the_batch_loop_and_the_rig(tmp_pa
     assert batch.overflows[0] == 0 and batch.overflows[1] > 0  # no drag shifts, the table's most saturates
     rig = build_rig(variant_scenario(c, 0, {k: v[1] for k, v in cols.items()}, int(seeds[1]), 1), tcu_variant="fixed")
     run_rig(rig)
-    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.bias_nm", "dw.bias0_nm", "dw.bias1"}
+    # the fit's offset and the bias it gives (its gain part sits on its clamp, which its format
+    # holds: hil.runs.ranges.STATE_CLAMPS)
+    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.bias_nm", "dw.bias0_nm"}
     run_sweep(c, tmp_path / "o", jobs=1, progress=False, reports=False, tcu_variant="fixed")
     t = pq.read_table(tmp_path / "o" / "results.parquet")
     assert overflows_of(t) == {"runs": 1, "total": int(batch.overflows[1])}
