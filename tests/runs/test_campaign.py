@@ -127,6 +127,24 @@ def test_builtin_campaigns_load():
     assert [b.name for b in wk.bases] == ["upshift-2-3", "downshift-5-4", "launch"]
 
 
+def test_envelope_fine_sensors_is_the_envelope_with_its_sensors_read_100_times_finer():
+    """The number-format proofs' campaign is a copy of the envelope's file (campaign files have
+    no inheritance): the same bases, design and bounds, the same factors in the same order, and
+    five one-level factors more, each sensor's resolution at 1/100 of the plant table's default
+    (the DBC's scale). A change to the envelope that is not made to it fails here."""
+    from plant.params import PLANT
+
+    env, fine = load_campaign("envelope"), load_campaign("envelope-fine-sensors")
+    assert (fine.bases, fine.method, fine.variants, fine.seed, fine.bounds) == \
+        (env.bases, env.method, env.variants, env.seed, env.bounds)
+    n = len(env.factors)
+    assert fine.factors[:n] == env.factors
+    res = {f.key.removeprefix("plant."): f.levels for f in fine.factors[n:]}
+    assert set(res) == {"res_w_e_rad_s", "res_w_c_rad_s", "res_w_w_rad_s", "res_x_c_mm", "res_T_e_nm"}
+    for name, levels in res.items():
+        assert levels == (pytest.approx(PLANT.by_name[name].value / 100, rel=1e-12),), name
+
+
 @pytest.mark.parametrize("old, new, reason", [
     ('method = "lhs"', 'method = "random"', "design.method = 'random': expected one of full-factorial, lhs, sobol"),
     ('variants = 12', 'variants = 0', "design.variants = 0: an integer 1..1000000"),

@@ -183,7 +183,7 @@ def test_the_one_decision_that_moves_by_more_than_a_tick_is_the_lock_up(results)
 # resolutions of the built-in campaign made for number-format proofs (its one-level factors).
 FINE_CAMPAIGN = "envelope-fine-sensors"
 # measured (commit of this file): the runs that still miss a bound outright at the fine
-# resolutions, with what they miss by (the CAN resolutions' are 10 for fixed point, 15 for float32)
+# resolutions (on the CAN resolutions 10 runs for fixed point, 15 for float32)
 KNOWN_FINE = {"float32": {"robust-lag-noise", "envelope-9", "envelope-10", "envelope-13", "envelope-16", "envelope-17"},
               "fixed": {"envelope-10", "envelope-17"}}  # lock-ups 3 and 206 ticks apart (slip acc. 4.2, 3.8 rad/s^2)
 
