@@ -13,7 +13,8 @@ add the design ranges, propose a format per signal with a stated margin.
 - `propose(measured)`: per signal a range, the measured one widened by `MARGIN` around zero,
   joined with the design range where there is one (the DBC's range of a CAN signal, the
   parameter table's [lo, hi] of a parameter, a PI integrator's clamp and a clamped state's
-  (`STATE_CLAMPS`), the speeds' range for the lock detection's low-passed slip, the bound of
+  (`STATE_CLAMPS`), the speeds' range for the lock detection's low-passed slip and for the
+  loops' telemetry (a P part: a gain's format times the slip's span), the bound of
   each of the bias fit's means by what it averages, `_bias_means`; a derived parameter has
   only its measured range: a parameter set whose derived constant leaves its format is refused
   when the fixed-point records are made, controller.fixedrecords); its Q format has the integer bits that range
@@ -49,6 +50,8 @@ INTEGRATOR_CLAMPS = {"i3": "i3_lim", "i5": "i5_lim", "is_": "i2_lim"}
 FILTERS = ("obs_we", "obs_wc", "obs_ww", "est_xc", "x_c_lp_mm", "slip_lock_f", "bias_acc")
 # states the TCU clamps to +-a parameter (the bias fit's gain part, controller.estimator)
 STATE_CLAMPS = {"bias1": "bias_gain_max"}
+# each loop's proportional gain (controller.laws: loop_info's P part is that gain times the error)
+LOOP_GAINS = {"c3": "kp3", "slip": "kps", "sync": "kp5"}
 
 
 def _columns(prefix, rec_dtype):
@@ -246,6 +249,16 @@ def propose(measured: dict) -> dict:
     s_lo, s_hi = we_lo - wc_hi, we_hi - wc_lo
     lo, hi = min(lo, s_lo), max(hi, s_hi)
     out["dw.slip_lock_f"] = (lo, hi, *_fmt(lo, hi), f"{src} + a low-pass of u.w_e_meas_rad_s - u.w_c_meas_rad_s [{s_lo:g}, {s_hi:g}]")
+    # the loops' telemetry (loop_info, twelve parts in one format) reports a P part the loop's
+    # output need not follow (its saturation is what the limit flag says): a gain times an
+    # error, the gain within what its format holds (a parameter set past it is refused), the
+    # error within the span of the slip's range, the widest of the three loops' errors. A second
+    # sample of the envelope took the slip loop's P past the sample's range (2207 N m, a launch)
+    for row, gain in LOOP_GAINS.items():
+        top = 2.0 ** int_bits(max(abs(v) for v in out[f"p.{gain}"][:2])) * (s_hi - s_lo)
+        lo, hi, _, _, src = out[f"y.loop_info.{row}.P"]
+        lo, hi = min(lo, -top), max(hi, top)
+        out[f"y.loop_info.{row}.P"] = (lo, hi, *_fmt(lo, hi), f"{src} + p.{gain}'s format x the slip's span [{-top:g}, {top:g}]")
     _bias_means(out)
     return out
 

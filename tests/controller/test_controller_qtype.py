@@ -69,7 +69,7 @@ def test_every_float_field_of_the_records_has_a_format():
     assert qt.qfields_of(DW_DT)["i3"][:2] == (9, 22 + GUARD) and DW_DT.fields["i3"][0] == np.int64
     assert qt.qfields_of(DW_DT)["w_e_ref_rad_s"][:2] == (11, 20 + GUARD)  # the tracker's reference
     assert qt.qfields_of(DW_DT)["T_c_hat_nm"][:2] == (9, 22) and DW_DT.fields["T_c_hat_nm"][0] == np.int32
-    assert qt.qfields_of(DW_DT)["loop_info"][:2] == (11, 20)  # y.loop_info.c3.P's Q11.20
+    assert qt.qfields_of(DW_DT)["loop_info"][:2] == (17, 14)  # y.loop_info.c3.P's Q17.14 (kp3's format x the slip's span)
 
 
 # -- operators against Python integers --------------------------------------------------------

@@ -235,19 +235,23 @@ def test_the_rigs_sensor_quantization_is_what_turns_roundings_into_ticks(results
     assert broken(fine_results, "fixed") <= broken(fine_results, "floor")
 
 
-# the runs of envelope-fine-sensors (variant, base) in which the fixed-point TCU saturated
-# dw.slip_lock_f (a launch whose engine flared: 85 stores) and dw.bias1 (on its clamp: 15, 5,
-# 28), their formats then sized on the sample's ranges alone
-FINE_SATURATED = ((55, "launch"), (528, "down-3-2"), (557, "down-2-1"), (557, "down-3-2"))
+# the runs of envelope-fine-sensors (design seed, variant, base) in which the fixed-point TCU
+# saturated, its formats then sized on the sample's ranges alone: dw.slip_lock_f (a launch whose
+# engine flared: 85 stores), dw.bias1 (on its clamp: 15, 5, 28), and with the design's seed 9
+# the loops' telemetry (the slip loop's P part past 2048 N m in two launches: 76, 732)
+FINE_SATURATED = ((8, 55, "launch"), (8, 528, "down-3-2"), (8, 557, "down-2-1"), (8, 557, "down-3-2"),
+                  (9, 265, "launch"), (9, 496, "launch"))
 
 
-def test_the_fixed_point_tcu_holds_where_a_second_envelope_sample_saturated_it():
+@pytest.mark.parametrize("seed", sorted({s for s, _, _ in FINE_SATURATED}))
+def test_the_fixed_point_tcu_holds_where_more_envelope_samples_saturated_it(seed):
     from controller.fixedrecords import overflow_counts
 
-    c = load_campaign(FINE_CAMPAIGN)
+    c = load_campaign(FINE_CAMPAIGN).with_overrides(seed=seed)
     cols = design_columns(c)
-    seeds = noise_seeds(c.seed, 0, max(i for i, _ in FINE_SATURATED) + 1)
-    for i, base in FINE_SATURATED:
+    runs = [(i, base) for s, i, base in FINE_SATURATED if s == seed]
+    seeds = noise_seeds(c.seed, 0, max(i for i, _ in runs) + 1)
+    for i, base in runs:
         b = next(k for k, sc in enumerate(c.bases) if sc.name == base)
         sc = variant_scenario(c, b, {k: v[i] for k, v in cols.items()}, int(seeds[i]), i)
         rig = build_rig(sc, tcu_variant="fixed")
