@@ -68,10 +68,11 @@ def test_every_clamped_pi_integrator_holds_its_clamp():
         assert lo <= -top and top <= hi, integ
 
 
-def test_a_clamped_state_and_the_low_passed_slip_hold_their_design_ranges():
+def test_a_clamped_state_the_low_passed_slip_and_the_loop_telemetry_hold_their_design_ranges():
     """The bias fit's gain part may sit on its clamp, +-bias_gain_max, up to the table's maximum;
-    the lock detection's low-passed slip anywhere the two speeds' ranges allow. Sized on the
-    sample alone, a second sample of the envelope saturated both (85 and 48 stores)."""
+    the lock detection's low-passed slip anywhere the two speeds' ranges allow; a loop's P part
+    anywhere its gain and the slip's span allow. Sized on the samples alone, more samples of the
+    envelope saturated all three (85, 48 and 808 stores)."""
     import inspect
 
     from controller import estimator
@@ -85,6 +86,13 @@ def test_a_clamped_state_and_the_low_passed_slip_hold_their_design_ranges():
     (we_lo, we_hi), (wc_lo, wc_hi) = (qformats.FORMATS[f"u.{n}"][:2] for n in ("w_e_meas_rad_s", "w_c_meas_rad_s"))
     lo, hi = qformats.FORMATS["dw.slip_lock_f"][:2]
     assert lo <= we_lo - wc_hi and we_hi - wc_lo <= hi
+    # the loops' telemetry: a P part is the loop's gain (what its format holds) times an error
+    # within the slip's span; the twelve parts share the widest format
+    span = (we_hi - wc_lo) - (we_lo - wc_hi)
+    for row, gain in ranges.LOOP_GAINS.items():
+        g = 2.0 ** (31 - qformats.FORMATS[f"p.{gain}"][3])
+        lo, hi = qformats.FORMATS[f"y.loop_info.{row}.P"][:2]
+        assert lo <= -g * span and g * span <= hi, row
 
 
 def test_can_signals_hold_the_dbcs_range_and_resolve_its_scale():
