@@ -39,7 +39,7 @@ N_TICKS = 1400
 US = run_logged(load_scenario("upshift-2-3"))[1][:N_TICKS]
 
 
-# The records go in as the one-element arrays behind them (`record.base`), as the nodes pass
+# The records go in as the one-element arrays behind them (`_one_element`), as the nodes pass
 # them, and the fresh states are copied and reset inside: from Python, numba types a record
 # argument field by field on every call and numpy copies a structured record field by field,
 # about 20 us each for the TCU's records, four of them a round (80 us, 57 ns a tick, more than

@@ -234,33 +234,45 @@ def propose(measured: dict) -> dict:
         top = out[f"p.{lim}"][1]
         lo, hi = min(lo, -top), max(hi, top)
         out[f"dw.{integ}"] = (lo, hi, *_fmt(lo, hi), f"{src} + clamp +-p.{lim} [{-top:g}, {top:g}]")
-    # so is a state clamped to +-a parameter; and the lock detection's low-pass of the slip
-    # w_e - w_c stays within the slip's range, which the two speeds' (the DBC's) give. Both were
-    # inside the sample's x2 and beyond it in a second sample of the envelope (the
-    # envelope-fine-sensors campaign: 85 saturating stores of slip_lock_f in a launch whose
-    # engine flared, bias1 on its clamp of 0.25 in three downshifts)
+    # so is a state clamped to +-a parameter; and the lock detection's low-pass of the observed
+    # slip obs_we - obs_wc (controller.phases) stays within the slip's range, which the two
+    # speeds' ranges give (the observers' and, wider where they are, the inputs'). Both were
+    # inside the sample's x2 and beyond it in the envelope-fine-sensors campaign's sample (85
+    # saturating stores of slip_lock_f in a launch whose engine flared, bias1 on its clamp of
+    # 0.25 in three downshifts)
     for state, lim in STATE_CLAMPS.items():
         lo, hi, _, _, src = out[f"dw.{state}"]
         top = out[f"p.{lim}"][1]
         lo, hi = min(lo, -top), max(hi, top)
         out[f"dw.{state}"] = (lo, hi, *_fmt(lo, hi), f"{src} + clamp +-p.{lim} [{-top:g}, {top:g}]")
-    (we_lo, we_hi), (wc_lo, wc_hi) = out["u.w_e_meas_rad_s"][:2], out["u.w_c_meas_rad_s"][:2]
+    s_lo, s_hi = slip_range(out)
     lo, hi, _, _, src = out["dw.slip_lock_f"]
-    s_lo, s_hi = we_lo - wc_hi, we_hi - wc_lo
     lo, hi = min(lo, s_lo), max(hi, s_hi)
-    out["dw.slip_lock_f"] = (lo, hi, *_fmt(lo, hi), f"{src} + a low-pass of u.w_e_meas_rad_s - u.w_c_meas_rad_s [{s_lo:g}, {s_hi:g}]")
+    out["dw.slip_lock_f"] = (lo, hi, *_fmt(lo, hi), f"{src} + a low-pass of the slip w_e - w_c [{s_lo:g}, {s_hi:g}]")
     # the loops' telemetry (loop_info, twelve parts in one format) reports a P part the loop's
     # output need not follow (its saturation is what the limit flag says): a gain times an
     # error, the gain within what its format holds (a parameter set past it is refused), the
-    # error within the span of the slip's range, the widest of the three loops' errors. A second
-    # sample of the envelope took the slip loop's P past the sample's range (2207 N m, a launch)
+    # error within the span of the slip's range, the widest of the three loops' errors. The
+    # envelope-fine-sensors campaign with its design's seed 9 took the slip loop's P past the
+    # 2048 N m the twelve parts' format then held (2207 N m, a launch)
     for row, gain in LOOP_GAINS.items():
         top = 2.0 ** int_bits(max(abs(v) for v in out[f"p.{gain}"][:2])) * (s_hi - s_lo)
         lo, hi, _, _, src = out[f"y.loop_info.{row}.P"]
         lo, hi = min(lo, -top), max(hi, top)
-        out[f"y.loop_info.{row}.P"] = (lo, hi, *_fmt(lo, hi), f"{src} + p.{gain}'s format x the slip's span [{-top:g}, {top:g}]")
+        out[f"y.loop_info.{row}.P"] = (lo, hi, *_fmt(lo, hi),
+                                        f"{src} + p.{gain}'s format x the slip's span [{-top:g}, {top:g}]")
     _bias_means(out)
     return out
+
+
+def slip_range(formats: dict) -> tuple[float, float]:
+    """(lo, hi) of a slip w_e - w_c (rad/s) from the speeds' ranges in `formats` (propose's or
+    controller.qformats.FORMATS): the observers' states and the inputs, the wider of each."""
+    we_lo = min(formats["dw.obs_we"][0], formats["u.w_e_meas_rad_s"][0])
+    we_hi = max(formats["dw.obs_we"][1], formats["u.w_e_meas_rad_s"][1])
+    wc_lo = min(formats["dw.obs_wc"][0], formats["u.w_c_meas_rad_s"][0])
+    wc_hi = max(formats["dw.obs_wc"][1], formats["u.w_c_meas_rad_s"][1])
+    return we_lo - wc_hi, we_hi - wc_lo
 
 
 def _bias_means(out: dict) -> None:

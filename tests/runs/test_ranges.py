@@ -72,23 +72,29 @@ def test_a_clamped_state_the_low_passed_slip_and_the_loop_telemetry_hold_their_d
     """The bias fit's gain part may sit on its clamp, +-bias_gain_max, up to the table's maximum;
     the lock detection's low-passed slip anywhere the two speeds' ranges allow; a loop's P part
     anywhere its gain and the slip's span allow. Sized on the samples alone, more samples of the
-    envelope saturated all three (85, 48 and 808 stores)."""
+    envelope-fine-sensors campaign saturated all three (85, 48 and 808 stores)."""
     import inspect
 
     from controller import estimator
 
     src = inspect.getsource(estimator._learn_bias)
     for state, lim in ranges.STATE_CLAMPS.items():
-        assert f'if b1 > p["{lim}"]' in src and f'dw["{state}"] = b1' in src  # the clamp this range stands for
+        # the clamp this range stands for, both ways
+        assert all(c in src for c in (f'if b1 > p["{lim}"]', f'elif b1 < -p["{lim}"]', f'dw["{state}"] = b1'))
         lo, hi = qformats.FORMATS[f"dw.{state}"][:2]
         top = qformats.FORMATS[f"p.{lim}"][1]
         assert lo <= -top and top <= hi and top == 1.0, state
-    (we_lo, we_hi), (wc_lo, wc_hi) = (qformats.FORMATS[f"u.{n}"][:2] for n in ("w_e_meas_rad_s", "w_c_meas_rad_s"))
+    # the low-passed slip is the observers' (controller.phases): the slip their ranges and the
+    # inputs' allow
+    from controller import phases
+
+    assert 'dw["obs_we"] - dw["obs_wc"]' in inspect.getsource(phases.enter_phase)
+    s_lo, s_hi = ranges.slip_range(qformats.FORMATS)
     lo, hi = qformats.FORMATS["dw.slip_lock_f"][:2]
-    assert lo <= we_lo - wc_hi and we_hi - wc_lo <= hi
+    assert lo <= s_lo and s_hi <= hi
     # the loops' telemetry: a P part is the loop's gain (what its format holds) times an error
     # within the slip's span; the twelve parts share the widest format
-    span = (we_hi - wc_lo) - (we_lo - wc_hi)
+    span = s_hi - s_lo
     for row, gain in ranges.LOOP_GAINS.items():
         g = 2.0 ** (31 - qformats.FORMATS[f"p.{gain}"][3])
         lo, hi = qformats.FORMATS[f"y.loop_info.{row}.P"][:2]

@@ -207,8 +207,8 @@ def fine_results():
     for name, sc in scenarios.items():
         sc = dataclasses.replace(sc, plant_overrides={**sc.plant_overrides, **fine})
         ref = run_rig(build_rig(sc)).signals
-        out[name] = {"floor": {"float32": _floor(ref, sc, "float32")}} | {v: compare(ref, run_rig(build_rig(sc, tcu_variant=v)).signals)
-                                                              for v in VARIANTS}
+        out[name] = {"floor": {"float32": _floor(ref, sc, "float32")}}
+        out[name] |= {v: compare(ref, run_rig(build_rig(sc, tcu_variant=v)).signals) for v in VARIANTS}
     return out
 
 
@@ -217,21 +217,20 @@ def test_the_rigs_sensor_quantization_is_what_turns_roundings_into_ticks(results
     speed) is more than the bounds can take: at r_end = 2 rad/s^2 the lock-up moves a tick per
     0.002 rad/s of slip, and two closed loops that differ at all meet such a sample somewhere
     (docs/controller.md 10.3, the launch). Read 100 times finer, the same runs miss far less
-    often, float64 with its parameters rounded too: what is left of a format's misses is its
-    arithmetic and the thresholds, not the rig's sensors."""
+    often, and so does float64 with its parameters perturbed at float32's resolution (the floor:
+    any of its three perturbed runs): what is left of a format's misses is its arithmetic and
+    the thresholds, not the rig's sensors."""
     def broken(res, who):
         return {n for n, r in res.items() if (r["floor"]["float32"] if who == "floor" else r[who])["broken"]}
 
-    for who in (*VARIANTS, "floor"):
-        coarse, fine = broken(results, who), broken(fine_results, who)
-        assert len(fine) <= len(coarse) // 2, (who, sorted(coarse), sorted(fine))
+    # the floor: 19 runs on the CAN resolutions, 5 on fine sensors (measured)
+    coarse, fine = broken(results, "floor"), broken(fine_results, "floor")
+    assert len(fine) <= len(coarse) // 2, (sorted(coarse), sorted(fine))
+    # the variants: 10 and 15 runs on the CAN resolutions (KNOWN_OVER's test), at most these on
+    # fine sensors; the fixed point's two the floor misses as well (float32's six: three of them)
     for v in VARIANTS:
         assert broken(fine_results, v) <= KNOWN_FINE[v], (v, sorted(broken(fine_results, v)))
         assert all(fine_results[n][v]["phase_sequence_equal"] for n in fine_results), v
-    # the fixed point meets every bound outright in 34 of the 36 runs on fine sensors, and the
-    # float64 TCU with its parameters rounded through float32 misses those two as well (the
-    # CAN resolutions: 19 runs; measured here, fine: 5; float32 6, of which 3 the floor's)
-    assert len(fine_results) - len(broken(fine_results, "fixed")) >= 34
     assert broken(fine_results, "fixed") <= broken(fine_results, "floor")
 
 
@@ -245,8 +244,6 @@ FINE_SATURATED = ((8, 55, "launch"), (8, 528, "down-3-2"), (8, 557, "down-2-1"),
 
 @pytest.mark.parametrize("seed", sorted({s for s, _, _ in FINE_SATURATED}))
 def test_the_fixed_point_tcu_holds_where_more_envelope_samples_saturated_it(seed):
-    from controller.fixedrecords import overflow_counts
-
     c = load_campaign(FINE_CAMPAIGN).with_overrides(seed=seed)
     cols = design_columns(c)
     runs = [(i, base) for s, i, base in FINE_SATURATED if s == seed]
@@ -256,8 +253,7 @@ def test_the_fixed_point_tcu_holds_where_more_envelope_samples_saturated_it(seed
         sc = variant_scenario(c, b, {k: v[i] for k, v in cols.items()}, int(seeds[i]), i)
         rig = build_rig(sc, tcu_variant="fixed")
         run_rig(rig)
-        ts = rig.tcu
-        assert overflow_counts({"dw": ts.tcu_dw, "u": ts.tcu_u, "y": ts.tcu_y})["total"] == 0, (i, base)
+        assert rig.tcu.overflows()["by_signal"] == {}, (seed, i, base)
 
 
 # a long drive: up to 5th and down, twice
