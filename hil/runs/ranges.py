@@ -228,27 +228,17 @@ def propose(measured: dict) -> dict:
         out[f"p.{prm.name}"] = (float(prm.lo), float(prm.hi), *_fmt(prm.lo, prm.hi), "parameter table")
     # a PI integrator is clamped to +-its limit (controller.pi): that is its design range, and
     # the sample's runs need not reach it (the whole envelope campaign took dw.i5 past twice
-    # the 36 runs' maximum)
-    for integ, lim in INTEGRATOR_CLAMPS.items():
-        lo, hi, _, _, src = out[f"dw.{integ}"]
+    # the 36 runs' maximum); so is a state clamped to +-a parameter
+    for state, lim in (INTEGRATOR_CLAMPS | STATE_CLAMPS).items():
         top = out[f"p.{lim}"][1]
-        lo, hi = min(lo, -top), max(hi, top)
-        out[f"dw.{integ}"] = (lo, hi, *_fmt(lo, hi), f"{src} + clamp +-p.{lim} [{-top:g}, {top:g}]")
-    # so is a state clamped to +-a parameter; and the lock detection's low-pass of the observed
-    # slip obs_we - obs_wc (controller.phases) stays within the slip's range, which the two
-    # speeds' ranges give (the observers' and, wider where they are, the inputs'). Both were
-    # inside the sample's x2 and beyond it in the envelope-fine-sensors campaign's sample (85
-    # saturating stores of slip_lock_f in a launch whose engine flared, bias1 on its clamp of
-    # 0.25 in three downshifts)
-    for state, lim in STATE_CLAMPS.items():
-        lo, hi, _, _, src = out[f"dw.{state}"]
-        top = out[f"p.{lim}"][1]
-        lo, hi = min(lo, -top), max(hi, top)
-        out[f"dw.{state}"] = (lo, hi, *_fmt(lo, hi), f"{src} + clamp +-p.{lim} [{-top:g}, {top:g}]")
+        _join(out, f"dw.{state}", -top, top, f"clamp +-p.{lim} [{-top:g}, {top:g}]")
+    # the lock detection's low-pass of the observed slip obs_we - obs_wc (controller.phases)
+    # stays within the slip's range, which the two speeds' ranges give (the observers' and,
+    # wider where they are, the inputs'). It and bias1's clamp were inside the sample's x2 and
+    # beyond it in the envelope-fine-sensors campaign's sample (85 saturating stores of
+    # slip_lock_f in a launch whose engine flared, bias1 on its clamp of 0.25 in three downshifts)
     s_lo, s_hi = slip_range(out)
-    lo, hi, _, _, src = out["dw.slip_lock_f"]
-    lo, hi = min(lo, s_lo), max(hi, s_hi)
-    out["dw.slip_lock_f"] = (lo, hi, *_fmt(lo, hi), f"{src} + a low-pass of the slip w_e - w_c [{s_lo:g}, {s_hi:g}]")
+    _join(out, "dw.slip_lock_f", s_lo, s_hi, f"a low-pass of the slip w_e - w_c [{s_lo:g}, {s_hi:g}]")
     # the loops' telemetry (loop_info, twelve parts in one format) reports a P part the loop's
     # output need not follow (its saturation is what the limit flag says): a gain times an
     # error, the gain within what its format holds (a parameter set past it is refused), the
@@ -257,12 +247,17 @@ def propose(measured: dict) -> dict:
     # 2048 N m the twelve parts' format then held (2207 N m, a launch)
     for row, gain in LOOP_GAINS.items():
         top = 2.0 ** int_bits(max(abs(v) for v in out[f"p.{gain}"][:2])) * (s_hi - s_lo)
-        lo, hi, _, _, src = out[f"y.loop_info.{row}.P"]
-        lo, hi = min(lo, -top), max(hi, top)
-        out[f"y.loop_info.{row}.P"] = (lo, hi, *_fmt(lo, hi),
-                                        f"{src} + p.{gain}'s format x the slip's span [{-top:g}, {top:g}]")
+        _join(out, f"y.loop_info.{row}.P", -top, top, f"p.{gain}'s format x the slip's span [{-top:g}, {top:g}]")
     _bias_means(out)
     return out
+
+
+def _join(out: dict, name: str, lo: float, hi: float, why: str) -> None:
+    """Widen signal `name`'s proposed range to hold the design range [lo, hi] (`why` is appended
+    to where its range came from) and give it the format that holds the two."""
+    m_lo, m_hi, _, _, src = out[name]
+    lo, hi = min(m_lo, lo), max(m_hi, hi)
+    out[name] = (lo, hi, *_fmt(lo, hi), f"{src} + {why}")
 
 
 def slip_range(formats: dict) -> tuple[float, float]:
@@ -294,9 +289,7 @@ def _bias_means(out: dict) -> None:
               "sum_d": (d_lo, d_hi, "d = dw.T_c_hat_nm + dw.bias_nm"),
               "sum_Td": (min(corners), max(corners), "u.T_e_est_nm d")}
     for name, (b_lo, b_hi, what) in bounds.items():
-        m_lo, m_hi, _, _, m_src = out[f"dw.bias_acc.{name}"]
-        lo, hi = min(m_lo, b_lo), max(m_hi, b_hi)
-        out[f"dw.bias_acc.{name}"] = (lo, hi, *_fmt(lo, hi), f"{m_src} + bound: a weighted mean of {what} [{b_lo:.6g}, {b_hi:.6g}]")
+        _join(out, f"dw.bias_acc.{name}", b_lo, b_hi, f"bound: a weighted mean of {what} [{b_lo:.6g}, {b_hi:.6g}]")
 
 
 def qformats_source(formats: dict) -> str:
