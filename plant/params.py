@@ -99,7 +99,7 @@ PLANT = ParamTable(
         P("eh_i_zone_mm", 0.05, "mm", 0.0, 10.0, "EH: the PI integrates only while the position error is below this (integral zone)"),
         # gearbox and synchronizer
         P("T_s_max_nm", 20.0, "N m", 0.0, 200.0, "synchronizer torque limit on the clutch shaft"),
-        P("w_sync_tol_rad_s", 2.0, "rad/s", 0.05, 50.0, "a gear engages only when abs(w_c - ig id w_w) is below this"),
+        P("w_sync_tol_rad_s", 0.1, "rad/s", 0.05, 50.0, "a gear engages when the synchronizer's cone has brought w_c - ig id w_w to zero, or to below this (the rest closes through the halfshaft's damping: beta_tw x this / (ig id) at the wheels, 6 N m in 1st)"),
         P("t_disengage_s", 0.02, "s", 0.0, 0.5, "shift fork time to pull a gear out to neutral"),
         P("T_disengage_max_nm", 20.0, "N m", 0.1, 1000.0, "a gear cannot be pulled out above this shaft torque (clutch side)"),
         # vehicle and road

@@ -18,7 +18,9 @@ copy of the controller's phase.
 Gearbox: commanded gear `gear_cmd`. A gear is pulled out to neutral after t_disengage_s, only
 if the shaft is unloaded (else refused and reported); in neutral the synchronizer torque acts
 on the clutch shaft toward the commanded gear's speed (its reaction on the vehicle), and the
-gear engages only when |w_c - ig id w_w| < w_sync_tol (else blocked and reported).
+gear engages when the cone has closed the speed difference: w_c - ig id w_w crosses zero
+(located inside the substep) or is below w_sync_tol (else blocked and reported). The halfshaft
+keeps its twist (zero in neutral), so the car's torque does not jump at the engagement.
 
 Clutch actuator (plant.actuator): the paper's first-order equivalent, or its electrohydraulic
 model (8)-(11) in a PI position loop, integrated in the same RK4 stages.
@@ -109,6 +111,7 @@ PLANT_DW = np.dtype([
     ("s", np.float64, (N_S,)), ("s_save", np.float64, (N_S,)), ("s_tmp", np.float64, (N_S,)),
     ("k1", np.float64, (N_S,)), ("k2", np.float64, (N_S,)), ("k3", np.float64, (N_S,)), ("k4", np.float64, (N_S,)),
     ("locked", np.int64), ("slip_dir", np.int64), ("gear", np.int64), ("gear_target", np.int64),
+    ("sync_dir", np.int64),  # +1 / -1: the way the synchronizer's cone pulls the clutch shaft this substep (0: none)
     ("disengage_ticks", np.int64), ("stalled", np.int64), ("rng", np.int64), ("tick", np.int64),
     ("E_event_J", np.float64),
     # held (validated) commands
@@ -290,10 +293,10 @@ def _deriv(p, dw, s, T_e, ds):
         if tg > 0 and dw["T_s_cmd_nm"] > 0.0:
             i_t = p["i_tot"][tg]
             dv = i_t * w_w - w_c
-            if dv > 0.0:
-                T_s = dw["T_s_cmd_nm"]
-            elif dv < 0.0:
-                T_s = -dw["T_s_cmd_nm"]
+            # the cone pulls toward the gear's speed, in the direction taken at the substep's
+            # start (held, like the clutch's slip_dir): a crossing inside the substep is located
+            # and engages the gear (_engage_if_synchronized), it never chatters
+            T_s = dw["T_s_cmd_nm"] * dw["sync_dir"]
             T_s_w = -i_t * T_s
             ds[S_ESYNC] = T_s * dv
         else:
@@ -486,10 +489,71 @@ def _try_lock(p, dw):
 
 
 @njit
+def _sync_mismatch(p, dw, s):
+    """Speed the synchronizer still has to close, rad/s: w_c - i_t w_w toward the commanded
+    gear in neutral (0 otherwise)."""
+    tg = dw["gear_target"]
+    if dw["gear"] != 0 or tg <= 0:
+        return 0.0
+    return s[S_WC] - p["i_tot"][tg] * s[S_WW]
+
+
+@njit
+def _engage(p, dw):
+    """The dog teeth mesh: the gear is in. The halfshaft is unloaded in neutral (its twist is 0
+    since the pull-out) and keeps that twist: the car's torque is continuous across the
+    engagement once the cone has closed the speed difference."""
+    dw["gear"] = dw["gear_target"]
+    dw["gear_target"] = 0
+    dw["n_engagements"] += 1
+
+
+@njit
+def _engage_if_synchronized(p, dw, h, dv0, lock_located):
+    """After a substep of length h (s) in neutral toward a gear: the sleeve goes through when the
+    cone has brought the speed difference dv = w_c - i_t w_w to zero, i.e. dv crossed zero
+    inside the substep (located like a lock-up: integrated up to the crossing, the residual
+    removed conserving momentum, the rest of the substep in gear), or when |dv| is below
+    w_sync_tol (the chamfers index through; that rest closes through the halfshaft's damping,
+    an impulse of J dv, its energy in E_damp). Returns status bits."""
+    s = dw["s"]
+    dv1 = _sync_mismatch(p, dw, s)
+    theta = 1.0
+    if abs(dv1) < p["w_sync_tol_rad_s"]:
+        _engage(p, dw)
+        return ST_GEAR_ENGAGED
+    if dv0 * dv1 >= 0.0:
+        return 0
+    if not lock_located:
+        theta = dv0 / (dv0 - dv1)
+        _restore_substep_start(p, dw)
+        if theta > 0.0:
+            _rk4_part(p, dw, theta * h)
+    # the cone's last bit of slip: clutch-shaft side and car meet at their common speed
+    i_t = p["i_tot"][dw["gear_target"]]
+    j_c = p["J_c"] + (p["J_e"] if dw["locked"] == 1 else 0.0)
+    j_w = p["J_v"] / (i_t * i_t)
+    w = (j_c * s[S_WC] + j_w * i_t * s[S_WW]) / (j_c + j_w)
+    d_c = s[S_WC] - w
+    d_w = i_t * s[S_WW] - w
+    dw["E_event_J"] += 0.5 * (j_c * d_c * d_c + j_w * d_w * d_w)
+    s[S_WC] = w
+    if dw["locked"] == 1:
+        s[S_WE] = w
+    s[S_WW] = w / i_t
+    _engage(p, dw)
+    if not lock_located and theta < 1.0:
+        _rk4_part(p, dw, (1.0 - theta) * h)
+    return ST_GEAR_ENGAGED
+
+
+@njit
 def _substep(p, dw, h):
     """Advance h seconds, handling clutch breakaway, lock-up and gear engagement. Returns status bits."""
     status = 0
     s = dw["s"]
+    dv0 = _sync_mismatch(p, dw, s)
+    dw["sync_dir"] = -1 if dv0 > 0.0 else (1 if dv0 < 0.0 else 0)
     if dw["locked"] == 1:
         T_hold = _holding_torque_nm(p, dw)
         if abs(T_hold) > clutch_capacity_nm(p, s[S_XC]):
@@ -524,13 +588,8 @@ def _substep(p, dw, h):
                 status |= ST_CLUTCH_LOCKED
             if theta < 1.0:
                 _rk4_part(p, dw, (1.0 - theta) * h)
-    # a gear can go in the moment the synchronizer has matched the speeds
     if dw["gear"] == 0 and dw["gear_target"] > 0:
-        if abs(s[S_WC] - p["i_tot"][dw["gear_target"]] * s[S_WW]) < p["w_sync_tol_rad_s"]:
-            dw["gear"] = dw["gear_target"]
-            s[S_TH] = 0.0
-            dw["n_engagements"] += 1
-            status |= ST_GEAR_ENGAGED
+        status |= _engage_if_synchronized(p, dw, h, dv0, (status & ST_CLUTCH_LOCKED) != 0)
     # an engine cannot turn backwards
     if s[S_WE] < 0.0:
         if dw["locked"] == 1:
@@ -611,10 +670,7 @@ def _gearbox_tick(p, dw):
         s = dw["s"]
         if abs(s[S_WC] - p["i_tot"][g_cmd] * s[S_WW]) < p["w_sync_tol_rad_s"]:
             # speeds already match: the gear goes in before any synchronizer torque acts
-            dw["gear"] = g_cmd
-            dw["gear_target"] = 0
-            s[S_TH] = 0.0
-            dw["n_engagements"] += 1
+            _engage(p, dw)
             status |= ST_GEAR_ENGAGED
         elif dw["T_s_cmd_nm"] <= 0.0:
             status |= ST_ENGAGE_BLOCKED
@@ -740,6 +796,7 @@ def plant_reset(p, dw, y, gear, w_e_rad_s, w_c_rad_s, w_w_rad_s, x_c_mm, T_e_nm)
     dw["gear"] = gear
     dw["gear_cmd"] = gear
     dw["gear_target"] = 0
+    dw["sync_dir"] = 0
     dw["T_e_cmd_nm"] = T_e_nm
     dw["x_ref_mm"] = x_c_mm
     dw["T_s_cmd_nm"] = 0.0
@@ -875,6 +932,7 @@ def _unlocked_tick_exact(p, dw):
     if syncing:
         i_t = p["i_tot"][tg]
         dv0 = i_t * s[S_WW] - s[S_WC]
+        dw["sync_dir"] = 1 if dv0 > 0.0 else (-1 if dv0 < 0.0 else 0)  # the outputs' _deriv
         if dw["T_s_cmd_nm"] > 0.0:
             if dv0 > 0.0:
                 T_s = dw["T_s_cmd_nm"]

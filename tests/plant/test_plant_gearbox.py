@@ -69,6 +69,39 @@ def test_synchronizer_matches_speeds_in_jc_dv_over_ts_and_only_then_engages(g_ol
     assert out["E_sync_J"][-1] > 0.0
 
 
+JERK_WINDOW_TICKS = 10  # hil.runs.metrics' jerk: the 10 ms difference quotient of the car's acceleration
+
+
+@pytest.mark.parametrize("g_old, g_new", [(2, 3), (4, 5), (4, 3), (2, 1), (5, 4)])
+@pytest.mark.parametrize("T_s", [0.5, 5.0])
+def test_the_engagement_passes_no_jolt_to_the_car_beyond_the_end_of_the_cone_torque(g_old, g_new, T_s):
+    """The cone closes the speed difference to zero before the dog teeth mesh and the halfshaft
+    keeps its (zero) twist: what the car feels at the engagement is the cone's reaction i_t T_s
+    ending, a step of r_w i_t T_s / J_v in its acceleration, and, where the gear went in within
+    the tolerance rather than at the crossing, the damping's pulse beta_tw w_sync_tol / i_t as
+    it closes the rest. Stated bound: the jerk over the metrics' 10 ms window at the engagement
+    is at most their sum over the window (+2 %): 0.7 to 2.1 m/s^3 here. The plant engaged within
+    2 rad/s before and closed the rest through the damping: 0.3 m/s^2 in one tick, ~30 m/s^3."""
+    p = make_plant_params()
+    init = neutral_after(p, g_old)
+    i_new = ratio(p, g_new)
+    y0, out, _ = simulate(p, init, 1500, T_e=0.0, x_c=0.0, T_s=T_s, gear=g_new)
+    k = first_tick_with(out, ST_GEAR_ENGAGED)
+    assert k is not None and k > 2 * JERK_WINDOW_TICKS
+    a = out["a_m_s2"]
+    w = JERK_WINDOW_TICKS
+    jerk = np.abs(a[k - w + 1: k + w] - a[k - 2 * w + 1: k]) / (w * p["dt_s"])
+    step = p["r_w_m"] * (i_new * T_s + p["beta_tw"] * p["w_sync_tol_rad_s"] / i_new) / p["J_v"]
+    assert jerk.max() <= 1.02 * step / (w * p["dt_s"]) + 1e-6
+    # the speed difference is closed (the located crossing, or within the tolerance)
+    dv = out["w_c_rad_s"][k] - i_new * out["w_w_rad_s"][k]
+    assert abs(dv) < p["w_sync_tol_rad_s"]
+    # and the halfshaft keeps its twist: zero before, and after only what the residual (below
+    # the tolerance) winds while the damping closes it, dv J_c i_t / beta_tw
+    assert out["twist_rad"][k - 1] == 0.0
+    assert abs(out["twist_rad"][k]) <= 1.5 * p["w_sync_tol_rad_s"] * p["J_c"] * i_new / p["beta_tw"]
+
+
 def test_engagement_is_blocked_without_synchronizer_torque_and_reported():
     p = make_plant_params()
     init = neutral_after(p, 2)
