@@ -23,3 +23,8 @@ CALIBRATIONS: dict[str, dict] = {
     },
 }
 DEFAULT_CALIBRATION = "standard"
+# the vehicle jerk each shift program is judged against (m/s^3): 17.6 (Chinese practice, DESIGN.md
+# section 10) for the standard program, 10 (German practice) for comfort, 25 for sport (ours);
+# the physical floor of a shift (plant.floor) is computed at it
+JERK_BOUND_M_S3: dict[str, float] = {"standard": 17.6, "comfort": 10.0, "sport": 25.0}
+DEFAULT_JERK_BOUND_M_S3 = JERK_BOUND_M_S3[DEFAULT_CALIBRATION]

@@ -49,7 +49,9 @@ from blocks.codes import (
     TICK_S,
 )
 from blocks.jit import njit
+from controller.calibrations import DEFAULT_JERK_BOUND_M_S3
 from hil.sim.signals import SIGNALS_DTYPE
+from plant.floor import shift_floor_s
 from plant.params import PLANT
 
 # the default car, for the energy bound (energy_bound_j)
@@ -81,6 +83,10 @@ SHIFT_DTYPE = np.dtype([
     ("slip_accel_lockup_rad_s2", F), ("jerk_peak_m_s3", F), ("w_e_min_rad_s", F),
     ("t_slipping_opening", F), ("t_synchronization", F), ("t_go_to_slipping", F), ("t_slipping_closing", F),
     ("w_e_request", F), ("w_lockup", F),  # engine speed at the request, clutch speed at lock-up
+    ("pedal_request", F),  # the pedal at the request
+    # the physical floor (plant.floor) and duration / floor: filled by floor_kernel, NaN without
+    # the run's plant parameters; the floor is inf for a launch the pedal cannot make
+    ("duration_floor_s", F), ("floor_ratio", F),
 ])
 REQUEST_DTYPE = np.dtype([("tick", I), ("t", F), ("gear", I), ("served", I)])
 RUN_DTYPE = np.dtype([
@@ -118,6 +124,9 @@ def _shift_numbers(sig, start, end, outcome, row):
     row["energy_J"] = sig[last]["E_clutch"] - sig[start - 1]["E_clutch"]
     row["w_e_request"] = sig[start]["w_e"]
     row["w_lockup"] = sig[end]["w_c"] if completed else np.nan
+    row["pedal_request"] = sig[start]["pedal"]
+    row["duration_floor_s"] = np.nan
+    row["floor_ratio"] = np.nan
 
     slip_accel = np.nan
     if completed and sig[end]["target_gear"] != 0:
@@ -273,19 +282,37 @@ def metrics_kernel(sig, shifts, requests, run):
     return ns
 
 
+@njit
+def floor_kernel(pp, jerk_bound_m_s3, shifts, n_shifts):
+    """Each shift's physical floor (plant.floor.shift_floor_s) from its gears, engine speed and
+    pedal at the request, in the run's plant `pp`, judged at `jerk_bound_m_s3`, and its
+    duration over it (completed shifts with a finite floor)."""
+    for k in range(n_shifts):
+        row = shifts[k]
+        fl = shift_floor_s(pp, row["from_gear"], row["to_gear"], row["w_e_request"], row["pedal_request"],
+                           jerk_bound_m_s3)
+        row["duration_floor_s"] = fl
+        ok = np.isfinite(fl) and fl > 0.0 and row["outcome"] == COMPLETED
+        row["floor_ratio"] = row["duration_s"] / fl if ok else np.nan
+
+
 def new_metrics_buffers():
     """(shifts, requests, run) records for metrics_kernel."""
     return np.zeros(MAX_SHIFTS, SHIFT_DTYPE), np.zeros(MAX_REQUESTS, REQUEST_DTYPE), np.zeros(1, RUN_DTYPE)
 
 
-def compute_metrics(signals: np.ndarray) -> dict:
+def compute_metrics(signals: np.ndarray, plant_p=None, jerk_bound_m_s3: float = DEFAULT_JERK_BOUND_M_S3) -> dict:
     """The run's metrics as a JSON-ready dict: `shifts` (one dict per shift), `w_e_min_rad_s`,
     `all_shifts_completed`, and `timing` with `sim_wall_s` and `realtime_factor` left None for
-    the caller, who measured the stepping loop."""
+    the caller, who measured the stepping loop. With the run's plant parameter record
+    `plant_p`, each shift has its physical floor at `jerk_bound_m_s3` (`duration_floor_s`,
+    `floor_ratio`; None without)."""
     if signals.dtype != SIGNALS_DTYPE:
         raise ValueError(f"signals must have SIGNALS_DTYPE, got {signals.dtype}")
     shifts, requests, run = new_metrics_buffers()
     ns = metrics_kernel(signals, shifts, requests, run)
+    if plant_p is not None:
+        floor_kernel(plant_p, float(jerk_bound_m_s3), shifts, ns)
     r = run[0]
     n = int(r["n_ticks"])
     return {
@@ -356,11 +383,14 @@ def shift_dict(s) -> dict:
         "phase_durations_s": {PHASE_NAMES[p].lower(): _f(s[f]) for p, f in zip(SHIFT_PHASES, PHASE_FIELDS)},
         "energy_min_J": _opt(float(e_min)),
         "energy_ratio": _opt(float(ratio)),
+        "duration_floor_s": _opt(s["duration_floor_s"]),
+        "floor_ratio": _opt(s["floor_ratio"]),
+        "floor_hopeless": bool(np.isinf(s["duration_floor_s"])),
     }
 
 
 def _opt(x):
-    return None if np.isnan(x) else _f(x)
+    return None if not np.isfinite(x) else _f(x)
 
 
 def _f(x) -> float:

@@ -98,11 +98,13 @@ class RunFolder:
         # numba (the metrics kernel) and matplotlib: only when a run is written, not for every command
         from hil.runs import plot
         from hil.runs.metrics import compute_metrics
+        from hil.sim.rig import jerk_bound_of, plant_params_of
 
         title = f"{scenario.name}: {scenario.description}" if scenario.description else scenario.name
         if plotter is not None:
             plotter.submit(signals, self.stage / "plot.png", title)
-        metrics = {"scenario": scenario.name, "source": scenario.source, **compute_metrics(signals)}
+        metrics = {"scenario": scenario.name, "source": scenario.source,
+                   **compute_metrics(signals, plant_params_of(scenario), jerk_bound_of(scenario))}
         metrics["timing"] = {"sim_wall_s": sim_wall_s, "realtime_factor": realtime_factor(metrics["duration_s"], sim_wall_s)}
         if extra_metrics:
             metrics.update(extra_metrics)
@@ -211,6 +213,8 @@ def format_table(metrics: dict) -> str:
         ("t_request", "s", lambda s: _num(s["t_request"], 3)),
         ("t_lockup", "s", lambda s: _num(s["t_lockup"], 3)),
         ("duration", "s", lambda s: _num(s["duration_s"], 3)),
+        ("floor", "s", lambda s: "hopeless" if s.get("floor_hopeless") else _num(s.get("duration_floor_s"), 3)),
+        ("/floor", "", lambda s: _num(s.get("floor_ratio"), 2)),
         ("energy", "J", lambda s: _num(s["energy_J"], 1)),
         ("slip_acc", "rad/s^2", lambda s: _num(s["slip_accel_lockup_rad_s2"], 1)),
         ("jerk_peak", "m/s^3", lambda s: _num(s["jerk_peak_m_s3"], 2)),

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from blocks.jit import njit
-from controller.calibrations import CALIBRATIONS
+from controller.calibrations import CALIBRATIONS, JERK_BOUND_M_S3
 from controller.fixedrecords import check_fits, fixed_dtypes
 from controller.tcu import tcu_reset
 from controller.variants import (
@@ -119,10 +119,21 @@ def _where(scenario, where):
     return f"{scenario.source}: " if where is None else where
 
 
+def plant_params_of(scenario, where: str | None = None) -> np.void:
+    """The plant parameter record of `scenario` (its wear, road and [plant]), validated, with its
+    derived constants."""
+    return make_plant_params(plant_overrides_of(scenario), wear=scenario.wear, where=_where(scenario, where))
+
+
+def jerk_bound_of(scenario) -> float:
+    """The vehicle jerk (m/s^3) the scenario's shift program is judged against."""
+    return JERK_BOUND_M_S3[scenario.calibration]
+
+
 def build_plant_side(scenario, where: str | None = None) -> PlantSide:
     """Plant and driver records for `scenario`, validated and reset to its start."""
     where = _where(scenario, where)
-    plant_p = make_plant_params(plant_overrides_of(scenario), wear=scenario.wear, where=where)
+    plant_p = plant_params_of(scenario, where)
     plant_dw, plant_u, plant_y = new_plant_records()
     gear, w_e, w_c, w_w, x_c, T_e = initial_state(plant_p, scenario.initial_gear, scenario.initial_w_e_rad_s,
                                                   pedal_at_start(scenario))

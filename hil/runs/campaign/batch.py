@@ -25,7 +25,7 @@ from controller.precision import nested_record
 from controller.qtype import to_fixed
 from controller.tcu import TCU_DW, TCU_U, TCU_Y, tcu_init, tcu_reset
 from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_rounding, round_parameters, variant_dtypes
-from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, metrics_kernel
+from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, floor_kernel, metrics_kernel
 from hil.sim.cosim import DRIVER_PERIOD_TICKS, run_ticks
 from hil.sim.rig import initial_state
 from hil.sim.signals import SIGNALS_DTYPE
@@ -45,7 +45,7 @@ class BatchResult:
 
 
 @njit
-def _run_batch(pp, tp, dp, gear0, w_e0, pedal0, n_ticks, driver_period, pdw, pu, py, ddw, dy, tdw, tu, ty, sig,
+def _run_batch(pp, tp, dp, gear0, w_e0, pedal0, jerk, n_ticks, driver_period, pdw, pu, py, ddw, dy, tdw, tu, ty, sig,
                shifts, requests, run):
     """Every variant's closed loop and metrics; the TCU records `tp`, `tdw`, `tu`, `ty` come in
     initialised and reset, in their number format (`nested_record`: an element of an array of
@@ -57,7 +57,8 @@ def _run_batch(pp, tp, dp, gear0, w_e0, pedal0, n_ticks, driver_period, pdw, pu,
         driver_reset(dp[i], ddw[i], dy[i])
         run_ticks(pp[i], pdw[i], pu[i], py[i], dp[i], ddw[i], dy[i], nested_record(tp[i]), nested_record(tdw[i]),
                   nested_record(tu[i]), nested_record(ty[i]), sig, 0, n_ticks, driver_period)
-        metrics_kernel(sig[:n_ticks], shifts[i], requests, run[i:i + 1])
+        ns = metrics_kernel(sig[:n_ticks], shifts[i], requests, run[i:i + 1])
+        floor_kernel(pp[i], jerk[i], shifts[i], min(ns, len(shifts[i])))
 
 
 @njit
@@ -117,7 +118,7 @@ def run_batch(batch, tcu_variant: str = DEFAULT_VARIANT, round_params: str | Non
     shifts = np.zeros((m, BATCH_MAX_SHIFTS), SHIFT_DTYPE)
     requests = np.zeros(MAX_REQUESTS, REQUEST_DTYPE)
     run = np.zeros(m, RUN_DTYPE)
-    _run_batch(batch.plant_p, tp, batch.drv_p, batch.gear0, batch.w_e0, batch.pedal0, batch.n_ticks,
+    _run_batch(batch.plant_p, tp, batch.drv_p, batch.gear0, batch.w_e0, batch.pedal0, batch.jerk_bound, batch.n_ticks,
                DRIVER_PERIOD_TICKS, *recs, tdw, tu, ty, sig, shifts, requests, run)
     overflows = None if tcu_variant in FLOAT_TYPES else overflow_totals((tdw, tu, ty))
     return BatchResult(shifts, run, overflows)

@@ -30,6 +30,7 @@ UNITS = {
     "slip_accel_lockup_rad_s2": "rad/s^2",
     "jerk_peak_m_s3": "m/s^3",
     "w_e_min_rad_s": "rad/s",
+    "floor_ratio": "1",
 }
 
 
@@ -79,6 +80,8 @@ def summary(campaign, table, tcu_variant: str = DEFAULT_VARIANT, round_params: s
             "pass_rate": float(passed[sel].mean()),
             "completed_rate": float(_col(table, "completed")[sel].astype(bool).mean()),
             "metrics": {m: _stats(_col(table, m)[sel], d) for m, d in SHIFT_METRICS.items()},
+            "duration_floor_s": _stats(_col(table, "duration_floor_s")[sel], "max"),
+            "floor_hopeless": int(_col(table, "floor_hopeless")[sel].astype(bool).sum()),
         }
     bounds = {}
     for bd in campaign.bounds:

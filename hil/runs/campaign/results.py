@@ -7,7 +7,9 @@ Columns, in this order:
   lost), `kind` (launch, upshift, downshift, neutral), and every per-shift number of
   metrics.json: `from_gear`, `to_gear`, `outcome`, `completed`, `t_request`, `t_lockup`,
   `duration_s`, `energy_J`, `slip_accel_lockup_rad_s2`, `jerk_peak_m_s3`, `w_e_min_rad_s` and
-  the phase times `t_slipping_opening` ... `t_slipping_closing` (s), null where undefined;
+  the phase times `t_slipping_opening` ... `t_slipping_closing` (s), the physical floor
+  `duration_floor_s` (plant.floor; null for a launch the pedal cannot make, which
+  `floor_hopeless` marks) and `floor_ratio` (duration / floor), null where undefined;
 - the run's metrics: `run.w_e_min_rad_s`, `run.n_shifts`, `run.all_shifts_completed`,
   `run.all_requests_served`, `run.tcu_status_any`, `run.plant_status_any`, and
   `run.tcu_overflows`: the fixed-point TCU's saturating stores (null for a float TCU);
@@ -24,7 +26,8 @@ import pyarrow as pa
 from hil.runs.metrics import COMPLETED, OUTCOMES, PHASE_FIELDS, energy_bound_j, energy_ratio
 
 SHIFT_NUMBERS = ("t_request", "t_lockup", "duration_s", "energy_J", "energy_min_J", "energy_ratio",
-                 "slip_accel_lockup_rad_s2", "jerk_peak_m_s3", "w_e_min_rad_s", *PHASE_FIELDS)
+                 "slip_accel_lockup_rad_s2", "jerk_peak_m_s3", "w_e_min_rad_s", *PHASE_FIELDS,
+                 "duration_floor_s", "floor_ratio")
 RUN_COLUMNS = ("w_e_min_rad_s", "n_shifts", "all_shifts_completed", "all_requests_served", "tcu_status_any",
                "plant_status_any")
 
@@ -67,7 +70,8 @@ def chunk_table(campaign, b: int, start: int, columns: dict, seeds: np.ndarray, 
     extra = {"energy_min_J": e_min, "energy_ratio": energy_ratio(rows["energy_J"], e_min)}
     for name in SHIFT_NUMBERS:
         x = rows[name] if name in rows.dtype.names else extra[name]
-        cols[name] = pa.array(x, pa.float64(), mask=mask | np.isnan(x))
+        cols[name] = pa.array(x, pa.float64(), mask=mask | ~np.isfinite(x))
+    cols["floor_hopeless"] = pa.array(has & np.isinf(rows["duration_floor_s"]), pa.bool_())
     for name in RUN_COLUMNS:
         x = run[name][vi]
         kind = pa.bool_() if name.startswith("all_") else (pa.float64() if x.dtype.kind == "f" else pa.int64())

@@ -66,6 +66,7 @@ SHIFT_METRICS = {
     "slip_accel_lockup_rad_s2": "abs",
     "jerk_peak_m_s3": "max",
     "w_e_min_rad_s": "min",
+    "floor_ratio": "max",
 }
 SHIFT_FLAGS = ("completed",)
 RUN_METRICS = {"w_e_min_rad_s": "min", "n_shifts": "max"}

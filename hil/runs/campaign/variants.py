@@ -19,7 +19,7 @@ import re
 import numpy as np
 
 from blocks.codes import TICK_S
-from controller.calibrations import CALIBRATIONS
+from controller.calibrations import CALIBRATIONS, JERK_BOUND_M_S3
 from controller.params import TCU, tcu_cross_checks
 from hil.sim.rig import build_rig, pedal_at_start
 from hil.sim.scenario import Event
@@ -108,6 +108,7 @@ class VariantBatch:
     w_e0: np.ndarray
     pedal0: np.ndarray
     n_ticks: int
+    jerk_bound: np.ndarray  # m/s^3: each variant's shift program's (hil.sim.rig.jerk_bound_of)
 
     @classmethod
     def of(cls, template: Template, columns: dict, seeds: np.ndarray) -> VariantBatch:
@@ -171,7 +172,9 @@ class VariantBatch:
             gear0[:] = columns["initial.gear"]
         if "initial.w_e" in columns:
             w_e0[:] = columns["initial.w_e"]
-        return cls(pp, tp, dp, gear0, w_e0, _pedal0(dp, base), template.n_ticks)
+        cal = columns.get("calibration", np.full(m, base.calibration, dtype=object))
+        jerk = np.array([JERK_BOUND_M_S3[str(c)] for c in cal], np.float64)
+        return cls(pp, tp, dp, gear0, w_e0, _pedal0(dp, base), template.n_ticks, jerk)
 
     def check(self, where: str, label) -> None:
         """The cross-checks of the plant and TCU tables over every variant at once, and the

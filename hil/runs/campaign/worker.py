@@ -74,9 +74,9 @@ def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu
     is tested against), the TCU in
     `tcu_variant` (parameters rounded into `round_params`'s storage if given); `overflows` holds
     the fixed-point TCU's saturating stores per variant."""
-    from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, metrics_kernel
+    from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, floor_kernel, metrics_kernel
     from hil.sim.cosim import run_rig
-    from hil.sim.rig import build_rig
+    from hil.sim.rig import build_rig, jerk_bound_of
 
     m = chunk.stop - chunk.start
     shifts = np.zeros((m, BATCH_MAX_SHIFTS), SHIFT_DTYPE)
@@ -88,7 +88,8 @@ def run_one_by_one(campaign, chunk: Chunk, columns: dict, seeds: np.ndarray, tcu
         sc = variant_scenario(campaign, chunk.base, values, int(seeds[i]), chunk.start + i)
         rig = build_rig(sc, tcu_variant=tcu_variant, round_params=round_params)
         signals = run_rig(rig).signals
-        metrics_kernel(signals, shifts[i], requests, run[i:i + 1])
+        ns = metrics_kernel(signals, shifts[i], requests, run[i:i + 1])
+        floor_kernel(rig.plant.plant_p, jerk_bound_of(sc), shifts[i], min(ns, BATCH_MAX_SHIFTS))
         if overflows is not None:
             overflows[i] = rig.tcu.overflows()["total"]
     return BatchResult(shifts, run, overflows)
