@@ -60,3 +60,4 @@ def offset_mm(p, T_nm):
     i = int(q)
     f = q - lit(q, i)
     return bound(p["inv_tab_mm"][i] + f * (p["inv_tab_mm"][i + 1] - p["inv_tab_mm"][i]), 5)  # a travel, < 32 mm
+

@@ -1,16 +1,15 @@
-"""Per-gear gain design (our replacement for the paper's lost Table II) and derived constants.
+"""Per-gear rates and gains (our replacement for the paper's lost Table II) and the other
+derived constants of the TCU's parameter record.
 
-C2, clutch speed -> Tc_ref, on the reduced model (6): Jv[g] dw_c/dt = Tc - TL. With
-C2(s) = KP2 (1 + KI2/s) the closed loop (ideal torque loop) is
-
-    w_c / w_c_ref = b2 (s + KI2) / (s^2 + b2 s + b2 KI2),   b2 = KP2[g] / Jv[g],
-
-so KP2[g] = b2 Jv[g] gives every gear the same closed loop, and the paper's single KI = 1.9
-(constant over the gears while KP changes) is read as the integral rate KI2 in 1/s of this
-series form. C3, engine speed -> Te - Tc, on (5): Je dw_e/dt = Te - Tc, in the same form:
-KP3 = b3 Je, KI3 = 25 1/s; Je does not depend on the gear, so neither does KP3. C4 keeps the
-paper's parallel-form numbers with x in mm and T in N m. The synchronizer loop (ours) acts on
-the clutch-side inertia Jc alone (gearbox in neutral): KP5 = b5 Jc, series KI5.
+- The jerk-sized torque rates: a torque T at the gearbox input drives the car through the
+  total ratio i = ig id, so the car's jerk is r_w i dT/dt / J with J the inertia it drives at
+  the wheels: J_w + J_c i^2 while the clutch slips (`T_rate_nm_s`: the clutch's torque, the
+  synchronizer's reaction), J_w + (J_e + J_c) i^2 while it is locked (`T_fade_rate_nm_s`: the
+  engine's torque through the locked clutch). Both give j_max_m_s3 on the TCU's nominal car.
+- C3, engine speed -> Te - Tc, on (5): Je dw_e/dt = Te - Tc, in series form
+  C3(s) = KP3 (1 + KI3/s): KP3 = b3 Je, KI3 = 25 1/s (the paper's). Je does not depend on the
+  gear, so neither does KP3.
+- C4, clutch torque -> bearing trim: the paper's KP4 and KI4 in mm and N m.
 
 Everything here runs once, in init: exp, sqrt and division are allowed here and nowhere in
 the step.
@@ -30,34 +29,40 @@ def _ticks(t_s, dt_s):
 
 
 @njit
+def _rates(p, dt):
+    """The jerk-sized torque rates per gear (index 0: neutral, the ratio taken as 1), their
+    S-curves' slope steps and the creep that meets them through the nominal slope."""
+    for g in range(N_GEARS + 1):
+        it = p["i_tot"][g] if g > 0 else 1.0
+        p["T_rate_nm_s"][g] = p["j_max_m_s3"] * (p["J_w"] + p["J_c"] * it * it) / (p["r_w_m"] * it)
+        p["T_fade_rate_nm_s"][g] = p["j_max_m_s3"] * (p["J_w"] + (p["J_e"] + p["J_c"]) * it * it) / (p["r_w_m"] * it)
+        p["T_slope_step"][g] = p["T_rate_nm_s"][g] * dt * dt / p["t_T_smooth_s"]
+        p["T_fade_slope_step"][g] = p["T_fade_rate_nm_s"][g] * dt * dt / p["t_T_smooth_s"]
+        p["kc_accel"][g] = it * it / (p["J_w"] + p["J_c"] * it * it) if g > 0 else 0.0
+        creep = p["T_rate_nm_s"][g] / p["k_lin_nm_mm"]
+        p["x_creep_step_mm"][g] = min(p["x_creep_rate_mm_s"], creep) * dt
+
+
+@njit
 def tcu_design(p):
     """Fill every derived field of the TCU parameter record `p`."""
     p["dt_s"] = TICK_S
     dt = TICK_S
     p["i_tot"][0] = 0.0
-    p["jv"][0] = p["J_c"]
     for g in range(1, N_GEARS + 1):
-        it = p["i_g"][g - 1] * p["i_d"]
-        p["i_tot"][g] = it
-        p["jv"][g] = p["J_c"] + p["J_w"] / (it * it)
+        p["i_tot"][g] = p["i_g"][g - 1] * p["i_d"]
     p["inv_dt"] = 1.0 / dt
-    for g in range(N_GEARS + 1):
-        p["inv_jv"][g] = 1.0 / p["jv"][g]
-        p["inv_jev"][g] = 1.0 / (p["J_e"] + p["jv"][g])
-    for g in range(N_GEARS + 1):
-        # slip loop: the slip responds to the clutch torque through Je Jv / (Je + Jv)
-        p["kps"][g] = p["b_s_1_s"] * p["J_e"] * p["jv"][g] / (p["J_e"] + p["jv"][g])
-        p["kis_dt"][g] = p["kps"][g] * p["KIs_1_s"] * dt
+    _rates(p, dt)
     p["kp3"] = p["b3_1_s"] * p["J_e"]
     p["ki3_dt"] = p["kp3"] * p["KI3_1_s"] * dt
-    p["kp5"] = p["b5_1_s"] * p["J_c"]
-    p["ki5_dt"] = p["kp5"] * p["KI5_1_s"] * dt
+    p["ki4_dt"] = p["KI4_mm_nms"] * dt
     p["i3_lim"] = p["T_e_max_nm"] - p["T_e_min_nm"]
-    p["i2_lim"] = p["T_c_ref_max_nm"]
-    p["i5_lim"] = p["T_s_max_nm"]
-
     p["inv_J_e"] = 1.0 / p["J_e"]
-    p["inv_t_tail"] = 1.0 / p["t_land_tail_s"]
+    p["inv_J_c"] = 1.0 / p["J_c"]
+    p["rho_land_rad_s3"] = p["T_land_rate_nm_s"] / p["J_e"]
+    # the bearing's approach from park to the band: its travel at the actuator's rate, plus two
+    # time constants of its loop
+    p["t_approach_s"] = (p["x_open_depth_mm"] - p["x_kiss_unc_min_mm"]) / p["x_rate_max_mm_s"] + 2.0 * p["tau_x_s"]
     p["a_lock"], p["b_lock"], _ = lowpass_coeffs(p["tau_lock_s"], dt)
     a, b, _ = lowpass_coeffs(p["tau_est_s"], dt)
     p["est_a"] = a
@@ -74,17 +79,9 @@ def tcu_design(p):
     p["bias_spread_nm2"] = p["bias_spread_nm"] * p["bias_spread_nm"]
 
     p["x_step_mm"] = p["x_rate_max_mm_s"] * dt
-    # jerk = r_w * i_tot * dTc/dt / J_w (rigid car): the torque rate that gives j_max per gear
-    p["T_rate_nm_s"][0] = p["j_max_m_s3"] * p["J_w"] / p["r_w_m"]
-    for g in range(1, N_GEARS + 1):
-        p["T_rate_nm_s"][g] = p["j_max_m_s3"] * p["J_w"] / (p["r_w_m"] * p["i_tot"][g])
-    for g in range(N_GEARS + 1):
-        p["T_slope_step"][g] = p["T_rate_nm_s"][g] * dt * dt / p["t_T_smooth_s"]
     p["n_open_max"] = _ticks(p["t_open_max_s"], dt)
-    p["n_handover_max"] = _ticks(p["t_handover_max_s"], dt)
     p["n_launch_max"] = _ticks(p["t_launch_max_s"], dt)
     p["n_pull_max"] = _ticks(p["t_pull_max_s"], dt)
-    p["x_creep_step_mm"] = p["x_creep_rate_mm_s"] * dt
     p["x_lock_step_mm"] = p["x_lock_rate_mm_s"] * dt
     p["n_lock_soft"] = _ticks(p["t_lock_soft_s"], dt) if p["t_lock_soft_s"] > 0.0 else 0
     p["x_close_step_mm"] = p["x_close_rate_mm_s"] * dt
@@ -95,14 +92,10 @@ def tcu_design(p):
     p["k_track"] = dt / p["tau_track_s"]
     p["k_T_smooth"] = 10.0 * dt / p["t_T_smooth_s"]
 
-    p["n_sync"] = _ticks(p["t_sync_s"], dt)
-    p["inv_n_sync"] = 1.0 / p["n_sync"]
-    p["inv_t_sync"] = 1.0 / (p["n_sync"] * dt)
     p["n_sync_max"] = _ticks(p["t_sync_max_s"], dt)
     p["n_gts_max"] = _ticks(p["t_gts_max_s"], dt)
     p["n_sc_max"] = _ticks(p["t_sc_max_s"], dt)
     p["n_safe_open"] = _ticks(p["t_safe_open_s"], dt)
-    # slip reference: Je * rate <= frac * (engine torque at lock-up - T_e_min)
     p["inv_guard"] = 1.0 / p["w_e_guard_rad_s"]
     clutch_model_init(p)
     p["inv_count"][0] = 0.0

@@ -25,10 +25,11 @@ wrong, so T_c = 0 and d = b), by least squares with forgetting (`_learn_bias`); 
 held. So an ECU that reports 10 N m or 10 % too much no longer reads as clutch torque that
 never vanishes, and the approach can feel the clutch touch.
 
-Clutch and wheel sides: the same observer with no known input (a speed and its acceleration),
-bandwidths 2 / tau_est_s and 2 / tau_acc_s: the clutch acceleration is the C1 feedforward
-while the engine tracks the slip, the wheel acceleration tells the slipping-closing planner the
-road load. The slip and its rate come from the engine and clutch observers.
+Clutch and wheel sides: the same observer (a speed and its acceleration), bandwidths
+2 / tau_est_s and 2 / tau_acc_s, the clutch side with the synchronizer's cone torque as its
+known input (J_c is tiny: the cone decelerates it at thousands of rad/s^2); the clutch's
+acceleration enters the closing's landing (the engine must follow it at lock-up), the wheel's
+the launch's give-up test. The slip and its rate come from the engine and clutch observers.
 
 The bearing position is low-passed with the engine observer's delay (tau_est_s), so
 kiss-point learning pairs a torque and a position of the same age.
@@ -104,6 +105,9 @@ def estimator_reset(p, dw, w_e, w_c, T_e, x_c, w_w):
     dw["obs_ac"] = 0.0
     dw["obs_ww"] = w_w
     dw["obs_aw"] = 0.0
+    dw["c_model_on"] = 0
+    dw["c_model_was"] = 0
+    dw["T_c_model_nm"] = 0.0
     dw["bias_nm"] = 0.0
     dw["bias0_nm"] = 0.0
     dw["bias1"] = 0.0
@@ -118,24 +122,52 @@ def estimator_reset(p, dw, w_e, w_c, T_e, x_c, w_w):
 
 
 @njit
+def _model_switch(p, dw):
+    """The clutch torque the laws expect (`T_c_model_nm`, on while `c_model_on`: the closing,
+    once the disks are felt) is the observers' known input. Where it switches on or off, the
+    disturbance states take over what it carried (or give it back), so no estimate jumps.
+    Returns the known torque of this tick (N m) and its acceleration of the clutch shaft."""
+    g = dw["target_gear"]
+    on = dw["c_model_on"]
+    T_k = dw["T_c_ref_nm"] if on != 0 else lit(dw["T_c_ref_nm"], 0.0)
+    a_k = T_k * p["kc_accel"][g]
+    if on != dw["c_model_was"]:
+        if on != 0:
+            dw["obs_ve"] += T_k * p["inv_J_e"]
+            dw["obs_ac"] -= a_k
+        else:
+            dw["obs_ve"] -= dw["T_c_model_nm"] * p["inv_J_e"]
+            dw["obs_ac"] += dw["T_c_model_nm"] * p["kc_accel"][dw["gear"]]
+        dw["c_model_was"] = on
+    dw["T_c_model_nm"] = T_k
+    return T_k, a_k
+
+
+@njit
 def estimator_step(p, dw, w_e, w_c, T_e_est, x_c, w_w):
     """Update the estimates from this tick's measurements."""
     dt = p["dt_s"]
     inv_je = p["inv_J_e"]
-    we, ve = _observe(dw["obs_we"], dw["obs_ve"], w_e, T_e_est * inv_je, p["obs_e_g1"], p["obs_e_g2"], dt)
+    T_k, a_k = _model_switch(p, dw)
+    we, ve = _observe(dw["obs_we"], dw["obs_ve"], w_e, (T_e_est - T_k) * inv_je, p["obs_e_g1"], p["obs_e_g2"], dt)
     dw["obs_we"] = we
     dw["obs_ve"] = ve
-    d_hat = -p["J_e"] * ve  # clutch torque plus the estimate's bias
+    d_hat = T_k - p["J_e"] * ve  # clutch torque plus the estimate's bias
     if x_c <= dw["x_kiss_est_mm"] - p["x_bias_open_mm"]:
         _learn_bias(p, dw, T_e_est, d_hat)
     dw["bias_nm"] = dw["bias0_nm"] + dw["bias1"] * T_e_est
     dw["T_c_hat_nm"] = d_hat - dw["bias_nm"]
-    dw["a_e_rad_s2"] = T_e_est * inv_je + ve
+    dw["a_e_rad_s2"] = (T_e_est - T_k) * inv_je + ve
 
-    wc, ac = _observe(dw["obs_wc"], dw["obs_ac"], w_c, lit(dt, 0.0), p["obs_c_g1"], p["obs_c_g2"], dt)
+    # the synchronizer's cone is the clutch shaft's known input: its last command, toward the
+    # target (zero outside the synchronization), so the observer follows a shaft the cone
+    # decelerates at thousands of rad/s^2 without lag; in the closing, the clutch's expected
+    # torque through the car (kc_accel)
+    a_cone = dw["sync_dir"] * dw["T_s_ref_nm"] * p["inv_J_c"] + a_k
+    wc, ac = _observe(dw["obs_wc"], dw["obs_ac"], w_c, a_cone, p["obs_c_g1"], p["obs_c_g2"], dt)
     dw["obs_wc"] = wc
     dw["obs_ac"] = ac
-    dw["a_c_rad_s2"] = ac
+    dw["a_c_rad_s2"] = ac + a_cone
 
     ww, aw = _observe(dw["obs_ww"], dw["obs_aw"], w_w, lit(dt, 0.0), p["obs_w_g1"], p["obs_w_g2"], dt)
     dw["obs_ww"] = ww
@@ -147,6 +179,11 @@ def estimator_step(p, dw, w_e, w_c, T_e_est, x_c, w_w):
 
 
 @njit
-def engine_torque_hat_nm(dw, T_e_est):
-    """The engine's actual torque as the TCU believes it: the ECU's estimate less the bias."""
-    return T_e_est - dw["bias_nm"]
+def estimator_released(p, dw, w_e_meas):
+    """The clutch has just been released for sure (the synchronizer may start): it carries no
+    torque, so the disturbance estimate is the ECU estimate's learned bias alone. Setting it
+    there spares the kiss detection and the bias fit the observer's settling from the torque
+    the clutch carried before (a double pole at 2 / tau_est takes 2 to 3 tau_est)."""
+    dw["obs_we"] = w_e_meas
+    dw["obs_ve"] = -dw["bias_nm"] * p["inv_J_e"]
+    dw["T_c_hat_nm"] = lit(dw["bias_nm"], 0.0)

@@ -18,10 +18,40 @@ from blocks.params import TICK_FIELD, TICK_FIXED, Param, ParamError, ParamTable
 N_INV_TAB = 192   # intervals of the TCU's inverse clutch map (uniform in torque)
 KISS_BUF = 16     # ring buffer of kiss-point samples (n_kiss_avg <= KISS_BUF)
 
-# Parameters of the paper's C2 and C4 loops and of the old reference shapes: the robust TCU
-# (docs/controller.md) no longer has them. Scenario files that set them still load; the value
-# has no effect, and `amt-hil check` / `sim` / `run` say so.
-RETIRED = {'KI2_1_s': 'C2 (clutch speed loop) gave way to the slip loop (b_s_1_s, KIs_1_s)', 'b2_1_s': 'C2 (clutch speed loop) gave way to the slip loop (b_s_1_s, KIs_1_s)', 'KP4_mm_nm': 'C4 (clutch torque trim) gave way to the slip loop and the within-shift kiss point', 'KI4_mm_nms': 'C4 (clutch torque trim) gave way to the slip loop and the within-shift kiss point', 'x_trim_max_mm': 'C4 (clutch torque trim) gave way to the slip loop and the within-shift kiss point', 'x_trim_rate_mm_s': 'C4 (clutch torque trim) gave way to the slip loop and the within-shift kiss point', 't_fade_min_s': 'the opening fades at the jerk-sized rate (j_max_m_s3) through the engine', 't_fade_max_s': 'the opening fades at the jerk-sized rate (j_max_m_s3) through the engine', 'w_slip_detect_rad_s': 'the opening no longer watches for slip', 't_rise_min_s': "the closing's torque rises at the jerk-sized rate (j_max_m_s3)", 't_rise_max_s': "the closing's torque rises at the jerk-sized rate (j_max_m_s3)", 'sc_torque_frac': 'the slip landing is planned with land_share and r_land_max_rad_s2', 'T_c_target_min_nm': "the closing follows the engine's torque (no clutch acceleration target)", 'a_c_max_rad_s2': "the closing follows the engine's torque (no clutch acceleration target)", 'tau_land_s': 'the slip landing is planned with land_share and r_land_max_rad_s2'}
+# Parameters the TCU no longer has (the paper's C2 loop, the old reference shapes, the slip
+# plateau of the closing), one entry a line with what replaced it. Scenario files that set them
+# still load; the value has no effect, and `amt-hil check` / `sim` / `run` say so.
+RETIRED = {
+    'KI2_1_s': 'C2 (clutch speed loop) gave way to the closing\'s torque plan and landing (controller.closing)',
+    'b2_1_s': 'C2 (clutch speed loop) gave way to the closing\'s torque plan and landing (controller.closing)',
+    'x_trim_rate_mm_s': "C4's trim moves at KI4_mm_nms, within x_trim_max_mm",
+    't_fade_min_s': 'the opening fades at the jerk-sized rate (j_max_m_s3) through the engine',
+    't_fade_max_s': 'the opening fades at the jerk-sized rate (j_max_m_s3) through the engine',
+    'w_slip_detect_rad_s': 'the opening no longer watches for slip',
+    't_rise_min_s': "the closing's torque rises at the jerk-sized rate (j_max_m_s3)",
+    't_rise_max_s': "the closing's torque rises at the jerk-sized rate (j_max_m_s3)",
+    'sc_torque_frac': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    'T_c_target_min_nm': "the closing follows the engine's torque (no clutch acceleration target)",
+    'a_c_max_rad_s2': "the closing follows the engine's torque (no clutch acceleration target)",
+    'tau_land_s': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    'b5_1_s': "the synchronizer's cone follows a torque law (T_s_end_nm and the jerk-sized rate), not a speed loop",
+    'KI5_1_s': "the synchronizer's cone follows a torque law (T_s_end_nm and the jerk-sized rate), not a speed loop",
+    't_sync_s': "the synchronizer's cone follows a torque law (T_s_end_nm and the jerk-sized rate), not a speed ramp",
+    'k_sync_land_nm_s': "the cone's torque comes down at the jerk-sized rate to T_s_end_nm",
+    'r_end_rad_s2': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    't_land_tail_s': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    'land_share': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    'r_land_max_rad_s2': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    's_flare_rad_s': 'the closing goes straight to a landing (no slip plateau to flare from)',
+    'T_there_nm': 'the closing goes straight to a landing (no torque handover stage)',
+    'T_there_gain': 'the closing goes straight to a landing (no torque handover stage)',
+    't_handover_max_s': 'the closing goes straight to a landing (no torque handover stage)',
+    's_lead_rad_s': 'the closing has no slip reference to lead',
+    'KIs_1_s': "the closing's clutch follows its torque plan, trimmed by C4 (KP4_mm_nm, KI4_mm_nms)",
+    's_ref_min_rad_s': 'the closing has no slip reference',
+    'w_gts_tol_rad_s': "go-to-slipping ends at the band's near end with w_slip_gts of slip",
+    'x_gts_tol_mm': 'the opening pulls the gear once the torque has faded',
+}
 
 P = Param
 I64 = np.int64
@@ -51,7 +81,7 @@ TCU = ParamTable(
         P("tau_x_s", 0.015, "s", 0.001, 0.2, "time constant of the bearing position loop (the TCU's model of the actuator)"),
         P("x_rate_max_mm_s", 200.0, "mm/s", 5.0, 5000.0, "fastest bearing reference rate the TCU asks for (actuator limit)"),
         P("T_s_max_nm", 20.0, "N m", 0.0, 200.0, "synchronizer torque request limit"),
-        P("k_sync_land_nm_s", 0.5, "N m s/rad", 0.01, 10.0, "synchronizer torque at most this times the speed difference still to go (with J_c = 4e-3 kg m^2: an exponential landing of 8 ms)"),
+        P("T_s_end_nm", 1.0, "N m", 0.0, 20.0, "the synchronizer's cone keeps this torque until the gear is in (the plant's sleeve goes through once the cone has closed the speed difference); the car feels i T_s_end end"),
         P("T_c_ref_max_nm", 450.0, "N m", 10.0, 2000.0, "clutch torque reference limit (C2 output); above the map's capacity so that the bearing travel, not the torque, is what saturates when the map is optimistic"),
         # the TCU's nominal clutch characteristic: quadratic toe then linear, shifted by the kiss estimate
         P("x_kiss_init_mm", 3.6, "mm", 0.5, 8.0, "initial kiss-point estimate (medium wear belief)"),
@@ -67,8 +97,6 @@ TCU = ParamTable(
         # loop design (docs/controller.md): C(s) = KP (1 + KI/s)
         P("KI3_1_s", 25.0, "1/s", 0.0, 500.0, "C3 (engine speed -> Te - Tc) integral rate KI", "paper"),
         P("b3_1_s", 60.0, "1/s", 1.0, 500.0, "C3 design bandwidth: KP3 = b3 * J_e"),
-        P("b5_1_s", 60.0, "1/s", 1.0, 1000.0, "synchronizer speed loop bandwidth: KP5 = b5 * J_c"),
-        P("KI5_1_s", 10.0, "1/s", 0.0, 500.0, "synchronizer speed loop integral rate"),
         # comfort: clutch torque fades (opening) and rises (closing) at a rate set by a vehicle jerk
         P("r_w_m", 0.316, "m", 0.15, 1.0, "wheel rolling radius (the TCU's tyre size)"),
         P("j_max_m_s3", 15.0, "m/s^3", 1.0, 1000.0, "vehicle jerk the clutch torque fades and rises are sized for"),
@@ -76,13 +104,12 @@ TCU = ParamTable(
         P("T_open_margin_nm", 10.0, "N m", 0.0, 300.0, "capacity above the transmitted torque where the slow opening ramp starts"),
         P("x_open_depth_mm", 2.0, "mm", 0.0, 9.0, "how far below the kiss estimate the open clutch is parked"),
         P("x_open_margin_mm", 0.3, "mm", 0.0, 3.0, "synchronization starts with the clutch this far below the kiss estimate"),
-        P("T_open_th_nm", 8.0, "N m", 0.5, 100.0, "the clutch releases once the engine's torque (its estimate less the learned bias) is below this"),
+        P("T_open_th_nm", 8.0, "N m", 0.5, 100.0, "the gear is pulled and the clutch parked once the engine's torque (its estimate less the learned bias) and its request are this close to T_open_target"),
         P("T_open_target_nm", 0.0, "N m", -50.0, 50.0, "engine torque the opening fades to (net zero through the clutch)"),
         P("t_T_smooth_s", 0.03, "s", 0.001, 0.5, "torque ramps start and end within this time (the slope changes by at most its rate / t_T_smooth per second)"),
         P("t_open_max_s", 0.6, "s", 0.05, 5.0, "slipping-opening bound: then the clutch is parked and the gear pulled whatever the torque says"),
         P("t_pull_max_s", 0.3, "s", 0.02, 5.0, "after that bound, the gear must be out within this, else the shift is aborted back into the old gear"),
         # synchronization
-        P("t_sync_s", 0.08, "s", 0.005, 2.0, "time of the linear clutch speed ramp to the new gear's speed"),
         P("t_sync_max_s", 0.8, "s", 0.05, 10.0, "synchronization bound: then the shift goes back to the old gear (or to neutral if that fails too)"),
         P("w_slip_sync_rad_s", 25.0, "rad/s", 0.0, 100.0, "engine speed goal above the new gear's clutch speed (positive slip)"),
         P("a_e_up_rad_s2", 1000.0, "rad/s^2", 10.0, 1e4, "engine speed reference rate, rising"),
@@ -92,29 +119,24 @@ TCU = ParamTable(
         # go-to-slipping
         P("x_gts_margin_mm", 0.2, "mm", 0.0, 2.0, "go-to-slipping stops this far before the kiss estimate"),
         P("w_slip_gts_rad_s", 15.0, "rad/s", 0.0, 100.0, "the bearing approaches the kiss point only with at least this slip"),
-        P("x_gts_tol_mm", 0.25, "mm", 0.001, 1.0, "bearing position tolerance for reaching the go-to-slipping target"),
-        P("x_kiss_unc_mm", 1.5, "mm", 0.0, 4.0, "how far the kiss belief may be off before anything is learned: go-to-slipping moves fast to this far below it, then creeps"),
+        P("x_kiss_unc_mm", 0.5, "mm", 0.0, 4.0, "how far the kiss belief may be off before anything is learned: the bearing moves fast to this far below it, then creeps"),
         P("x_kiss_unc_min_mm", 0.3, "mm", 0.0, 4.0, "the band the creep shrinks to while the learned kiss point keeps being confirmed"),
-        P("x_creep_rate_mm_s", 12.0, "mm/s", 0.5, 200.0, "bearing rate through the uncertain band until the clutch is felt (the torque rise of a found kiss point)"),
+        P("x_creep_rate_mm_s", 40.0, "mm/s", 0.5, 200.0, "bearing rate through the kiss belief's band until the clutch is felt, at most the rate whose torque rise through k_lin gives the program's jerk"),
         P("t_kiss_lag_s", 0.0, "s", 0.0, 0.5, "lag between the bearing and the felt torque (actuator + estimate): the found kiss point is corrected by rate * this"),
-        P("w_gts_tol_rad_s", 5.0, "rad/s", 0.1, 100.0, "engine speed tolerance to its goal before slipping-closing"),
         P("t_gts_max_s", 0.5, "s", 0.01, 5.0, "go-to-slipping timeout: continue into slipping-closing"),
         # slipping-closing references
-        P("r_end_rad_s2", 2.0, "rad/s^2", 0.0, 200.0, "... plus this rate, the slip acceleration at lock-up of the reference"),
-        P("t_land_tail_s", 0.04, "s", 0.001, 1.0, "time constant of the slip's exponential tail into the lock (the loop follows it to zero slope)"),
-        P("kd_s", 0.5, "-", 0.0, 2.0, "slip-rate feedback in slipping-closing, as a share of Je (1: the whole observed torque error at once)"),
+        P("kd_s", 0.5, "-", 0.0, 2.0, "slip-rate feedback while the slip lands, as a share of Je (1: the whole observed torque error at once)"),
         P("x_lead_gain", 1.0, "-", 0.0, 2.0, "lead on the closing's bearing reference, as a share of tau_x (1 cancels a first-order actuator's lag)"),
-        P("land_share", 0.5, "-", 0.05, 1.0, "share of the jerk-sized clutch torque rate the slip landing plans with (the rest corrects it)"),
-        P("s_flare_rad_s", 30.0, "rad/s", 1.0, 500.0, "slip above its reference by this much: the engine gives no more than the clutch takes"),
-        P("s_hold_rad_s", 15.0, "rad/s", 0.5, 100.0, "slip held while the engine's torque hands over, then landed"),
-        P("T_there_nm", 6.0, "N m", 0.5, 100.0, "the handover is done when the engine's request and its estimated torque are this close to the driver's ..."),
-        P("T_there_gain", 0.1, "-", 0.0, 1.0, "... plus this share of it (the estimate's gain error)"),
-        P("t_handover_max_s", 0.6, "s", 0.02, 5.0, "the landing starts after this at the latest"),
-        P("s_lead_rad_s", 3.0, "rad/s", 0.1, 100.0, "the slip reference stays within this of the observed slip"),
-        P("r_land_max_rad_s2", 400.0, "rad/s^2", 1.0, 5000.0, "fastest fall of the slip reference in a shift"),
-        P("b_s_1_s", 30.0, "1/s", 0.5, 200.0, "slip loop bandwidth (clutch torque -> slip): KPs[g] = b_s Je Jv[g] / (Je + Jv[g])"),
-        P("KIs_1_s", 8.0, "1/s", 0.0, 100.0, "slip loop integral rate (series form)"),
-        P("s_ref_min_rad_s", -1.0, "rad/s", -20.0, 0.0, "the slip reference stops this far below zero (lock-up happens on the way)"),
+        P("T_hump_nm", 40.0, "N m", 0.0, 300.0, "in slipping-closing the car's torque may rise this far above the driver's: the engine's inertia, given to the car while the clutch pulls the engine down"),
+        P("T_land_rate_nm_s", 2500.0, "N m/s", 100.0, 1e5, "the landing: the clutch's torque less the engine's comes down at this rate as the slip lands (the engine's torque rising, which the car does not feel while the clutch slips)"),
+        P("s_final_rad_s", 0.5, "rad/s", 0.05, 50.0, "... and the last of the slip, below this ..."),
+        P("rho_final_rad_s3", 1000.0, "rad/s^3", 10.0, 1e5, "... lands at this slip jerk (the slip's mean rate over its last 5 ms before the lock is about 3.5 ms times it)"),
+        P("T_c_band_nm", 15.0, "N m", 0.0, 200.0, "the engine's landing takes up at most this of the clutch's torque beyond its reference (the characteristic's error, seen through the estimate)"),
+        P("s_hold_rad_s", 3.0, "rad/s", 0.0, 100.0, "while the car's torque plan still changes the slip lands on this, not on zero: the clutch's torque rate reaches the clutch shaft through the halfshaft's damping"),
+        P("KP4_mm_nm", 0.0, "mm/(N m)", 0.0, 1.0, "C4 (clutch torque -> bearing trim) proportional gain, on the clutch torque reference against its estimate (the paper's 0.01 chases the estimate's 50 ms delay here: ours is 0)"),
+        P("KI4_mm_nms", 0.5, "mm/(N m s)", 0.0, 100.0, "C4 integral gain", "paper"),
+        P("x_trim_max_mm", 1.5, "mm", 0.0, 5.0, "C4's integral trim of the bearing stays within +-this (the characteristic's error it may take up)"),
+        P("b_s_1_s", 30.0, "1/s", 0.5, 200.0, "launch: the clutch holds the engine at w_e_launch with J_e b_s of torque per rad/s of slip beyond it"),
         P("t_sc_max_s", 1.5, "s", 0.05, 10.0, "slipping-closing bound in a shift: the clutch is then closed (no-kill permitting)"),
         P("t_launch_max_s", 3.5, "s", 0.1, 20.0, "slipping-closing bound in a launch: past it, a car that would not reach w_lock_min within as long again at its present acceleration (grade, pedal) is let go and the TCU goes to neutral; at twice it, any launch"),
         P("w_lock_min_rad_s", 110.0, "rad/s", 20.0, 500.0, "least engine speed at lock-up (launch)"),
@@ -122,8 +144,8 @@ TCU = ParamTable(
         P("pedal_launch_min", 0.02, "1", 0.0, 1.0, "a launch waits at the kiss point until the pedal exceeds this"),
         P("launch_gear_max", 2, "-", 1, 5, "highest gear the TCU launches in", dtype=I64),
         P("w_lock_tol_rad_s", 0.5, "rad/s", 0.02, 20.0, "lock-up detection: the observed |w_e - w_c| below this ..."),
-        P("tau_lock_s", 0.03, "s", 0.001, 0.5, "... low-passed with this time constant (the speed sensors' noise) ..."),
-        P("n_lock_ticks", 40, "ticks", 1, 1000, "... for this many ticks in a row", dtype=I64),
+        P("tau_lock_s", 0.008, "s", 0.001, 0.5, "... low-passed with this time constant (the speed sensors' noise) ..."),
+        P("n_lock_ticks", 8, "ticks", 1, 1000, "... for this many ticks in a row", dtype=I64),
         P("x_lock_rate_mm_s", 8.0, "mm/s", 0.5, 5000.0, "bearing rate right after lock-up (clamps the last of the slip gently) ..."),
         P("t_lock_soft_s", 0.15, "s", 0.0, 2.0, "... for this long, then x_close_rate_mm_s"),
         P("x_close_rate_mm_s", 60.0, "mm/s", 1.0, 5000.0, "bearing ramp to full travel after lock-up (or forced)"),
@@ -156,31 +178,28 @@ TCU = ParamTable(
         TICK_FIELD,
         ("inv_dt", np.float64, ()),
         ("i_tot", np.float64, (N_GEARS + 1,)),      # ig*id per gear, index 0 = neutral
-        ("jv", np.float64, (N_GEARS + 1,)),         # Jv = Jc + Jw/(ig id)^2 (6), kg m^2
-        ("inv_jv", np.float64, (N_GEARS + 1,)),
-        ("inv_jev", np.float64, (N_GEARS + 1,)),    # 1/(Je + Jv)
-        ("kps", np.float64, (N_GEARS + 1,)),        # slip loop N m/(rad/s)
-        ("kis_dt", np.float64, (N_GEARS + 1,)),
-        ("T_slope_step", np.float64, (N_GEARS + 1,)),  # torque slope change per tick per tick
+        ("T_rate_nm_s", np.float64, (N_GEARS + 1,)),       # clutch torque rate that gives j_max, clutch slipping
+        ("T_slope_step", np.float64, (N_GEARS + 1,)),      # its slope's change per tick per tick (t_T_smooth)
+        ("T_fade_rate_nm_s", np.float64, (N_GEARS + 1,)),  # engine torque rate that gives j_max, clutch locked
+        ("T_fade_slope_step", np.float64, (N_GEARS + 1,)),
+        ("kc_accel", np.float64, (N_GEARS + 1,)),          # clutch-shaft acceleration per N m of slipping clutch, i^2 / (J_w + J_c i^2)
+        ("x_creep_step_mm", np.float64, (N_GEARS + 1,)),   # creep per tick: x_creep_rate within T_rate / k_lin
         ("n_open_max", np.int64, ()),
-        ("n_handover_max", np.int64, ()),
         ("n_launch_max", np.int64, ()),
         ("n_pull_max", np.int64, ()),
-        ("x_creep_step_mm", np.float64, ()),
         ("x_lock_step_mm", np.float64, ()),
         ("n_lock_soft", np.int64, ()),
         ("kp3", np.float64, ()),
         ("ki3_dt", np.float64, ()),
-        ("kp5", np.float64, ()),
-        ("ki5_dt", np.float64, ()),
-        ("i3_lim", np.float64, ()),                 # integrator limits, same unit as the output
-        ("i2_lim", np.float64, ()),
-        ("i5_lim", np.float64, ()),
+        ("ki4_dt", np.float64, ()),                 # KI4 dt, mm/(N m)
+        ("i3_lim", np.float64, ()),                 # integrator limit, same unit as the output
         ("inv_J_e", np.float64, ()),
-        ("inv_t_tail", np.float64, ()),
+        ("inv_J_c", np.float64, ()),
+        ("rho_land_rad_s3", np.float64, ()),        # T_land_rate / J_e
+        ("t_approach_s", np.float64, ()),           # the synchronization's lead for the bearing's approach
         ("a_lock", np.float64, ()),
         ("b_lock", np.float64, ()),
-        ("est_a", np.float64, ()),                  # zoh low-pass of the bearing position (tau_est)
+        ("est_a", np.float64, ()),                  # zoh low-pass with the estimate's delay (tau_est)
         ("est_b", np.float64, ()),
         ("obs_e_g1", np.float64, ()),               # observer gains (controller.estimator)
         ("obs_e_g2", np.float64, ()),
@@ -191,7 +210,6 @@ TCU = ParamTable(
         ("bias_forget", np.float64, ()),            # 1 - dt / tau_bias
         ("bias_spread_nm2", np.float64, ()),
         ("x_step_mm", np.float64, ()),              # per-tick bearing steps
-        ("T_rate_nm_s", np.float64, (N_GEARS + 1,)),  # clutch torque rate that gives j_max, per gear
         ("x_close_step_mm", np.float64, ()),
         ("T_e_step_nm", np.float64, ()),
         ("w_e_up_step", np.float64, ()),            # per-tick engine reference steps, rad/s
@@ -199,9 +217,6 @@ TCU = ParamTable(
         ("w_e_jerk_step", np.float64, ()),          # rad/s per tick per tick
         ("k_track", np.float64, ()),
         ("k_T_smooth", np.float64, ()),         # torque ramps: approach rate 10 dt / t_T_smooth
-        ("n_sync", np.int64, ()),
-        ("inv_n_sync", np.float64, ()),
-        ("inv_t_sync", np.float64, ()),
         ("n_sync_max", np.int64, ()),
         ("n_gts_max", np.int64, ()),
         ("n_sc_max", np.int64, ()),

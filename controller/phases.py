@@ -4,11 +4,12 @@
 |---|---|---|
 | ENGAGED | accepted request for gear g != current (1..5) or 0 | SLIPPING_OPENING |
 | ENGAGED | w_e < w_e_min + w_e_guard (no-kill guard) | SLIPPING_OPENING (to neutral) |
-| SLIPPING_OPENING | abs(Tc_hat) small while slipping or near the kiss point: gear_cmd = 0; then gear_meas == 0 and x_c <= x_kiss_est - margin | SYNCHRONIZATION, or NEUTRAL if the target is 0 |
+| SLIPPING_OPENING | the engine's torque faded (gear_cmd = 0 from then), then gear_meas == 0 | SYNCHRONIZATION, or NEUTRAL if the target is 0 |
+| SLIPPING_OPENING | t > t_open_max + t_pull_max, the gear still in | GO_TO_SLIPPING in the old gear (SHIFT_ABORTED) |
 | SYNCHRONIZATION | gear_meas == target | GO_TO_SLIPPING |
-| SYNCHRONIZATION | t > t_sync_max | NEUTRAL (status SYNC_TIMEOUT) |
-| GO_TO_SLIPPING | (x_c reached x_kiss_est - margin and w_e near its goal) or torque seen or timeout; a launch also waits for the pedal | SLIPPING_CLOSING |
-| SLIPPING_CLOSING | abs(w_e - w_c) < w_lock_tol for n_lock_ticks | ENGAGED (kiss learning) |
+| SYNCHRONIZATION | t > t_sync_max | back to the old gear once, else NEUTRAL (SYNC_TIMEOUT) |
+| GO_TO_SLIPPING | the bearing at the near end of the kiss belief's band and w_e - w_c >= w_slip_gts, or timeout; a launch also waits for the pedal | SLIPPING_CLOSING |
+| SLIPPING_CLOSING | the disks felt and the low-passed abs(w_e - w_c) < w_lock_tol for n_lock_ticks | ENGAGED (kiss learning) |
 | NEUTRAL | accepted request for gear g (launch from standstill, or rolling) | SYNCHRONIZATION |
 | any | inputs invalid for n_fault_debounce ticks | SAFE (controller.safe) |
 
@@ -30,7 +31,7 @@ from blocks.codes import (  # noqa: F401  (re-exported: the phase codes belong t
 from blocks.jit import njit, njit_inline
 from controller.kiss import kiss_arm, kiss_learn
 from controller.precision import lit
-from controller.laws import creep_end_mm, engine_goal_rad_s
+from controller.laws import approach_start_mm
 from controller.status import (
     ST_GTS_TIMEOUT,
     ST_KISS_UPDATED,
@@ -51,14 +52,9 @@ def enter_phase(p, dw, u, phase):
     dw["phase"] = phase
     dw["k_phase"] = 0
     dw["entry"] = 1
-    if phase == SLIPPING_OPENING:
-        dw["w_e_hold_rad_s"] = dw["obs_we"]
-        dw["opened"] = 0
-    elif phase == SYNCHRONIZATION:
+    dw["c_model_on"] = 0  # only the closing, once the disks are felt, models the clutch's torque
+    if phase == SYNCHRONIZATION:
         dw["w_e_slope"] = dw["dw_e_ref_rad_s2"] * p["dt_s"]  # the tracker continues the reference
-        w_c = dw["obs_wc"]
-        dw["w_c0_sync_rad_s"] = w_c
-        dw["sync_dir"] = lit(w_c, -1.0) if p["i_tot"][dw["target_gear"]] * dw["obs_ww"] < w_c else lit(w_c, 1.0)
     elif phase == GO_TO_SLIPPING:
         kiss_arm(dw)
         dw["x_shift_kiss_mm"] = dw["x_kiss_est_mm"]
@@ -167,17 +163,12 @@ def phase_update(p, dw, u):
                 enter_phase(p, dw, u, NEUTRAL)
     elif ph == GO_TO_SLIPPING:
         pedal_ok = dw["launch"] == 0 or u["pedal"] >= p["pedal_launch_min"]
-        creep_end = dw["x_c_ref_mm"] >= creep_end_mm(p, dw) - lit(w_e, 1e-9)
-        w_ok = w_e >= engine_goal_rad_s(p, dw, u) - p["w_gts_tol_rad_s"]
+        there = dw["x_c_ref_mm"] >= approach_start_mm(p, dw) - lit(w_e, 1e-9)
+        slip_ok = w_e - w_c >= p["w_slip_gts_rad_s"]
         late = dw["k_phase"] >= p["n_gts_max"]
-        if pedal_ok and ((dw["felt"] != 0 and w_ok) or creep_end or late):
-            if dw["felt"] == 0:
+        if pedal_ok and ((there and slip_ok) or late):
+            if not (there and slip_ok):
                 st |= ST_GTS_TIMEOUT
-                # not felt up to here: the disks touch no earlier than the detection's travel
-                # short of the bearing, and the closing maps from there, not from the belief
-                x_min = dw["x_c_lp_mm"] - p["x_off_detect_mm"]
-                if x_min > dw["x_shift_kiss_mm"]:
-                    dw["x_shift_kiss_mm"] = x_min
             enter_phase(p, dw, u, SLIPPING_CLOSING)
     elif ph == SLIPPING_CLOSING:
         if (dw["launch"] != 0 and dw["launch_giveup_k"] >= 0 and w_c < p["w_lock_min_rad_s"]
@@ -189,9 +180,9 @@ def phase_update(p, dw, u):
             st |= ST_SHIFT_ABORTED
             return st
         # lock-up: the slip, low-passed so that sensor noise cannot fool the band, within it
-        # once the slip's plan has come to zero, for n_lock_ticks in a row
+        # with the disks felt, for n_lock_ticks in a row
         dw["slip_lock_f"] = p["a_lock"] * dw["slip_lock_f"] + p["b_lock"] * (w_e - w_c)
-        if abs(dw["slip_lock_f"]) < p["w_lock_tol_rad_s"] and dw["s_ref_rad_s"] <= lit(w_e, 0.0):
+        if abs(dw["slip_lock_f"]) < p["w_lock_tol_rad_s"] and dw["felt"] != 0:
             dw["lock_count"] += 1
         else:
             dw["lock_count"] = 0

@@ -30,14 +30,10 @@ from blocks.params import state_record
 from controller.design import tcu_design
 from controller.estimator import estimator_reset, estimator_step
 from controller.kiss import kiss_reset
-from controller.laws import (
-    law_engaged,
-    law_approach,
-    law_closing,
-    law_neutral,
-    law_opening,
-    law_synchronization,
-)
+from controller.closing import law_approach, law_closing
+from controller.laws import law_engaged, law_neutral
+from controller.opening import law_opening
+from controller.synchro import law_synchronization
 from controller.params import KISS_BUF, N_GEARS, check_tcu_params
 from controller.plausibility import plausibility_reset, plausibility_step
 from controller.phases import (
@@ -92,7 +88,7 @@ TCU_Y = np.dtype([
     ("x_kiss_est_mm", F),    # kiss-point estimate
     ("status", I),           # ST_* bits of this tick
     ("fault_flags", I),      # FLT_* bits
-    ("T_c_ref_nm", F),       # clutch torque reference (C2 output; Tc_hat outside closing)
+    ("T_c_ref_nm", F),       # clutch torque reference (slipping-closing; Tc_hat while engaged, 0 otherwise)
     ("shift_count", I),      # completed lock-ups since reset
     ("loop_info", F, (3, 4)),  # controller.laws.LOOPS x (P, I, FF, limit): what each loop did this tick
     ("detectors", I),        # blocks.detectors DET_TCU_* bits active this tick
@@ -100,25 +96,25 @@ TCU_Y = np.dtype([
 ])
 
 TCU_DW = np.dtype([
+    # the phase machine
     ("phase", I), ("k_phase", I), ("entry", I), ("first", I),
     ("gear", I), ("target_gear", I), ("gear_cmd", I), ("req_last", I), ("launch", I),
-    ("opened", I), ("lock_count", I), ("slip_lock_f", F), ("launch_giveup_k", I), ("shift_count", I),
-    ("open_stage", I), ("gear_from", I), ("retry", I), ("T_slope", F), ("x_shift_kiss_mm", F), ("felt", I),
-    ("is_", F), ("k_locked", I), ("sc_stage", I), ("T_hill_nm", F),
-    ("loop_info", F, (3, 4)),  # per loop (C3, slip, sync): P, I, FF, limit; zero while inactive
-    # integrators of C2, C3, C4, C5
-    ("i2", F), ("i3", F), ("i4", F), ("i5", F),
+    ("gear_from", I), ("retry", I), ("shift_count", I), ("open_stage", I), ("sync_approach", I), ("sync_released", I),
+    ("lock_count", I), ("slip_lock_f", F), ("launch_giveup_k", I), ("k_locked", I), ("felt", I),
+    ("loop_info", F, (3, 4)),  # per loop (C3, clutch torque, synchronizer): P, I, FF, limit; zero while inactive
+    # integrators of C3 and C4 (the latter in mm of bearing trim)
+    ("i3", F), ("i4", F),
     # estimator states and estimates
     ("obs_we", F), ("obs_ve", F), ("obs_wc", F), ("obs_ac", F), ("obs_ww", F), ("obs_aw", F),
     ("bias_nm", F), ("bias0_nm", F), ("bias1", F), ("bias_acc", F, (5,)), ("est_xc", F),
+    ("c_model_on", I), ("c_model_was", I), ("T_c_model_nm", F),  # the observers' known clutch torque
     ("T_c_hat_nm", F), ("x_c_lp_mm", F), ("a_w_rad_s2", F), ("a_c_rad_s2", F), ("a_e_rad_s2", F),
     # last commands and references (bumpless transfer starts from these)
     ("T_e_ref_nm", F), ("x_c_ref_mm", F), ("T_s_ref_nm", F), ("T_c_ref_nm", F),
-    ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F), ("w_e_slope", F),
-    # phase references
-    ("w_e_hold_rad_s", F), ("x_slow_mm", F), ("x_fade_lead_mm", F), ("w_c0_sync_rad_s", F), ("sync_dir", F),
-    ("sc_s0", F), ("s_ref_rad_s", F), ("sc_r0", F), ("sc_r_max", F), ("sc_a0", F),
-    ("sc_inv_n_rise", F), ("dw_e_ref_rad_s2", F),
+    ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F), ("w_e_slope", F), ("dw_e_ref_rad_s2", F),
+    # torque ramps and the closing's plan
+    ("T_slope", F), ("T_c_plan_nm", F), ("T_plan_slope", F), ("T_c_ref_lp_nm", F), ("T_hill_nm", F),
+    ("x_slow_mm", F), ("x_shift_kiss_mm", F), ("sync_dir", F),
     # kiss-point learning
     ("x_kiss_est_mm", F), ("kiss_unc_mm", F), ("kiss_base_nm", F), ("kiss_detected", I), ("kiss_run", I), ("kiss_cand_mm", F),
     ("kiss_sample_mm", F), ("kiss_buf", F, (KISS_BUF,)), ("kiss_n", I), ("kiss_head", I),
@@ -170,13 +166,10 @@ def tcu_reset(p, dw, y, gear):
     dw["first"] = 1
     dw["req_last"] = GEAR_NONE
     dw["launch"] = 0
-    dw["opened"] = 0
     dw["lock_count"] = 0
     dw["shift_count"] = 0
-    dw["i2"] = 0.0
     dw["i3"] = 0.0
     dw["i4"] = 0.0
-    dw["i5"] = 0.0
     dw["T_e_ref_nm"] = 0.0
     zero = lit(p["x_full_mm"], 0.0)
     dw["x_c_ref_mm"] = p["x_full_mm"] if g > 0 else zero

@@ -1,0 +1,230 @@
+"""Go-to-slipping and slipping-closing: the clutch back onto the engine, straight to a landing.
+
+Go-to-slipping (Section IV-D): the bearing to the near end of the kiss belief's band,
+x_kiss_est - kiss_unc - x_gts_margin, where the clutch is surely open; the synchronization has
+usually taken it there already, so the phase lasts a tick or two. A launch waits there for the
+pedal.
+
+Slipping-closing (ours; the paper's C1-C4 structure with our references):
+
+- the approach: until the torque estimate feels the disks touch (`controller.kiss`), the
+  bearing creeps through the band at the rate whose torque rise gives the program's jerk
+  through the nominal slope (`x_creep_step_mm`), so a kiss point anywhere in the band is met
+  at the jerk bound; then this shift's kiss point is where the torque started;
+- the car's torque plan T_c_plan: from what the clutch gives when felt, up at the slipping
+  car's jerk-sized rate (S-shaped) to the driver's torque plus T_hump_nm: the clutch's torque
+  is the car's;
+- the landing: the slip s must reach zero with zero slip rate (the no-lurch condition, eq. 16).
+  The deceleration that still lands it is r(s) (`landing_decel_rad_s2`: the difference clutch
+  less engine torque falling at T_land_rate_nm_s, and the last s_final_rad_s at the slip jerk
+  rho_final_rad_s3); the engine, whose torque the car does not feel while the clutch slips,
+  is asked for T_c_plan - J_e (r(s) - a_c), at least T_e_min: it is cut while the clutch
+  pulls it down and comes back to meet the clutch's torque as the slip lands (C1 + the
+  estimated clutch torque, no speed loop);
+- the clutch keeps the plan, corrected within T_c_band_nm for what the engine does not do
+  (its estimated torque against the request it had) and, while landing, for the slip rate's
+  error; C4 (the paper's PI on the clutch torque, KP4 and KI4) trims the bearing for the
+  characteristic's error once the disks are felt; the bearing leads the actuator's lag.
+
+A launch (from standstill, until the clutch shaft is at w_lock_min) holds the engine at
+w_e_launch with the clutch instead, the engine's torque going to the driver's (a hill start
+raises it while the car rolls back), then lands the same way; `launch_hopeless` lets go of a
+launch the car cannot make.
+"""
+import math
+
+from blocks.jit import njit
+from controller.clutch_model import nominal_torque_nm, offset_mm
+from controller.filters import lowpass_step
+from controller.kiss import kiss_watch
+from controller.laws import (
+    approach_start_mm,
+    engine_tracking,
+    governed_torque_nm,
+    launch_hopeless,
+    loop_info,
+    park_mm,
+    torque_ramp,
+)
+from controller.precision import bound, lit
+from controller.references import landing_decel, track
+from controller.saturation import clamp, rate_limit
+from controller.status import ST_LOCKUP_TIMEOUT, ST_NOKILL
+
+
+@njit
+def law_approach(p, dw, u, entry):
+    if entry:
+        dw["felt"] = 0
+    x_fast = approach_start_mm(p, dw)
+    dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], clamp(x_fast, lit(x_fast, 0.0), p["x_full_mm"]), p["x_step_mm"])
+    if u["x_c_meas_mm"] <= x_fast:
+        dw["kiss_base_nm"] = dw["T_c_hat_nm"]  # below the band the clutch is surely open
+    dw["T_s_ref_nm"] = 0.0
+    dw["T_c_ref_nm"] = 0.0
+    dw["gear_cmd"] = dw["target_gear"]
+    dw["w_c_ref_rad_s"] = dw["obs_wc"]
+    engine_tracking(p, dw, u, entry)
+    return 0
+
+
+@njit
+def _plan(p, dw, g, goal):
+    """The car's torque plan one tick on toward `goal`, at the slipping car's jerk-sized rate."""
+    T, v = track(dw["T_c_plan_nm"], dw["T_plan_slope"], goal, p["k_T_smooth"],
+                 p["T_rate_nm_s"][g] * p["dt_s"], p["T_rate_nm_s"][g] * p["dt_s"], p["T_slope_step"][g])
+    dw["T_c_plan_nm"] = T
+    dw["T_plan_slope"] = v
+    return T
+
+
+@njit
+def _landing_torques(p, dw, u, g, T_hat, s):
+    """Gearshift (and the end of a launch): the plan, the engine's request, and the clutch's
+    torque before its rate limit."""
+    zero = lit(s, 0.0)
+    if dw["felt"] != 0:
+        T_plan = _plan(p, dw, g, governed_torque_nm(p, dw["obs_we"], u["pedal"]) + p["T_hump_nm"])
+    else:
+        # creeping: what the bearing gives if the kiss point is where it is believed
+        T_plan = clamp(nominal_torque_nm(p, dw["x_slow_mm"] - dw["x_shift_kiss_mm"]), zero, p["T_c_ref_max_nm"])
+        dw["T_c_plan_nm"] = T_plan
+        dw["T_plan_slope"] = zero
+    # the clutch's torque rate reaches the clutch shaft through the halfshaft's damping (i^2 /
+    # beta of slip acceleration per N m/s): while the plan still moves the slip lands on s_hold,
+    # and on zero once it is steady
+    settled = dw["felt"] != 0 and abs(dw["T_plan_slope"]) <= p["T_slope_step"][g]
+    r = landing_decel(s if settled else s - p["s_hold_rad_s"], p["s_final_rad_s"], p["rho_land_rad_s3"],
+                      p["rho_final_rad_s3"])
+    # the engine lands the slip (the car does not feel its torque while the clutch slips): it
+    # meets the clutch's torque as the plan has it, plus what the clutch gives beyond its
+    # reference (both seen with the estimate's delay: the characteristic's error)
+    miss = clamp(dw["T_c_hat_nm"] - dw["T_c_ref_lp_nm"], -p["T_c_band_nm"], p["T_c_band_nm"])
+    T_e = T_plan + miss - p["J_e"] * (r - dw["a_c_rad_s2"])
+    dw["T_e_ref_nm"] = clamp(T_e, p["T_e_min_nm"], p["T_e_max_nm"])
+    return T_plan
+
+
+@njit
+def _launch_torques(p, dw, u, g, T_hat, s):
+    """Launching: the engine's torque to the driver's (raised on a hill while the car rolls
+    back), the clutch holding the engine at w_e_launch: J_e b_s (s - s_hold) beyond the
+    engine's own torque."""
+    zero = lit(s, 0.0)
+    T_goal = governed_torque_nm(p, dw["obs_we"], u["pedal"])
+    if dw["obs_wc"] < zero:
+        dw["T_hill_nm"] = clamp(dw["T_hill_nm"] + p["T_rate_nm_s"][g] * p["dt_s"], zero, p["T_e_max_nm"])
+    if T_goal < dw["T_hill_nm"]:
+        T_goal = dw["T_hill_nm"]
+    torque_ramp(p, dw, T_goal, p["T_rate_nm_s"][g], p["T_slope_step"][g])
+    hold = p["w_e_launch_rad_s"] - dw["obs_wc"]
+    s_hold = hold if hold > zero else zero
+    T_c = T_hat + p["J_e"] * p["b_s_1_s"] * (s - s_hold)
+    dw["T_c_plan_nm"] = dw["T_c_ref_nm"]  # the landing goes on from the clutch's torque
+    dw["T_plan_slope"] = zero
+    return T_c
+
+
+@njit
+def _clutch_torque(p, dw, g, T_c):
+    """The clutch torque reference: within the no-kill guard's limit, changing at most at the
+    jerk-sized rate. Returns status bits."""
+    zero, one = lit(T_c, 0.0), lit(T_c, 1.0)
+    guard = (dw["obs_we"] - p["w_e_min_rad_s"]) * p["inv_guard"]
+    st = ST_NOKILL if guard < one else 0
+    hi = p["T_c_ref_max_nm"] * clamp(guard, zero, one)
+    step = p["T_rate_nm_s"][g] * p["dt_s"]
+    lo = clamp(dw["T_c_ref_nm"] - step, zero, hi)
+    T = clamp(T_c, lo, clamp(dw["T_c_ref_nm"] + step, lo, hi))
+    # the plan as feedforward, the corrections as P, the limit flag where the rate limit holds
+    loop_info(dw, 1, T_c - dw["T_c_plan_nm"], zero, dw["T_c_plan_nm"], T)
+    dw["loop_info"][1, 1] = dw["i4"] * p["k_lin_nm_mm"]  # C4's trim, as torque through the nominal slope
+    dw["T_c_ref_nm"] = T
+    return st
+
+
+@njit
+def _bearing(p, dw, u, g, entry):
+    """The bearing: creeping until felt, then the map of T_c_ref from this shift's kiss point,
+    C4 on the clutch torque, and a lead on the actuator's lag."""
+    x_prev = dw["x_c_ref_mm"]
+    zero = lit(x_prev, 0.0)
+    dw["T_c_ref_lp_nm"] = lowpass_step(dw["T_c_ref_lp_nm"], dw["T_c_ref_nm"], p["est_a"], p["est_b"])
+    if dw["felt"] == 0:
+        x = dw["x_slow_mm"] + p["x_creep_step_mm"][g]
+    else:
+        # C4: the clutch torque reference (delayed like the estimate) against the estimate; its
+        # integral is held while the last of the slip lands (the clutch's torque steady)
+        e = dw["T_c_ref_lp_nm"] - dw["T_c_hat_nm"]
+        if dw["obs_we"] - dw["obs_wc"] > p["s_hold_rad_s"]:
+            dw["i4"] = clamp(dw["i4"] + p["ki4_dt"] * e, -p["x_trim_max_mm"], p["x_trim_max_mm"])
+        x = dw["x_shift_kiss_mm"] + offset_mm(p, dw["T_c_ref_nm"]) + p["KP4_mm_nm"] * e + dw["i4"]
+    # the bearing's plan, led by the actuator's time constant so that the clutch's torque comes
+    # when the plan needs it (a first-order loop follows x + tau_x dx/dt without lag); the lead
+    # before its 1/dt is held below 2^-3 mm (a lead of 125 mm is past either end of the travel)
+    lead = bound(p["x_lead_gain"] * p["tau_x_s"] * (x - dw["x_slow_mm"]), -3) * p["inv_dt"]
+    dw["x_slow_mm"] = clamp(x, zero, p["x_full_mm"])
+    dw["x_c_ref_mm"] = rate_limit(x_prev, clamp(x + lead, zero, p["x_full_mm"]), p["x_step_mm"])
+
+
+@njit
+def _felt(p, dw):
+    """The disks touch (the estimate saw the torque start): the plan takes over from the creep,
+    on the same map, so the bearing goes on without a step; the sample where the torque started
+    is learned at lock-up. Not felt yet beyond the belief, the disks touch no earlier than the
+    detection's travel and the creep made during the estimate's delay short of the bearing:
+    this shift's map starts there."""
+    kiss_watch(p, dw)
+    if dw["felt"] != 0:
+        return
+    if dw["kiss_detected"] != 0:
+        dw["felt"] = 1
+        dw["c_model_on"] = 1  # the observers take the clutch's torque reference as known
+        dw["kiss_sample_mm"] -= p["x_creep_step_mm"][dw["target_gear"]] * p["inv_dt"] * p["t_kiss_lag_s"]
+        dw["T_plan_slope"] = p["x_creep_step_mm"][dw["target_gear"]] * p["k_lin_nm_mm"]
+        return
+    x_min = dw["x_slow_mm"] - p["x_off_detect_mm"] - p["x_creep_step_mm"][dw["target_gear"]] * p["inv_dt"] * p["tau_est_s"]
+    if x_min > dw["x_shift_kiss_mm"]:
+        dw["x_shift_kiss_mm"] = x_min
+
+
+@njit
+def law_closing(p, dw, u, entry):
+    st = 0
+    g = dw["target_gear"]
+    zero = lit(dw["obs_we"], 0.0)
+    if entry:
+        dw["x_slow_mm"] = dw["x_c_ref_mm"]
+        dw["T_c_ref_nm"] = zero
+        dw["T_c_ref_lp_nm"] = zero
+        dw["T_c_plan_nm"] = zero
+        dw["T_plan_slope"] = zero
+        dw["T_hill_nm"] = zero
+        dw["i4"] = zero
+    launching = dw["launch"] != 0 and dw["obs_wc"] < p["w_lock_min_rad_s"]
+    T_hat = u["T_e_est_nm"] - dw["bias_nm"]
+    s = dw["obs_we"] - dw["obs_wc"]
+    _felt(p, dw)
+    if launching:
+        T_c = _launch_torques(p, dw, u, g, T_hat, s)
+    else:
+        T_c = _landing_torques(p, dw, u, g, T_hat, s)
+    st |= _clutch_torque(p, dw, g, T_c)
+    if launching and dw["launch_giveup_k"] < 0 and launch_hopeless(p, dw):
+        dw["launch_giveup_k"] = dw["k_phase"]
+    x_prev = dw["x_c_ref_mm"]
+    if launching and dw["launch_giveup_k"] >= 0:
+        # a launch the car cannot make: let go of the car at the jerk-sized rate before neutral
+        st |= ST_LOCKUP_TIMEOUT
+        dw["x_c_ref_mm"] = rate_limit(x_prev, park_mm(p, dw), p["T_rate_nm_s"][g] * p["inv_k_lin"] * p["dt_s"])
+    elif dw["k_phase"] > (p["n_launch_max"] if dw["launch"] != 0 else p["n_sc_max"]) and not launching:
+        st |= ST_LOCKUP_TIMEOUT
+        if (st & ST_NOKILL) == 0:
+            dw["x_c_ref_mm"] = rate_limit(x_prev, p["x_full_mm"], p["x_lock_step_mm"])
+    else:
+        _bearing(p, dw, u, g, entry)
+    dw["T_s_ref_nm"] = 0.0
+    dw["gear_cmd"] = g
+    dw["w_e_ref_rad_s"] = dw["obs_wc"] + (s if s > zero else zero)
+    dw["w_c_ref_rad_s"] = dw["obs_wc"]
+    return st

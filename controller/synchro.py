@@ -1,0 +1,75 @@
+"""Synchronization: the gearbox in neutral toward the target gear, the synchronizer's cone
+bringing the clutch shaft to the new gear's speed, the engine toward it too, the bearing parked.
+
+- The cone (ours): its torque T_s acts on the clutch shaft (J_c) and its reaction i T_s on the
+  car, so it rises and falls at the rate that gives the shift program's jerk through the cone
+  (`T_rate_nm_s` of the target gear), up to T_s_max, and comes down as the speed difference
+  closes, T_s <= sqrt(T_s_end^2 + 2 rate J_c dw): at that rate it reaches T_s_end just as the
+  difference does. It keeps T_s_end until the gear is in: the plant's sleeve goes through when
+  the cone has closed the difference (plant.plant), and the car feels i T_s_end end. It starts
+  only once the bearing is below the kiss belief by x_open_margin (the clutch released); the
+  clutch-speed observer takes the cone's torque as a known input (controller.estimator).
+- The engine tracks the new gear's speed plus w_slip_sync (C1 + C3): down at its least torque
+  in an upshift, a blip up in a downshift.
+- The bearing parks (the ECU torque's bias is learned there) and, once the cone has less than
+  t_approach_s of work left, moves up to where the go-to-slipping starts, so that the clutch
+  is at the band's near end when the gear goes in.
+
+`t_sync_max_s` bounds the phase (controller.phases).
+"""
+import math
+
+from blocks.jit import njit
+from controller.estimator import estimator_released
+from controller.laws import approach_start_mm, engine_tracking, loop_info, park_mm
+from controller.precision import bound, lit
+from controller.saturation import rate_limit
+
+
+@njit
+def cone_torque_nm(p, dw, tg, to_go, released):
+    """This tick's cone torque (N m) toward the target gear tg with `to_go` (rad/s) left."""
+    zero = lit(to_go, 0.0)
+    rate = p["T_rate_nm_s"][tg]
+    end = p["T_s_end_nm"]
+    # below 2^14: a torque below 200 N m squared (parameter table) plus a rate below 2^17 times
+    # J_c < 0.1 times a speed below 2^11
+    goal = math.sqrt(bound(end * end + lit(to_go, 2.0) * rate * p["J_c"] * (to_go if to_go > zero else zero), 28))
+    if goal > p["T_s_max_nm"]:
+        goal = p["T_s_max_nm"]
+    if not released:
+        goal = zero
+    ts = rate_limit(dw["T_s_ref_nm"], goal, rate * p["dt_s"])
+    if released and ts < end:
+        ts = end
+    loop_info(dw, 2, zero, zero, goal, ts)  # the limit flag: the rate limit holds it off the landing law
+    return ts
+
+
+@njit
+def law_synchronization(p, dw, u, entry):
+    tg = dw["target_gear"]
+    w_tgt = p["i_tot"][tg] * dw["obs_ww"]
+    w_c = dw["obs_wc"]
+    d = lit(w_tgt, 1.0) if w_tgt >= w_c else lit(w_tgt, -1.0)
+    if entry:
+        dw["T_s_ref_nm"] = 0.0
+        dw["sync_approach"] = 0
+        dw["sync_released"] = 0
+    released = u["x_c_meas_mm"] <= dw["x_kiss_est_mm"] - p["x_open_margin_mm"]
+    if released and dw["sync_released"] == 0:
+        estimator_released(p, dw, u["w_e_meas_rad_s"])
+        dw["sync_released"] = 1
+    ts = cone_torque_nm(p, dw, tg, d * (w_tgt - w_c), released)
+    dw["T_s_ref_nm"] = ts
+    dw["sync_dir"] = d
+    # the cone's work left, J_c dw, against what it does in t_approach at its present torque
+    if released and p["J_c"] * d * (w_tgt - w_c) <= ts * p["t_approach_s"]:
+        dw["sync_approach"] = 1
+    goal = approach_start_mm(p, dw) if dw["sync_approach"] != 0 else park_mm(p, dw)
+    dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], goal, p["x_step_mm"])
+    dw["w_c_ref_rad_s"] = w_tgt
+    dw["gear_cmd"] = tg
+    dw["T_c_ref_nm"] = 0.0
+    engine_tracking(p, dw, u, entry)
+    return 0
