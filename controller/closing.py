@@ -82,14 +82,7 @@ def _plan(p, dw, g, goal):
 def _landing_torques(p, dw, u, g, T_hat, s):
     """Gearshift (and the end of a launch): the plan, the engine's request, and the clutch's
     torque before its rate limit."""
-    zero = lit(s, 0.0)
-    if dw["felt"] != 0:
-        T_plan = _plan(p, dw, g, governed_torque_nm(p, dw["obs_we"], u["pedal"]) + p["T_hump_nm"])
-    else:
-        # creeping: what the bearing gives if the kiss point is where it is believed
-        T_plan = clamp(nominal_torque_nm(p, dw["x_slow_mm"] - dw["x_shift_kiss_mm"]), zero, p["T_c_ref_max_nm"])
-        dw["T_c_plan_nm"] = T_plan
-        dw["T_plan_slope"] = zero
+    T_plan = _plan(p, dw, g, governed_torque_nm(p, dw["obs_we"], u["pedal"]) + p["T_hump_nm"])
     # the clutch's torque rate reaches the clutch shaft through the halfshaft's damping (i^2 /
     # beta of slip acceleration per N m/s): while the plan still moves the slip lands on s_hold,
     # and on zero once it is steady
@@ -99,8 +92,11 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     # the engine lands the slip (the car does not feel its torque while the clutch slips): it
     # meets the clutch's torque as the plan has it, plus what the clutch gives beyond its
     # reference (both seen with the estimate's delay: the characteristic's error)
-    miss = clamp(dw["T_c_hat_nm"] - dw["T_c_ref_lp_nm"], -p["T_c_band_nm"], p["T_c_band_nm"])
-    T_e = T_plan + miss - p["J_e"] * (r - dw["a_c_rad_s2"])
+    if dw["felt"] != 0:
+        T_c = T_plan + clamp(dw["T_c_hat_nm"] - dw["T_c_ref_lp_nm"], -p["T_c_band_nm"], p["T_c_band_nm"])
+    else:
+        T_c = dw["T_c_hat_nm"]  # until the disks are felt the plan runs ahead of the clutch
+    T_e = T_c - p["J_e"] * (r - dw["a_c_rad_s2"])
     dw["T_e_ref_nm"] = clamp(T_e, p["T_e_min_nm"], p["T_e_max_nm"])
     return T_plan
 
@@ -150,15 +146,14 @@ def _bearing(p, dw, u, g, entry):
     x_prev = dw["x_c_ref_mm"]
     zero = lit(x_prev, 0.0)
     dw["T_c_ref_lp_nm"] = lowpass_step(dw["T_c_ref_lp_nm"], dw["T_c_ref_nm"], p["est_a"], p["est_b"])
-    if dw["felt"] == 0:
-        x = dw["x_slow_mm"] + p["x_creep_step_mm"][g]
-    else:
+    e = zero
+    if dw["felt"] != 0:
         # C4: the clutch torque reference (delayed like the estimate) against the estimate; its
         # integral is held while the last of the slip lands (the clutch's torque steady)
         e = dw["T_c_ref_lp_nm"] - dw["T_c_hat_nm"]
         if dw["obs_we"] - dw["obs_wc"] > p["s_hold_rad_s"]:
             dw["i4"] = clamp(dw["i4"] + p["ki4_dt"] * e, -p["x_trim_max_mm"], p["x_trim_max_mm"])
-        x = dw["x_shift_kiss_mm"] + offset_mm(p, dw["T_c_ref_nm"]) + p["KP4_mm_nm"] * e + dw["i4"]
+    x = dw["x_shift_kiss_mm"] + offset_mm(p, dw["T_c_ref_nm"]) + p["KP4_mm_nm"] * e + dw["i4"]
     # the bearing's plan, led by the actuator's time constant so that the clutch's torque comes
     # when the plan needs it (a first-order loop follows x + tau_x dx/dt without lag); the lead
     # before its 1/dt is held below 2^-3 mm (a lead of 125 mm is past either end of the travel)
@@ -169,23 +164,38 @@ def _bearing(p, dw, u, g, entry):
 
 @njit
 def _felt(p, dw):
-    """The disks touch (the estimate saw the torque start): the plan takes over from the creep,
-    on the same map, so the bearing goes on without a step; the sample where the torque started
-    is learned at lock-up. Not felt yet beyond the belief, the disks touch no earlier than the
-    detection's travel and the creep made during the estimate's delay short of the bearing:
-    this shift's map starts there."""
+    """Until the disks are felt, the plan is mapped from the earliest kiss point the belief's
+    band allows (x_kiss_est - kiss_unc): wherever in the band the kiss point is, the torque then
+    rises at most at the plan's jerk-sized rate. Felt (the estimate saw the torque start), the
+    map moves to the kiss point found and the plan to the torque the bearing gives from it: the
+    bearing goes on without a step. Not felt yet, the disks touch no earlier than the
+    detection's travel short of the bearing as old as the estimate (x_c_lp): the map starts
+    there at the earliest."""
     kiss_watch(p, dw)
     if dw["felt"] != 0:
         return
+    g = dw["target_gear"]
     if dw["kiss_detected"] != 0:
         dw["felt"] = 1
         dw["c_model_on"] = 1  # the observers take the clutch's torque reference as known
-        dw["kiss_sample_mm"] -= p["x_creep_step_mm"][dw["target_gear"]] * p["inv_dt"] * p["t_kiss_lag_s"]
-        dw["T_plan_slope"] = p["x_creep_step_mm"][dw["target_gear"]] * p["k_lin_nm_mm"]
+        dw["kiss_sample_mm"] -= p["x_creep_step_mm"][g] * p["inv_dt"] * p["t_kiss_lag_s"]
+        _anchor(p, dw, dw["kiss_sample_mm"])
         return
-    x_min = dw["x_slow_mm"] - p["x_off_detect_mm"] - p["x_creep_step_mm"][dw["target_gear"]] * p["inv_dt"] * p["tau_est_s"]
+    x_min = dw["x_c_lp_mm"] - p["x_off_detect_mm"]  # the bearing as old as the estimate
     if x_min > dw["x_shift_kiss_mm"]:
-        dw["x_shift_kiss_mm"] = x_min
+        _anchor(p, dw, x_min)
+
+
+@njit
+def _anchor(p, dw, x_kiss):
+    """This shift's map from kiss point `x_kiss` (mm): the plan becomes the torque the bearing's
+    plan gives from there, so that the bearing moves on without a step (and, from a later
+    kiss point, the torque rises no faster)."""
+    zero = lit(x_kiss, 0.0)
+    dw["x_shift_kiss_mm"] = x_kiss
+    T = clamp(nominal_torque_nm(p, dw["x_slow_mm"] - x_kiss), zero, p["T_c_ref_max_nm"])
+    dw["T_c_plan_nm"] = T
+    dw["T_c_ref_nm"] = T
 
 
 @njit
@@ -195,6 +205,7 @@ def law_closing(p, dw, u, entry):
     zero = lit(dw["obs_we"], 0.0)
     if entry:
         dw["x_slow_mm"] = dw["x_c_ref_mm"]
+        dw["x_shift_kiss_mm"] = dw["x_kiss_est_mm"] - dw["kiss_unc_mm"]
         dw["T_c_ref_nm"] = zero
         dw["T_c_ref_lp_nm"] = zero
         dw["T_c_plan_nm"] = zero

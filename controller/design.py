@@ -5,7 +5,9 @@ derived constants of the TCU's parameter record.
   total ratio i = ig id, so the car's jerk is r_w i dT/dt / J with J the inertia it drives at
   the wheels: J_w + J_c i^2 while the clutch slips (`T_rate_nm_s`: the clutch's torque, the
   synchronizer's reaction), J_w + (J_e + J_c) i^2 while it is locked (`T_fade_rate_nm_s`: the
-  engine's torque through the locked clutch). Both give j_max_m_s3 on the TCU's nominal car.
+  engine's torque through the locked clutch). Both give j_max_m_s3 on the TCU's nominal car,
+  the locked one less the overshoot of the driveline's first mode (`mode_overshoot`); slipping,
+  the clutch side is tiny and the halfshaft's mode overdamped.
 - C3, engine speed -> Te - Tc, on (5): Je dw_e/dt = Te - Tc, in series form
   C3(s) = KP3 (1 + KI3/s): KP3 = b3 Je, KI3 = 25 1/s (the paper's). Je does not depend on the
   gear, so neither does KP3.
@@ -14,6 +16,8 @@ derived constants of the TCU's parameter record.
 Everything here runs once, in init: exp, sqrt and division are allowed here and nowhere in
 the step.
 """
+import numpy as np
+
 from blocks.codes import TICK_S
 from blocks.jit import njit
 from controller.clutch_model import clutch_model_init
@@ -29,13 +33,46 @@ def _ticks(t_s, dt_s):
 
 
 @njit
+def mode_overshoot(p, it):
+    """How far the car's jerk overshoots a torque ramp's through the locked driveline's first
+    mode, at total ratio `it`: the engine and clutch side J1 = (J_e + J_c) it^2 against the car
+    J_w on the halfshaft (k_tw, beta_tw) passes a torque step through
+    G(s) = (beta s + k) / (J_red s^2 + beta s + k), J_red = J1 J_w / (J1 + J_w), whose zero
+    overshoots even where the mode is nearly critically damped. Returns the peak of G's step
+    response, averaged over the metrics' 10 ms window, less 1 (integrated here, in init: about
+    0.3 in 1st, 0.2 in 4th)."""
+    j1 = (p["J_e"] + p["J_c"]) * it * it
+    j_red = j1 * p["J_w"] / (j1 + p["J_w"])
+    c = p["beta_tw"] / j_red
+    w2 = p["k_tw"] / j_red
+    h = 1e-4
+    n_win = 100  # 10 ms of steps
+    z = 0.0
+    v = 0.0
+    hist = np.zeros(n_win)
+    acc = 0.0
+    peak = 0.0
+    for k in range(20000):  # 2 s: the slowest mode has long settled
+        y = z + c / w2 * v if w2 > 0.0 else 1.0
+        acc += y - hist[k % n_win]
+        hist[k % n_win] = y
+        if k >= n_win and acc / n_win > peak:
+            peak = acc / n_win
+        a = w2 * (1.0 - z) - c * v
+        v += h * a
+        z += h * v
+    return peak - 1.0 if peak > 1.0 else 0.0
+
+
+@njit
 def _rates(p, dt):
     """The jerk-sized torque rates per gear (index 0: neutral, the ratio taken as 1), their
     S-curves' slope steps and the creep that meets them through the nominal slope."""
     for g in range(N_GEARS + 1):
         it = p["i_tot"][g] if g > 0 else 1.0
         p["T_rate_nm_s"][g] = p["j_max_m_s3"] * (p["J_w"] + p["J_c"] * it * it) / (p["r_w_m"] * it)
-        p["T_fade_rate_nm_s"][g] = p["j_max_m_s3"] * (p["J_w"] + (p["J_e"] + p["J_c"]) * it * it) / (p["r_w_m"] * it)
+        over = 1.0 + (mode_overshoot(p, it) if g > 0 else 0.0)
+        p["T_fade_rate_nm_s"][g] = p["j_max_m_s3"] * (p["J_w"] + (p["J_e"] + p["J_c"]) * it * it) / (p["r_w_m"] * it * over)
         p["T_slope_step"][g] = p["T_rate_nm_s"][g] * dt * dt / p["t_T_smooth_s"]
         p["T_fade_slope_step"][g] = p["T_fade_rate_nm_s"][g] * dt * dt / p["t_T_smooth_s"]
         p["kc_accel"][g] = it * it / (p["J_w"] + p["J_c"] * it * it) if g > 0 else 0.0

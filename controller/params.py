@@ -64,6 +64,8 @@ TCU = ParamTable(
         P("J_w", 133.0, "kg m^2", 10.0, 2000.0, "vehicle inertia at the wheels of the TCU's model", "paper"),
         P("i_d", 3.94, "-", 1.0, 10.0, "final drive ratio", "paper"),
         P("i_g", (3.08, 2.23, 1.52, 1.16, 0.91), "-", 0.3, 6.0, "gear ratios 1st..5th", "paper", shape=(N_GEARS,)),
+        P("k_tw", 6200.0, "N m/rad", 100.0, 1e6, "halfshaft stiffness of the TCU's model (the locked driveline's first mode)", "paper"),
+        P("beta_tw", 295.0, "N m s/rad", 0.0, 5000.0, "halfshaft damping of the TCU's model", "paper"),
         P("T_e_min_nm", -20.0, "N m", -200.0, 0.0, "lowest engine torque the TCU requests"),
         P("T_e_max_nm", 224.0, "N m", 10.0, 1000.0, "highest engine torque the TCU requests (Stilo 2.4 peak)"),
         # driver interpretation and engine speed limits
@@ -99,7 +101,7 @@ TCU = ParamTable(
         P("b3_1_s", 60.0, "1/s", 1.0, 500.0, "C3 design bandwidth: KP3 = b3 * J_e"),
         # comfort: clutch torque fades (opening) and rises (closing) at a rate set by a vehicle jerk
         P("r_w_m", 0.316, "m", 0.15, 1.0, "wheel rolling radius (the TCU's tyre size)"),
-        P("j_max_m_s3", 15.0, "m/s^3", 1.0, 1000.0, "vehicle jerk the clutch torque fades and rises are sized for"),
+        P("j_max_m_s3", 16.5, "m/s^3", 1.0, 1000.0, "vehicle jerk the torque fades and rises are sized for (the locked ones less the first mode's overshoot)"),
         # slipping-opening
         P("T_open_margin_nm", 10.0, "N m", 0.0, 300.0, "capacity above the transmitted torque where the slow opening ramp starts"),
         P("x_open_depth_mm", 2.0, "mm", 0.0, 9.0, "how far below the kiss estimate the open clutch is parked"),
@@ -180,7 +182,7 @@ TCU = ParamTable(
         ("i_tot", np.float64, (N_GEARS + 1,)),      # ig*id per gear, index 0 = neutral
         ("T_rate_nm_s", np.float64, (N_GEARS + 1,)),       # clutch torque rate that gives j_max, clutch slipping
         ("T_slope_step", np.float64, (N_GEARS + 1,)),      # its slope's change per tick per tick (t_T_smooth)
-        ("T_fade_rate_nm_s", np.float64, (N_GEARS + 1,)),  # engine torque rate that gives j_max, clutch locked
+        ("T_fade_rate_nm_s", np.float64, (N_GEARS + 1,)),  # engine torque rate that gives j_max, clutch locked, the first mode's overshoot included
         ("T_fade_slope_step", np.float64, (N_GEARS + 1,)),
         ("kc_accel", np.float64, (N_GEARS + 1,)),          # clutch-shaft acceleration per N m of slipping clutch, i^2 / (J_w + J_c i^2)
         ("x_creep_step_mm", np.float64, (N_GEARS + 1,)),   # creep per tick: x_creep_rate within T_rate / k_lin

@@ -60,7 +60,10 @@ def law_synchronization(p, dw, u, entry):
     if released and dw["sync_released"] == 0:
         estimator_released(p, dw, u["w_e_meas_rad_s"])
         dw["sync_released"] = 1
-    ts = cone_torque_nm(p, dw, tg, d * (w_tgt - w_c), released)
+    # the command acts over the next tick, on a difference the last tick's torque has closed by
+    # then: the cone lands on the difference one and a half ticks ahead
+    to_go = d * (w_tgt - w_c) - lit(w_c, 1.5) * p["dt_s"] * dw["T_s_ref_nm"] * p["inv_J_c"]
+    ts = cone_torque_nm(p, dw, tg, to_go, released)
     dw["T_s_ref_nm"] = ts
     dw["sync_dir"] = d
     # the cone's work left, J_c dw, against what it does in t_approach at its present torque
