@@ -93,7 +93,6 @@ def tcu_design(p):
     p["kp3"] = p["b3_1_s"] * p["J_e"]
     p["ki3_dt"] = p["kp3"] * p["KI3_1_s"] * dt
     p["ki4_dt"] = p["KI4_mm_nms"] * dt
-    p["ki_open_dt"] = p["J_e"] * p["b_s_1_s"] * p["KI_open_1_s"] * dt
     p["i3_lim"] = p["T_e_max_nm"] - p["T_e_min_nm"]
     p["inv_J_e"] = 1.0 / p["J_e"]
     p["inv_J_c"] = 1.0 / p["J_c"]

@@ -103,8 +103,6 @@ TCU = ParamTable(
         P("r_w_m", 0.316, "m", 0.15, 1.0, "wheel rolling radius (the TCU's tyre size)"),
         P("j_max_m_s3", 16.5, "m/s^3", 1.0, 1000.0, "vehicle jerk the torque fades and rises are sized for (the locked ones less the first mode's overshoot)"),
         # slipping-opening
-        P("s_open_rad_s", 5.0, "rad/s", 0.5, 50.0, "slipping-opening: the engine keeps the clutch slipping by this while its capacity fades"),
-        P("KI_open_1_s", 20.0, "1/s", 0.0, 500.0, "slipping-opening: integral rate of the engine's slip PI (KP = J_e b_s), which takes up what the clutch holds beyond its plan"),
         P("T_open_margin_nm", 10.0, "N m", 0.0, 300.0, "capacity above the transmitted torque where the slow opening ramp starts"),
         P("x_open_depth_mm", 2.0, "mm", 0.0, 9.0, "how far below the kiss estimate the open clutch is parked"),
         P("x_open_margin_mm", 0.3, "mm", 0.0, 3.0, "synchronization starts with the clutch this far below the kiss estimate"),
@@ -112,6 +110,7 @@ TCU = ParamTable(
         P("T_open_target_nm", 0.0, "N m", -50.0, 50.0, "engine torque the opening fades to (net zero through the clutch)"),
         P("t_T_smooth_s", 0.03, "s", 0.001, 0.5, "torque ramps start and end within this time (the slope changes by at most its rate / t_T_smooth per second)"),
         P("t_open_max_s", 0.6, "s", 0.05, 5.0, "slipping-opening bound: then the clutch is parked and the gear pulled whatever the torque says"),
+        P("t_fork_s", 0.02, "s", 0.0, 0.5, "the shift fork's time to pull a gear out (the TCU's model of the gearbox): the gear is commanded out this long before the clutch is expected to carry nothing"),
         P("t_pull_max_s", 0.3, "s", 0.02, 5.0, "after that bound, the gear must be out within this, else the shift is aborted back into the old gear"),
         # synchronization
         P("t_sync_max_s", 0.8, "s", 0.05, 10.0, "synchronization bound: then the shift goes back to the old gear (or to neutral if that fails too)"),
@@ -196,7 +195,6 @@ TCU = ParamTable(
         ("kp3", np.float64, ()),
         ("ki3_dt", np.float64, ()),
         ("ki4_dt", np.float64, ()),                 # KI4 dt, mm/(N m)
-        ("ki_open_dt", np.float64, ()),             # the opening's slip PI: J_e b_s KI_open dt
         ("i3_lim", np.float64, ()),                 # integrator limit, same unit as the output
         ("inv_J_e", np.float64, ()),
         ("inv_J_c", np.float64, ()),

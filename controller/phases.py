@@ -136,7 +136,7 @@ def phase_update(p, dw, u):
             enter_phase(p, dw, u, SLIPPING_OPENING)
             st |= ST_NOKILL
     elif ph == SLIPPING_OPENING:
-        if dw["open_stage"] == 1 and u["gear_meas"] == 0:
+        if dw["open_stage"] == 2 and u["gear_meas"] == 0:
             if dw["target_gear"] == 0:
                 enter_phase(p, dw, u, NEUTRAL)
                 st |= ST_SHIFT_DONE

@@ -103,7 +103,7 @@ TCU_DW = np.dtype([
     ("lock_count", I), ("slip_lock_f", F), ("launch_giveup_k", I), ("k_locked", I), ("felt", I),
     ("loop_info", F, (3, 4)),  # per loop (C3, clutch torque, synchronizer): P, I, FF, limit; zero while inactive
     # integrators of C3 and C4 (the latter in mm of bearing trim)
-    ("i3", F), ("i4", F), ("i_open", F),  # the opening's slip PI: what the clutch holds beyond its plan, N m
+    ("i3", F), ("i4", F),
     # estimator states and estimates
     ("obs_we", F), ("obs_ve", F), ("obs_wc", F), ("obs_ac", F), ("obs_ww", F), ("obs_aw", F),
     ("bias_nm", F), ("bias0_nm", F), ("bias1", F), ("bias_acc", F, (5,)), ("est_xc", F),
@@ -113,7 +113,7 @@ TCU_DW = np.dtype([
     ("T_e_ref_nm", F), ("x_c_ref_mm", F), ("T_s_ref_nm", F), ("T_c_ref_nm", F),
     ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F), ("w_e_slope", F), ("dw_e_ref_rad_s2", F),
     # torque ramps and the closing's plan
-    ("T_slope", F), ("T_e_hold_nm", F), ("T_c_plan_nm", F), ("T_plan_slope", F), ("T_c_ref_lp_nm", F), ("T_hill_nm", F),
+    ("T_slope", F), ("T_c_plan_nm", F), ("T_plan_slope", F), ("T_c_ref_lp_nm", F), ("T_hill_nm", F),
     ("x_slow_mm", F), ("x_shift_kiss_mm", F), ("sync_dir", F),
     # kiss-point learning
     ("x_kiss_est_mm", F), ("kiss_unc_mm", F), ("kiss_base_nm", F), ("kiss_detected", I), ("kiss_run", I), ("kiss_cand_mm", F),
