@@ -35,7 +35,6 @@ import math
 
 from blocks.jit import njit
 from controller.clutch_model import nominal_torque_nm, offset_mm
-from controller.filters import lowpass_step
 from controller.kiss import kiss_watch
 from controller.laws import (
     approach_start_mm,
@@ -87,18 +86,33 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     # beta of slip acceleration per N m/s): while the plan still moves the slip lands on s_hold,
     # and on zero once it is steady
     settled = dw["felt"] != 0 and abs(dw["T_plan_slope"]) <= p["T_slope_step"][g]
-    r = landing_decel(s if settled else s - p["s_hold_rad_s"], p["s_final_rad_s"], p["rho_land_rad_s3"],
-                      p["rho_final_rad_s3"])
+    r = landing_decel(s if settled and _engine_there(p, dw, T_hat) else s - p["s_hold_rad_s"],
+                      p["s_final_rad_s"], p["rho_land_rad_s3"], p["k_final_1_s"], p["s_end_rad_s"])
     # the engine lands the slip (the car does not feel its torque while the clutch slips): it
-    # meets the clutch's torque as the plan has it, plus what the clutch gives beyond its
-    # reference (both seen with the estimate's delay: the characteristic's error)
-    if dw["felt"] != 0:
-        T_c = T_plan + clamp(dw["T_c_hat_nm"] - dw["T_c_ref_lp_nm"], -p["T_c_band_nm"], p["T_c_band_nm"])
-    else:
-        T_c = dw["T_c_hat_nm"]  # until the disks are felt the plan runs ahead of the clutch
-    T_e = T_c - p["J_e"] * (r - dw["a_c_rad_s2"])
+    # meets the clutch's torque as the plan has it, less the integral of the slip rate's error
+    # (what the engine gives beyond the TCU's belief, the ECU estimate's bias, or the clutch's
+    # characteristic's error: J_e (ds/dt + r) of torque too much)
+    T_c = T_plan if dw["felt"] != 0 else dw["T_c_hat_nm"]  # until felt the plan runs ahead of the clutch
+    T_e = T_c - p["J_e"] * (r - dw["a_c_rad_s2"]) - dw["i_land"]
+    if dw["felt"] != 0 and p["T_e_min_nm"] < T_e < p["T_e_max_nm"]:
+        e_rate = dw["a_e_rad_s2"] - dw["a_c_rad_s2"] + r
+        dw["i_land"] = clamp(dw["i_land"] + p["ki_land_dt"] * e_rate, -p["T_c_band_nm"], p["T_c_band_nm"])
     dw["T_e_ref_nm"] = clamp(T_e, p["T_e_min_nm"], p["T_e_max_nm"])
     return T_plan
+
+
+@njit
+def _engine_there(p, dw, T_hat):
+    """The engine gives what it is asked, so the last of the slip may land: its torque as the
+    TCU believes it within T_there_nm of last tick's request, or (a biased belief) the slip's
+    observed rate within a_there_rad_s2 of zero for n_there ticks on end (the engine has caught
+    up with the clutch). A lagging engine leaves the slip on s_hold until then: landed by a
+    request the engine has not followed, the slip would lock at the rate of the torque it lacks."""
+    if abs(dw["a_e_rad_s2"] - dw["a_c_rad_s2"]) < p["a_there_rad_s2"]:
+        dw["k_there"] += 1
+    else:
+        dw["k_there"] = 0
+    return abs(T_hat - dw["T_e_ref_nm"]) < p["T_there_nm"] or dw["k_there"] >= p["n_there"]
 
 
 @njit
@@ -134,26 +148,17 @@ def _clutch_torque(p, dw, g, T_c):
     T = clamp(T_c, lo, clamp(dw["T_c_ref_nm"] + step, lo, hi))
     # the plan as feedforward, the corrections as P, the limit flag where the rate limit holds
     loop_info(dw, 1, T_c - dw["T_c_plan_nm"], zero, dw["T_c_plan_nm"], T)
-    dw["loop_info"][1, 1] = dw["i4"] * p["k_lin_nm_mm"]  # C4's trim, as torque through the nominal slope
+    dw["loop_info"][1, 1] = dw["i_land"]  # the landing's integral, on the engine
     dw["T_c_ref_nm"] = T
     return st
 
 
 @njit
 def _bearing(p, dw, u, g, entry):
-    """The bearing: creeping until felt, then the map of T_c_ref from this shift's kiss point,
-    C4 on the clutch torque, and a lead on the actuator's lag."""
+    """The bearing: the map of T_c_ref from this shift's kiss point, led by the actuator's lag."""
     x_prev = dw["x_c_ref_mm"]
     zero = lit(x_prev, 0.0)
-    dw["T_c_ref_lp_nm"] = lowpass_step(dw["T_c_ref_lp_nm"], dw["T_c_ref_nm"], p["est_a"], p["est_b"])
-    e = zero
-    if dw["felt"] != 0:
-        # C4: the clutch torque reference (delayed like the estimate) against the estimate; its
-        # integral is held while the last of the slip lands (the clutch's torque steady)
-        e = dw["T_c_ref_lp_nm"] - dw["T_c_hat_nm"]
-        if dw["obs_we"] - dw["obs_wc"] > p["s_hold_rad_s"]:
-            dw["i4"] = clamp(dw["i4"] + p["ki4_dt"] * e, -p["x_trim_max_mm"], p["x_trim_max_mm"])
-    x = dw["x_shift_kiss_mm"] + offset_mm(p, dw["T_c_ref_nm"]) + p["KP4_mm_nm"] * e + dw["i4"]
+    x = dw["x_shift_kiss_mm"] + offset_mm(p, dw["T_c_ref_nm"])
     # the bearing's plan, led by the actuator's time constant so that the clutch's torque comes
     # when the plan needs it (a first-order loop follows x + tau_x dx/dt without lag); the lead
     # before its 1/dt is held below 2^-3 mm (a lead of 125 mm is past either end of the travel)
@@ -207,11 +212,11 @@ def law_closing(p, dw, u, entry):
         dw["x_slow_mm"] = dw["x_c_ref_mm"]
         dw["x_shift_kiss_mm"] = dw["x_kiss_est_mm"] - dw["kiss_unc_mm"]
         dw["T_c_ref_nm"] = zero
-        dw["T_c_ref_lp_nm"] = zero
         dw["T_c_plan_nm"] = zero
         dw["T_plan_slope"] = zero
         dw["T_hill_nm"] = zero
-        dw["i4"] = zero
+        dw["i_land"] = zero
+        dw["k_there"] = 0
     launching = dw["launch"] != 0 and dw["obs_wc"] < p["w_lock_min_rad_s"]
     T_hat = u["T_e_est_nm"] - dw["bias_nm"]
     s = dw["obs_we"] - dw["obs_wc"]

@@ -11,7 +11,6 @@ derived constants of the TCU's parameter record.
 - C3, engine speed -> Te - Tc, on (5): Je dw_e/dt = Te - Tc, in series form
   C3(s) = KP3 (1 + KI3/s): KP3 = b3 Je, KI3 = 25 1/s (the paper's). Je does not depend on the
   gear, so neither does KP3.
-- C4, clutch torque -> bearing trim: the paper's KP4 and KI4 in mm and N m.
 
 Everything here runs once, in init: exp, sqrt and division are allowed here and nowhere in
 the step.
@@ -92,7 +91,7 @@ def tcu_design(p):
     _rates(p, dt)
     p["kp3"] = p["b3_1_s"] * p["J_e"]
     p["ki3_dt"] = p["kp3"] * p["KI3_1_s"] * dt
-    p["ki4_dt"] = p["KI4_mm_nms"] * dt
+    p["ki_land_dt"] = p["J_e"] * p["KI_land_1_s"] * dt
     p["i3_lim"] = p["T_e_max_nm"] - p["T_e_min_nm"]
     p["inv_J_e"] = 1.0 / p["J_e"]
     p["inv_J_c"] = 1.0 / p["J_c"]
@@ -117,6 +116,7 @@ def tcu_design(p):
 
     p["x_step_mm"] = p["x_rate_max_mm_s"] * dt
     p["n_open_max"] = _ticks(p["t_open_max_s"], dt)
+    p["n_T_smooth"] = _ticks(p["t_T_smooth_s"], dt)
     p["n_launch_max"] = _ticks(p["t_launch_max_s"], dt)
     p["n_pull_max"] = _ticks(p["t_pull_max_s"], dt)
     p["x_lock_step_mm"] = p["x_lock_rate_mm_s"] * dt

@@ -33,11 +33,20 @@ def law_opening(p, dw, u, entry):
     g = dw["gear"]
     if entry:
         dw["open_stage"] = 0
+        dw["k_faded"] = 0
         dw["T_slope"] = 0.0
     T_hat = u["T_e_est_nm"] - dw["bias_nm"]
     torque_ramp(p, dw, p["T_open_target_nm"], p["T_fade_rate_nm_s"][g], p["T_fade_slope_step"][g])
-    faded = (abs(T_hat - p["T_open_target_nm"]) < p["T_open_th_nm"]
-             and abs(dw["T_e_ref_nm"] - p["T_open_target_nm"]) < p["T_open_th_nm"])
+    # faded when the request is there and the engine's torque as the TCU believes it follows;
+    # a belief off by the ECU estimate's bias (not learned yet) or a lagging engine: then the
+    # capacity's ramp from what the clutch is believed to hold lets the rest slip at the
+    # jerk-sized rate, t_T_smooth after the request got there
+    there = abs(dw["T_e_ref_nm"] - p["T_open_target_nm"]) < p["T_open_th_nm"]
+    if not there:
+        dw["k_faded"] = 0
+    else:
+        dw["k_faded"] += 1
+    faded = there and (abs(T_hat - p["T_open_target_nm"]) < p["T_open_th_nm"] or dw["k_faded"] >= p["n_T_smooth"])
     late = dw["k_phase"] >= p["n_open_max"]
     if dw["open_stage"] == 0 and (faded or late):
         dw["open_stage"] = 1

@@ -5,8 +5,9 @@
   and the torque ramps (the car sees an S-shaped torque change). The slope heads for
   k_v (goal - value) but never beyond what its jerk limit can still bring to zero at the goal,
   sqrt(2 jerk_step |goal - value|): the S-curve ends on the goal without overshoot.
-- `landing_decel`: the slip deceleration that lands a slip at zero with zero rate under a slip
-  jerk, the square-root law of a time-optimal stop (the closing's landing, controller.closing).
+- `landing_decel`: the slip deceleration on its way to the lock: the square-root law of a
+  time-optimal stop under a slip jerk, then an exponential approach to just below zero (the
+  closing's landing, controller.closing).
 """
 import math
 
@@ -43,14 +44,17 @@ def track(prev, slope, goal, k_v, up_step, dn_step, jerk_step):
 
 
 @njit
-def landing_decel(s, s_f, rho_hi, rho_lo):
-    """Deceleration (rad/s^2) that still lands slip s (rad/s) at zero with zero rate: the slip
-    jerk rho_hi (rad/s^3) above s_f, rho_lo below: sqrt(2 rho_hi (s - s_f) + 2 rho_lo s_f) above,
-    sqrt(2 rho_lo s) below; zero for s <= 0."""
+def landing_decel(s, s_f, rho, k_f, s_end):
+    """Deceleration (rad/s^2) of a slip s (rad/s) on its way to the lock: above s_f the
+    square-root law of a time-optimal stop under the slip jerk rho (rad/s^3), which would bring
+    it to zero with zero rate; below s_f an exponential approach at k_f (1/s) to s_end slightly
+    below zero, so that the slip crosses zero at k_f |s_end| whatever small errors the torques
+    it comes from have (the plant locks where it crosses). Continuous at s_f: above it
+    sqrt(2 rho (s - s_f) + r_f^2), r_f = k_f (s_f - s_end). Zero at and below s_end."""
     zero = lit(s, 0.0)
-    if not s > zero:
-        return zero
-    two = lit(s, 2.0)
+    r_f = k_f * (s_f - s_end)
     if s < s_f:
-        return math.sqrt(bound(two * rho_lo * s, 26))
-    return math.sqrt(bound(two * rho_hi * (s - s_f) + two * rho_lo * s_f, 34))
+        r = k_f * (s - s_end)
+        return r if r > zero else zero
+    # below 2^34: a jerk below 2^19 (parameter table) times a slip below 2^14, plus r_f^2
+    return math.sqrt(bound(lit(s, 2.0) * rho * (s - s_f) + r_f * r_f, 34))
