@@ -81,7 +81,10 @@ def _plan(p, dw, g, goal):
 def _landing_torques(p, dw, u, g, T_hat, s):
     """Gearshift (and the end of a launch): the plan, the engine's request, and the clutch's
     torque before its rate limit."""
-    T_plan = _plan(p, dw, g, governed_torque_nm(p, dw["obs_we"], u["pedal"]) + p["T_hump_nm"])
+    T_d = governed_torque_nm(p, dw["obs_we"], u["pedal"])
+    if T_d < dw["T_hill_nm"]:
+        T_d = dw["T_hill_nm"]  # a hill start's torque holds the car after the launch too
+    T_plan = _plan(p, dw, g, T_d + p["T_hump_nm"])
     # the clutch's torque rate reaches the clutch shaft through the halfshaft's damping (i^2 /
     # beta of slip acceleration per N m/s): while the plan still moves the slip lands on s_hold,
     # and on zero once it is steady

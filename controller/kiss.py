@@ -60,7 +60,7 @@ def kiss_learn(p, dw):
     # x_kiss_unc_min while the samples agree with the estimate and grows when they do not
     miss = abs(dw["kiss_sample_mm"] - dw["x_kiss_est_mm"])
     unc = lit(miss, 0.5) * dw["kiss_unc_mm"] + lit(miss, 2.0) * miss
-    dw["kiss_unc_mm"] = clamp(unc, p["x_kiss_unc_min_mm"], p["x_kiss_unc_mm"])
+    dw["kiss_unc_mm"] = clamp(unc, p["x_kiss_unc_min_mm"], p["x_kiss_unc_max_mm"])
     dw["kiss_buf"][dw["kiss_head"]] = dw["kiss_sample_mm"]
     dw["kiss_head"] = (dw["kiss_head"] + 1) % KISS_BUF
     if dw["kiss_n"] < KISS_BUF:

@@ -93,6 +93,8 @@ def law_engaged(p, dw, u, entry):
     """Clutch closed: torque request follows the driver (rate-limited), clutch to full travel."""
     w_e = dw["obs_we"]
     T = governed_torque_nm(p, w_e, u["pedal"])
+    if dw["k_locked"] < p["n_lock_soft"] and T < dw["T_hill_nm"]:
+        T = dw["T_hill_nm"]  # right after a hill start the car is held until the driver asks more
     # right after a lock-up the torque goes on at the shift's jerk-sized rate and the clamp rises
     # gently: what slip is left is taken up softly
     soft = dw["k_locked"] < p["n_lock_soft"]

@@ -13,7 +13,9 @@ bringing the clutch shaft to the new gear's speed, the engine toward it too, the
   in an upshift, a blip up in a downshift.
 - The bearing parks (the ECU torque's bias is learned there) and, once the cone has less than
   t_approach_s of work left, moves up to where the go-to-slipping starts, so that the clutch
-  is at the band's near end when the gear goes in.
+  is at the band's near end when the gear goes in. If the torque estimate feels the disks
+  there (a kiss point before the band: the belief is off), the bearing goes back to park and
+  the band widens to x_kiss_unc_max for this shift's approach.
 
 `t_sync_max_s` bounds the phase (controller.phases).
 """
@@ -67,9 +69,15 @@ def law_synchronization(p, dw, u, entry):
     dw["T_s_ref_nm"] = ts
     dw["sync_dir"] = d
     # the cone's work left, J_c dw, against what it does in t_approach at its present torque
-    if released and p["J_c"] * d * (w_tgt - w_c) <= ts * p["t_approach_s"]:
+    if released and dw["sync_approach"] == 0 and p["J_c"] * d * (w_tgt - w_c) <= ts * p["t_approach_s"]:
         dw["sync_approach"] = 1
-    goal = approach_start_mm(p, dw) if dw["sync_approach"] != 0 else park_mm(p, dw)
+        dw["kiss_base_nm"] = dw["T_c_hat_nm"]
+    if dw["sync_approach"] == 1 and dw["T_c_hat_nm"] - dw["kiss_base_nm"] >= p["T_kiss_detect_nm"]:
+        # the disks touch where the belief's band says they cannot: back to park, and this
+        # shift's approach searches the widest band
+        dw["sync_approach"] = 2
+        dw["kiss_unc_mm"] = p["x_kiss_unc_max_mm"]
+    goal = approach_start_mm(p, dw) if dw["sync_approach"] == 1 else park_mm(p, dw)
     dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], goal, p["x_step_mm"])
     dw["w_c_ref_rad_s"] = w_tgt
     dw["gear_cmd"] = tg
