@@ -68,9 +68,10 @@ def fixed_fracs(dtype, prefixes) -> dict:
 
 
 # the states that accumulate their own increment every tick: the PI integrators, the observers'
-# and filters' states (the table's INTEGRATORS and FILTERS), the references the trackers and
-# the slip plan integrate (controller.references.track's value and slope, the slip reference)
-# and the commands a rate limit steps from their last value (bearing, clutch torque, hill torque).
+# and filters' states (the table's INTEGRATORS and FILTERS), the references the trackers
+# integrate (controller.references.track's value and slope: the engine's speed and torque, the
+# closing's torque plan, the bearing's plan) and the commands a rate limit steps from their
+# last value (bearing, clutch torque, synchronizer torque, hill torque).
 # Each tick's increment is rounded into the state, and with a constant increment (a ramp) the
 # rounding is the same every tick: stored at the int32 their range leaves, w_e_ref_rad_s
 # (Q11.20) drifts 0.16 LSB a tick along the -0.09 rad/s a tick of a go-to-slipping ramp, which
@@ -80,8 +81,8 @@ def fixed_fracs(dtype, prefixes) -> dict:
 # as the fixed-point step did; with GUARD more bits on the integrators, the filters and the
 # trackers' references all ten distinct built-ins meet issue 9's bounds. These states are int64
 # in the fixed-point records (fixedpoint.GUARD past the table's format; docs/controller.md 10.3).
-GUARDED = ("T_e_ref_nm", "T_slope", "w_e_ref_rad_s", "w_e_slope", "s_ref_rad_s", "x_c_ref_mm", "T_c_ref_nm",
-           "T_hill_nm")
+GUARDED = ("T_e_ref_nm", "T_slope", "w_e_ref_rad_s", "w_e_slope", "T_c_plan_nm", "T_plan_slope", "x_slow_mm",
+           "x_c_ref_mm", "T_c_ref_nm", "T_s_ref_nm", "T_hill_nm")
 
 
 def guard_bits(dtype) -> dict:

@@ -44,14 +44,16 @@ LOOP_COLS = ("P", "I", "FF", "limit")
 CAN_FIELDS = {"u": ("PLANT_Speeds", "PLANT_Actuation", "DRIVER"), "y": ("TCU_Command", "TCU_Status")}
 # states that are copies of a CAN output (same quantity, same range)
 DW_AS_Y = ("T_e_ref_nm", "x_c_ref_mm", "T_s_ref_nm", "x_kiss_est_mm")
-INTEGRATORS = ("i2", "i3", "i4", "i5", "is_", "obs_ve", "obs_ac", "obs_aw")
+INTEGRATORS = ("i3", "i_land", "obs_ve", "obs_ac", "obs_aw")
 # the PI integrators that controller.laws clamps, and the limit each is clamped to
-INTEGRATOR_CLAMPS = {"i3": "i3_lim", "i5": "i5_lim", "is_": "i2_lim"}
+INTEGRATOR_CLAMPS = {"i3": "i3_lim", "i_land": "T_c_band_nm"}
 FILTERS = ("obs_we", "obs_wc", "obs_ww", "est_xc", "x_c_lp_mm", "slip_lock_f", "bias_acc")
 # states the TCU clamps to +-a parameter (the bias fit's gain part, controller.estimator)
 STATE_CLAMPS = {"bias1": "bias_gain_max"}
-# each loop's proportional gain (controller.laws: loop_info's P part is that gain times the error)
-LOOP_GAINS = {"c3": "kp3", "slip": "kps", "sync": "kp5"}
+# each loop's proportional gain (controller.laws: loop_info's P part is that gain times the error;
+# the clutch torque and synchronizer rows report a correction and nothing: controller.closing,
+# controller.synchro)
+LOOP_GAINS = {"c3": "kp3"}
 
 
 def _columns(prefix, rec_dtype):
@@ -79,7 +81,6 @@ INTERMEDIATES = {
     "int.T_hat_nm": "the engine's torque as the TCU believes it, T_e_est - bias (opening, closing)",
     "int.inv_tab_index": "the inverse clutch table's index with its fraction, T_c_ref * inv_dT_tab (closing)",
     "int.slip_rad_s": "observed slip w_e - w_c",
-    "int.slip_err_rad_s": "slip loop error, slip - s_ref (closing)",
     "int.bias_var": "the bias fit's n^2 var(T) = n sum_T2 - sum_T^2 (N m)^2",
     "int.bias_cov": "the bias fit's n sum_Td - sum_T sum_d (N m)^2",
 }
@@ -92,7 +93,6 @@ def _intermediates(p, u, dw):
         "int.T_hat_nm": u["T_e_est_nm"] - dw["bias_nm"],
         "int.inv_tab_index": np.clip(dw["T_c_ref_nm"] * p["inv_dT_tab"], 0.0, None),
         "int.slip_rad_s": slip,
-        "int.slip_err_rad_s": slip - dw["s_ref_rad_s"],
         "int.bias_var": acc[:, 2] * acc[:, 0] - acc[:, 1] ** 2,
         "int.bias_cov": acc[:, 0] * acc[:, 4] - acc[:, 1] * acc[:, 3],
     }
