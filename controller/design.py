@@ -99,8 +99,8 @@ def tcu_design(p):
     # the bearing's approach from park to the band: its travel at the actuator's rate, plus two
     # time constants of its loop
     p["t_approach_s"] = (p["x_open_depth_mm"] - p["x_kiss_unc_min_mm"]) / p["x_rate_max_mm_s"] + 2.0 * p["tau_x_s"]
-    p["a_lock"], p["b_lock"], _ = lowpass_coeffs(p["tau_lock_s"], dt)
-    a, b, _ = lowpass_coeffs(p["tau_est_s"], dt)
+    p["a_lock"], p["b_lock"] = lowpass_coeffs(p["tau_lock_s"], dt)
+    a, b = lowpass_coeffs(p["tau_est_s"], dt)
     p["est_a"] = a
     p["est_b"] = b
     g1, g2 = observer_gains(2.0 / p["tau_est_s"], dt)

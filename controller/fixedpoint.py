@@ -16,15 +16,14 @@ Integrators and filter states keep `GUARD` extra fraction bits (Infineon's fixed
 without them an increment below half an LSB rounds to nothing, and a low-pass or integrator
 stops short of its input by up to (1 - a)^-1 / 2 LSB (a dead band; the test shows it).
 
-No division at run time: a table's index comes from a multiply by the precomputed reciprocal
-of its spacing, and its interpolation from precomputed slopes (`table_lookup`); a quotient of
-two run-time values (the bias fit's b1 = cov / var) comes from a Newton-Raphson reciprocal and
-an exact correction (`q_div`), a square root (the slip landing's) from the bit-by-bit integer
-square root (`q_sqrt`): shifts, multiplies, adds and compares only, as an ECU without a
-divider runs them, and each result correctly rounded (tested against Python's integers).
+No division at run time: a quotient of two run-time values (the bias fit's b1 = cov / var)
+comes from a Newton-Raphson reciprocal and an exact correction (`q_div`), a square root (the
+landing's, the cone's, the tracker's stopping distance) from the bit-by-bit integer square
+root (`q_sqrt`): shifts, multiplies, adds and compares only, as an ECU without a divider runs
+them, and each result correctly rounded (tested against Python's integers); a table's index
+is a multiply by the precomputed reciprocal of its spacing (controller.clutch_model).
 
-CMSIS-DSP's q31 functions wrap on overflow and have no anti-windup; these saturate, count, and
-the PI (`pi_step_q`) integrates conditionally as `controller.pi` does.
+CMSIS-DSP's q31 functions wrap on overflow and have no anti-windup; these saturate and count.
 """
 from blocks.jit import njit
 
@@ -77,12 +76,6 @@ def q_mul(a, fa, b, fb, fr):
 
 
 @njit
-def q_convert(x, f_from, f_to):
-    """x from f_from to f_to fraction bits (rounded when bits are dropped)."""
-    return round_shift(x, f_from - f_to)
-
-
-@njit
 def q_clamp(x, lo, hi):
     """x within [lo, hi] (same format)."""
     if x > hi:
@@ -90,54 +83,6 @@ def q_clamp(x, lo, hi):
     if x < lo:
         return lo
     return x
-
-
-@njit
-def lowpass_q(xg, e, a, b, fc):
-    """Next state of x[k+1] = a x[k] + b e[k] with the state `xg` carrying GUARD extra bits
-    over e's format and coefficients a, b with fc fraction bits. Returns the guarded state;
-    the output in e's format is round_shift(xg, GUARD)."""
-    return round_shift(a * xg + b * (e << GUARD), fc)
-
-
-@njit
-def pi_step_q(kp, ki_dt, fk, e, ff, ig, lo, hi, i_lim, overflows, slot):
-    """`controller.pi.pi_step` in fixed point: gains kp, ki_dt with fk fraction bits, error e,
-    feedforward ff, bounds lo, hi, i_lim and the output in the output's format; the integrator
-    `ig` carries GUARD extra bits. Returns (u, next ig). Anti-windup by conditional
-    integration: while the output sits on a bound the integrator only moves away from it."""
-    i_out = round_shift(ig, GUARD)
-    u_raw = ff + q_mul(kp, fk, e, 0, 0) + i_out
-    d = round_shift(ki_dt * e, fk - GUARD)
-    if u_raw > hi:
-        u = hi
-        if d > 0:
-            d = 0
-    elif u_raw >= lo:
-        u = u_raw
-    else:
-        u = lo
-        if d < 0:
-            d = 0
-    lim = i_lim << GUARD
-    return sat32(u, overflows, slot), q_clamp(ig + d, -lim, lim)
-
-
-@njit
-def table_lookup(x, inv_dx, f_inv, tab, slope, f_slope):
-    """Uniform table y(x): x >= 0 in some format, `inv_dx` (f_inv fraction bits) the
-    reciprocal of the spacing, so that x * inv_dx is the index with its fraction; tab[i] the
-    values, slope[i] = tab[i + 1] - tab[i] with f_slope extra fraction bits (precomputed: no
-    division). Below 0: tab[0]; past the end: tab[-1]."""
-    n = len(tab) - 1
-    if x <= 0:
-        return tab[0]
-    q = x * inv_dx  # index in f_inv fraction bits
-    i = q >> f_inv
-    if i >= n:
-        return tab[n]
-    frac = q - (i << f_inv)
-    return tab[i] + round_shift(slope[i] * frac, f_inv + f_slope)
 
 
 def to_q(v: float, frac: int) -> int:

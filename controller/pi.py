@@ -38,13 +38,6 @@ def pi_step(kp, ki_dt, e, ff, integ, lo, hi, i_lim):
 
 
 @njit
-def pi_step_rate(kp, ki_dt, e, ff, integ, lo, hi, i_lim, i_step):
-    """`pi_step` whose integrator moves at most `i_step` per tick (a search speed: C4 must not
-    wind up while the clutch travels its dead zone toward an unknown kiss point)."""
-    return _saturate(ff + kp * e + integ, clamp(ki_dt * e, -i_step, i_step), integ, lo, hi, i_lim)
-
-
-@njit
 def pi_bumpless(u_prev, ff, kp, e, i_lim):
     """Integrator value that makes this tick's output equal `u_prev` (bumpless transfer)."""
     return clamp(u_prev - ff - kp * e, -i_lim, i_lim)

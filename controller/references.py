@@ -3,8 +3,8 @@
 - `track`: a value moving toward a goal with a rate limit and a limit on the rate's change per
   tick (its jerk), for the engine speed reference (C1's feedforward J_e dw_ref/dt never steps)
   and the torque ramps (the car sees an S-shaped torque change). The slope heads for
-  k_v (goal - value) but never beyond what its jerk limit can still bring to zero at the goal,
-  sqrt(2 jerk_step |goal - value|): the S-curve ends on the goal without overshoot.
+  k_v (goal - value) but never beyond what its jerk limit can still bring to zero at the goal
+  (the discrete stopping distance): the S-curve ends on the goal without overshoot.
 - `landing_decel`: the slip deceleration on its way to the lock: the square-root law of a
   time-optimal stop under a slip jerk, then an exponential approach to just below zero (the
   closing's landing, controller.closing).
@@ -19,13 +19,16 @@ from controller.precision import bound, lit
 def track(prev, slope, goal, k_v, up_step, dn_step, jerk_step):
     """One tick of the tracker: (next, slope in units per tick).
 
-    The slope heads for min(k_v |e|, sqrt(2 jerk_step |e|)) toward the goal (e = goal - prev,
-    k_v = dt / tau) within [-dn_step, up_step], and changes by at most jerk_step per tick."""
+    The slope heads for min(k_v |e|, (sqrt(j^2 + 8 j |e|) - j) / 2) toward the goal (e = goal -
+    prev, k_v = dt / tau, j = jerk_step: the discrete stopping distance) within [-dn_step,
+    up_step], and changes by at most jerk_step per tick."""
     e = goal - prev
     zero = lit(e, 0.0)
     mag = abs(e)
-    # below 2^22: a jerk step below 2^6 per tick times a distance below 2^15
-    stop = math.sqrt(bound(lit(e, 2.0) * jerk_step * mag, 22))
+    # the fastest slope the jerk step still brings to zero on the goal, tick by tick: a slope v
+    # then covers v (v + j) / (2 j) more; below 2^22: a jerk step below 2^6 per tick times a
+    # distance below 2^15
+    stop = lit(e, 0.5) * (math.sqrt(bound(jerk_step * jerk_step + lit(e, 8.0) * jerk_step * mag, 22)) - jerk_step)
     v = k_v * mag
     if v > stop:
         v = stop

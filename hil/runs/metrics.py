@@ -331,6 +331,14 @@ def compute_metrics(signals: np.ndarray, plant_p=None, jerk_bound_m_s3: float = 
     }
 
 
+def scenario_metrics(scenario, signals: np.ndarray) -> dict:
+    """`compute_metrics` of a run of `scenario`, each shift with its physical floor in the
+    scenario's plant at its shift program's jerk bound."""
+    from hil.sim.rig import jerk_bound_of, plant_params_of
+
+    return compute_metrics(signals, plant_params_of(scenario), jerk_bound_of(scenario))
+
+
 def energy_bound_j(from_gear, to_gear, w_e_request, w_lockup, duration_s):
     """Lower bound (J) on the clutch's dissipation, eq. (17), of a shift of that duration, and
     the ratio of the energy to it (numpy: scalars or arrays; NaN where undefined).

@@ -97,14 +97,12 @@ class RunFolder:
         are written (if it fails, the plot is drawn here)."""
         # numba (the metrics kernel) and matplotlib: only when a run is written, not for every command
         from hil.runs import plot
-        from hil.runs.metrics import compute_metrics
-        from hil.sim.rig import jerk_bound_of, plant_params_of
+        from hil.runs.metrics import scenario_metrics
 
         title = f"{scenario.name}: {scenario.description}" if scenario.description else scenario.name
         if plotter is not None:
             plotter.submit(signals, self.stage / "plot.png", title)
-        metrics = {"scenario": scenario.name, "source": scenario.source,
-                   **compute_metrics(signals, plant_params_of(scenario), jerk_bound_of(scenario))}
+        metrics = {"scenario": scenario.name, "source": scenario.source, **scenario_metrics(scenario, signals)}
         metrics["timing"] = {"sim_wall_s": sim_wall_s, "realtime_factor": realtime_factor(metrics["duration_s"], sim_wall_s)}
         if extra_metrics:
             metrics.update(extra_metrics)

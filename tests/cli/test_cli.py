@@ -14,7 +14,7 @@ import hil.runs.outputs
 import hil.runs.plot
 from blocks.params import ParamError
 from hil.cli import main as cli
-from hil.sim.rig import build_rig as real_build_rig
+from hil.sim import rig as real_rig
 from hil.sim.scenario import builtin_names
 from hil.sim.signals import read_csv
 from tests.runs.test_metrics import upshift_2_3
@@ -111,6 +111,8 @@ class FakeCosim:
         cosim.run_rig = self.run_rig
         rig = types.ModuleType("hil.sim.rig")
         rig.build_rig = self.build_rig
+        rig.plant_params_of = real_rig.plant_params_of
+        rig.jerk_bound_of = real_rig.jerk_bound_of
         monkeypatch.setitem(sys.modules, "hil.sim.cosim", cosim)
         monkeypatch.setitem(sys.modules, "hil.sim.rig", rig)
         return self
@@ -119,7 +121,7 @@ class FakeCosim:
         if self.fail_build:
             raise self.fail_build
         self.built.append(scenario)
-        return real_build_rig(scenario, tcu_variant=tcu_variant, round_params=round_params)
+        return real_rig.build_rig(scenario, tcu_variant=tcu_variant, round_params=round_params)
 
     def run_rig(self, rig):
         if self.fail_run:
@@ -224,8 +226,9 @@ def test_table_shows_incomplete_shift_as_dashes():
 
     m = {"scenario": "cut", **compute_metrics(upshift_2_3()[:1200])}
     lines = hil.runs.outputs.format_table(m).splitlines()
-    assert lines[0].split() == ["shift", "t_request", "t_lockup", "duration", "energy", "slip_acc", "jerk_peak", "w_e_min", "outcome"]
-    assert lines[2].split()[:4] == ["2->3", "0.500", "-", "-"]
+    assert lines[0].split() == ["shift", "t_request", "t_lockup", "duration", "floor", "/floor", "energy", "slip_acc",
+                                "jerk_peak", "w_e_min", "outcome"]
+    assert lines[2].split()[:6] == ["2->3", "0.500", "-", "-", "-", "-"]  # no plant given: no floor
     assert lines[2].split()[-1] == "incomplete"
     assert lines[-1].startswith("cut: 1 shift(s), all completed: NO; driver requests served: 0/1; w_e min 150.0 rad/s over 1.2 s")
 

@@ -1,4 +1,4 @@
-"""The TCU's discrete filters and PI loops against scipy.signal.cont2discrete, and their limits."""
+"""The TCU's discrete low-pass and PI loop against scipy.signal.cont2discrete, and their limits."""
 from __future__ import annotations
 
 import math
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from controller.filters import dirty_derivative, lowpass_coeffs, lowpass_step
-from controller.pi import pi_bumpless, pi_step, pi_step_rate
+from controller.filters import lowpass_coeffs, lowpass_step
+from controller.pi import pi_bumpless, pi_step
 from controller.saturation import clamp, rate_limit
 
 DT = 0.001
@@ -26,43 +26,13 @@ def test_lowpass_is_the_zoh_discretisation(tau):
     A, B, C, D, _ = signal.cont2discrete((np.array([[-1 / tau]]), np.array([[1 / tau]]), np.array([[1.0]]),
                                           np.array([[0.0]])), DT, method="zoh")
     ref = _dlsim((A, B, C, D, DT), e)
-    a, b, _ = lowpass_coeffs(tau, DT)
+    a, b = lowpass_coeffs(tau, DT)
     x = 0.0
     out = np.empty_like(e)
     for k, ek in enumerate(e):
         out[k] = x
         x = lowpass_step(x, ek, a, b)
     assert np.max(np.abs(out - ref)) < 1e-12
-
-
-@pytest.mark.parametrize("tau", [0.002, 0.004, 0.05])
-def test_dirty_derivative_is_the_foh_discretisation(tau):
-    rng = np.random.default_rng(4)
-    w = np.cumsum(rng.normal(size=400))
-    num, den, _ = signal.cont2discrete(([1.0, 0.0], [tau, 1.0]), DT, method="foh")
-    ref = signal.lfilter(np.ravel(num), den, w - w[0])  # start at rest
-    a, b, g = lowpass_coeffs(tau, DT)
-    x = w[0]
-    out = np.empty_like(w)
-    for k, wk in enumerate(w):
-        out[k], x = dirty_derivative(x, wk, a, b, g)
-    assert np.max(np.abs(out - ref)) < 1e-9
-
-
-def test_dirty_derivative_reads_a_ramp_slope_exactly():
-    """The reason for FOH: a speed ramp (a held torque on an inertia) gives its slope, where
-    the ZOH version (gain 1/tau) reads it 1 + dt/(2 tau) too high."""
-    tau = 0.004
-    a, b, g = lowpass_coeffs(tau, DT)
-    slope = -480.0
-    x_foh = x_zoh = 300.0
-    for k in range(200):
-        w = 300.0 + slope * k * DT
-        y_foh, x_foh = dirty_derivative(x_foh, w, a, b, g)
-        y_zoh, x_zoh = dirty_derivative(x_zoh, w, a, b, 1.0 / tau)
-    assert y_foh == pytest.approx(slope, rel=1e-9)
-    assert y_zoh / slope == pytest.approx(DT / (tau * b), rel=1e-9)
-    assert y_zoh / slope - 1.0 > 0.12
 
 
 @pytest.mark.parametrize("kp,ki", [(12.0, 300.0), (5.57, 10.6), (0.01, 0.5)])
@@ -99,14 +69,6 @@ def test_pi_integrator_is_clamped_and_moving_bounds_do_not_wind_up():
         assert u <= hi
         assert -3.0 <= integ <= 3.0
     assert integ <= 5.0
-
-
-def test_pi_rate_limited_integrator_moves_at_most_its_step():
-    integ = 0.0
-    for _ in range(100):
-        _, nxt = pi_step_rate(0.0, 10.0, 50.0, 0.0, integ, -1e9, 1e9, 1e9, 0.02)
-        assert nxt - integ == pytest.approx(0.02)
-        integ = nxt
 
 
 def test_bumpless_initialisation_reproduces_the_previous_output():

@@ -1,7 +1,7 @@
 """The fixed-point helpers bit for bit against Python integers (exact rationals): rounding
-ties, negative numbers, the int32 saturation corners and their overflow counters; the guarded
-low-pass and PI against their float64 counterparts; the division-free table against the TCU's
-inverse clutch map. Each helper runs jitted and as plain Python (`.py_func`)."""
+ties, negative numbers, the int32 saturation corners and their overflow counters, the
+division-free quotient and square root. Each helper runs jitted and as plain Python
+(`.py_func`)."""
 from __future__ import annotations
 
 from fractions import Fraction
@@ -11,9 +11,6 @@ import numpy as np
 import pytest
 
 from controller import fixedpoint as fx
-from controller.clutch_model import offset_mm
-from controller.pi import pi_step
-from controller.tcu import make_tcu_params
 
 MODES = ["jit", "python"]
 
@@ -79,94 +76,6 @@ def test_q_mul_is_the_exact_product_rounded_once(mode):
 def test_to_q_rounds_to_nearest():
     assert [fx.to_q(v, 2) for v in (0.125, -0.125, 0.375, -0.375, 1.0)] == [1, 0, 2, -1, 4]
     assert fx.to_q(12.0, -2) == 3
-
-
-def _lowpass_oracle(x, e, a, b, fc, guard):
-    return nearest_up(Fraction(a * x + b * (e << guard), 1 << fc))
-
-
-@pytest.mark.parametrize("mode", MODES)
-def test_guarded_lowpass_is_bit_exact_and_has_no_dead_band(mode):
-    lp = fn("lowpass_q", mode)
-    fc = 30
-    tau_ticks = 200.0
-    a_f = np.exp(-1.0 / tau_ticks)
-    a, b = fx.to_q(a_f, fc), fx.to_q(1.0 - a_f, fc)
-    x = 0
-    x_noguard = 0
-    target = 1000  # LSB of the signal
-    for _ in range(5000):
-        want = _lowpass_oracle(x, target, a, b, fc, fx.GUARD)
-        x = lp(x, target, a, b, fc)
-        assert x == want
-        x_noguard = _lowpass_oracle(x_noguard, target, a, b, fc, 0)
-    # guarded: the output settles on the input; without guard bits it stalls tau/2 LSB short
-    assert fx.round_shift(x, fx.GUARD) == target
-    assert target - x_noguard >= tau_ticks / 2 - 2
-
-
-def _pi_oracle(kp, ki_dt, fk, e, ff, ig, lo, hi, i_lim):
-    u_raw = ff + nearest_up(Fraction(kp * e, 1 << fk)) + nearest_up(Fraction(ig, 1 << fx.GUARD))
-    d = nearest_up(Fraction(ki_dt * e, 1 << (fk - fx.GUARD)))
-    if u_raw > hi:
-        u, d = hi, min(d, 0)
-    elif u_raw >= lo:
-        u = u_raw
-    else:
-        u, d = lo, max(d, 0)
-    lim = i_lim << fx.GUARD
-    return u, max(-lim, min(lim, ig + d))
-
-
-@pytest.mark.parametrize("mode", MODES)
-def test_fixed_pi_is_bit_exact_and_follows_the_float_pi_within_its_resolution(mode):
-    step = fn("pi_step_q", mode)
-    f_out = 7          # N m with 7 fraction bits (1/128 N m)
-    fk = 20            # gains
-    kp_f, ki_dt_f = 12.0, 0.3   # N m per N m of error, and per tick
-    kp, ki_dt = fx.to_q(kp_f, fk), fx.to_q(ki_dt_f, fk)
-    lo, hi, i_lim = fx.to_q(-50.0, f_out), fx.to_q(250.0, f_out), fx.to_q(300.0, f_out)
-    ov = np.zeros(1, np.int64)
-    ig = 0
-    i_f = 0.0
-    errs = RNG.normal(0.0, 3.0, 3000)
-    errs[1000:1400] = 40.0      # into the upper bound: anti-windup
-    errs[2000:2300] = -40.0     # and the lower one
-    worst = 0.0
-    for k, e_f in enumerate(errs):
-        e, ff = fx.to_q(e_f, f_out), fx.to_q(20.0, f_out)
-        want = _pi_oracle(kp, ki_dt, fk, e, ff, ig, lo, hi, i_lim)
-        u, ig = step(kp, ki_dt, fk, e, ff, ig, lo, hi, i_lim, ov, 0)
-        assert (u, ig) == want, k
-        u_f, i_f = pi_step(kp_f, ki_dt_f, e / 2**f_out, 20.0, i_f, -50.0, 250.0, 300.0)
-        worst = max(worst, abs(u / 2**f_out - u_f))
-    assert ov[0] == 0
-    assert worst < 0.05  # N m, a few output LSB after 3000 ticks with saturation on both sides
-
-
-@pytest.mark.parametrize("mode", MODES)
-def test_division_free_table_matches_the_tcus_inverse_clutch_map(mode):
-    look = fn("table_lookup", mode)
-    p = make_tcu_params()
-    f_x, f_T, f_inv, f_slope = 20, 12, 32, 8  # mm, N m, index, slope extra bits
-    tab = np.array([fx.to_q(v, f_x) for v in p["inv_tab_mm"]], np.int64)
-    slope = np.array([(tab[i + 1] - tab[i]) << f_slope for i in range(len(tab) - 1)], np.int64)
-    inv_dx = fx.to_q(p["inv_dT_tab"] / 2**f_T, f_inv)  # index per LSB of the torque
-    worst = 0.0
-    for T in np.linspace(-5.0, p["T_c_ref_max_nm"] + 20.0, 4001):
-        x = look(fx.to_q(T, f_T), inv_dx, f_inv, tab, slope, f_slope)
-        # oracle: the same integers, exact rationals
-        tq = fx.to_q(T, f_T)
-        n = len(tab) - 1
-        if tq <= 0:
-            want = int(tab[0])
-        else:
-            q = tq * inv_dx
-            i = q >> f_inv
-            want = int(tab[n]) if i >= n else int(tab[i]) + nearest_up(Fraction(int(slope[i]) * (q - (i << f_inv)), 1 << (f_inv + f_slope)))
-        assert x == want, T
-        worst = max(worst, abs(x / 2**f_x - offset_mm(p, T)))
-    assert worst < 2e-5  # mm: the index's 32 bits and the torque's 1/4096 N m
 
 
 @pytest.mark.parametrize("mode", MODES)

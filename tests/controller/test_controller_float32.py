@@ -81,7 +81,7 @@ def test_float32_records_hold_every_float_field_in_float32():
 def test_float32_parameters_are_the_float64_design_rounded_once():
     p64, *_ = make_variant_records("float64", {"b3_1_s": 70.0})
     p32, *_ = make_variant_records("float32", {"b3_1_s": 70.0})
-    for name in ("kp3", "obs_e_g1", "inv_tab_mm", "T_rate_nm_s", "n_sync"):
+    for name in ("kp3", "obs_e_g1", "inv_tab_mm", "T_rate_nm_s", "n_sync_max"):
         np.testing.assert_array_equal(p32[name], np.asarray(p64[name]).astype(p32.dtype.fields[name][0].base))
 
 

@@ -83,22 +83,29 @@ def test_make_tcu_params_rejects_bad_values_with_where():
         make_tcu_params({"w_e_shift_min_rad_s": 90.0})
 
 
-def test_every_gear_gets_the_same_slip_loop():
-    """Table II replacement: the slip responds to the clutch torque through 1/Je + 1/Jv[g]
-    (engine and clutch side accelerate apart), so KPs[g] = b_s Je Jv / (Je + Jv) makes
-    s^2 + KPs (1/Je + 1/Jv) s + KPs (1/Je + 1/Jv) KIs the same polynomial in every gear."""
+def test_the_jerk_sized_rates_give_the_programs_jerk_through_each_gears_inertia():
+    """A torque T at the gearbox input moves the car at r_w i T / J: J_w + J_c i^2 while the
+    clutch slips, J_w + (J_e + J_c) i^2 while it is locked, whose ramps are also slowed by the
+    locked driveline's first-mode overshoot (mode_overshoot): checked against scipy's step
+    response of G(s) = (beta s + k) / (J_red s^2 + beta s + k), averaged over the metrics'
+    10 ms window."""
+    from scipy import signal
+
+    from controller.design import mode_overshoot
+
     p = make_tcu_params()
-    roots = []
+    j = p["j_max_m_s3"]
     for g in range(1, 6):
-        jv, kp = p["jv"][g], p["kps"][g]
-        ki = p["kis_dt"][g] / p["dt_s"]
-        assert jv == pytest.approx(p["J_c"] + p["J_w"] / p["i_tot"][g] ** 2)
-        gain = 1.0 / p["J_e"] + 1.0 / jv
-        roots.append(np.sort_complex(np.roots([1.0, kp * gain, ki * gain])))
-    for r in roots[1:]:
-        np.testing.assert_allclose(r, roots[0], rtol=1e-12)
-    b, KI = p["b_s_1_s"], p["KIs_1_s"]
-    np.testing.assert_allclose(roots[0], np.sort_complex(np.roots([1.0, b, b * KI])), rtol=1e-12)
+        i = p["i_tot"][g]
+        assert p["T_rate_nm_s"][g] * p["r_w_m"] * i / (p["J_w"] + p["J_c"] * i * i) == pytest.approx(j)
+        j1 = (p["J_e"] + p["J_c"]) * i * i
+        j_red = j1 * p["J_w"] / (j1 + p["J_w"])
+        t = np.arange(0, 2.0, 1e-4)
+        _, y = signal.step(([p["beta_tw"], p["k_tw"]], [j_red, p["beta_tw"], p["k_tw"]]), T=t)
+        win = np.convolve(y, np.ones(100) / 100, mode="valid")
+        assert mode_overshoot(p, i) == pytest.approx(max(win.max() - 1.0, 0.0), abs=2e-3)
+        locked = p["T_fade_rate_nm_s"][g] * p["r_w_m"] * i / (p["J_w"] + j1)
+        assert locked * (1.0 + mode_overshoot(p, i)) == pytest.approx(j)
     # C3: Je s^2 + KP3 s + KP3 KI3 with the paper's KI3 = 25 1/s
     r3 = np.roots([p["J_e"], p["kp3"], p["ki3_dt"] / p["dt_s"]])
     assert np.all(r3.real < -20.0)
@@ -284,7 +291,7 @@ def test_outputs_are_finite_and_within_limits_for_any_finite_inputs(start_gear, 
         assert 0.0 <= y["T_s_ref_nm"] <= p["T_s_max_nm"]
         assert 0 <= y["gear_cmd"] <= 5 and 0 <= y["phase"] <= 6 and 0 <= y["target_gear"] <= 5
         assert p["x_kiss_min_mm"] <= y["x_kiss_est_mm"] <= p["x_kiss_max_mm"]
-        for name in ("i2", "i3", "i4", "i5"):
+        for name in ("i3", "i_land"):
             assert np.isfinite(dw[name])
 
 

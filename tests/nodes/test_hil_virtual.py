@@ -76,7 +76,7 @@ def test_lockstep_over_virtual_bus_equals_the_quantised_closed_loop_exactly(upsh
     # the loops' internals go out with a HIL run as with a sim (signals.csv's tuning columns)
     for name, _, _ in LOOP_COLUMNS:
         np.testing.assert_array_equal(hil_run.signals[name], ref[name], err_msg=name)
-    assert np.abs(hil_run.signals["slip_i"]).max() > 10.0 and hil_run.signals["slip_lim"].max() == 1
+    assert np.abs(hil_run.signals["slip_ff"]).max() > 100.0 and hil_run.signals["sync_lim"].max() == 1
 
 
 def test_lockstep_signals_match_the_in_process_sim_up_to_can_quantisation(upshift, hil_run):

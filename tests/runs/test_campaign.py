@@ -22,7 +22,7 @@ from hil.runs.campaign.design import design_columns, noise_seeds
 from hil.runs.campaign.spec import CampaignError, builtin_campaigns, load_campaign
 from hil.runs.campaign.sweep import SweepError, run_sweep
 from hil.runs.campaign.variants import Template, VariantBatch, variant_scenario
-from hil.runs.metrics import compute_metrics, shift_dict
+from hil.runs.metrics import scenario_metrics, shift_dict
 from hil.sim.cosim import run_rig, simulate
 from hil.sim.rig import build_rig
 
@@ -203,7 +203,7 @@ def test_batch_records_and_metrics_equal_build_rig_and_simulate_bit_for_bit(camp
                 for p in rec.dtype.names:
                     assert np.array_equal(np.asarray(rec[p]), np.asarray(arr[i][p]), equal_nan=True), (b, i, p)
             assert batch.gear0[i] == sc.initial_gear and batch.w_e0[i] == sc.initial_w_e_rad_s
-            m = compute_metrics(simulate(sc).signals)
+            m = scenario_metrics(sc, simulate(sc).signals)
             got = [shift_dict(s) for s in res.shifts[i][: res.run[i]["n_shifts"]]]
             assert got == m["shifts"], (b, i)
             assert bool(res.run[i]["all_requests_served"]) == m["all_requests_served"]
@@ -252,7 +252,7 @@ def test_the_actuator_model_factor_batch_equals_the_reference_path_bit_for_bit(c
             for rec, arr in ((rig.plant.plant_p, batch.plant_p), (rig.tcu.tcu_p, batch.tcu_p), (rig.plant.drv_p, batch.drv_p)):
                 for p in rec.dtype.names:
                     assert np.array_equal(np.asarray(rec[p]), np.asarray(arr[i][p]), equal_nan=True), (b, i, p)
-            m = compute_metrics(simulate(sc).signals)
+            m = scenario_metrics(sc, simulate(sc).signals)
             got = [shift_dict(s) for s in res.shifts[i][: res.run[i]["n_shifts"]]]
             assert got == m["shifts"], (b, i)
             assert bool(res.run[i]["all_requests_served"]) == m["all_requests_served"]
@@ -929,7 +929,7 @@ def test_a_floor_sweep_is_the_float64_tcu_with_its_parameters_rounded_through_fl
                 if p.dtype.fields[n][0].base == np.float64:
                     p[n] = np.asarray(p[n]).astype(np.float32).astype(np.float64)
             tcu_reset(p, rig.tcu.tcu_dw, rig.tcu.tcu_y, sc.initial_gear)
-            want = compute_metrics(run_rig(rig).signals)["shifts"]
+            want = scenario_metrics(sc, run_rig(rig).signals)["shifts"]
             got = [i for i in range(len(rows["variant"])) if rows["variant"][i] == v and rows["base"][i] == base.name]
             assert len(got) == len(want) >= 1
             for i, w in zip(got, want):
