@@ -62,7 +62,7 @@ def law_approach(p, dw, u, entry):
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = 0.0
     dw["gear_cmd"] = dw["target_gear"]
-    dw["w_c_ref_rad_s"] = dw["obs_wc"]
+    dw["w_c_ref_rad_s"] = dw["w_c_obs_rad_s"]
     engine_tracking(p, dw, u, entry)
     return 0
 
@@ -70,10 +70,10 @@ def law_approach(p, dw, u, entry):
 @njit
 def _plan(p, dw, g, goal):
     """The car's torque plan one tick on toward `goal`, at the slipping car's jerk-sized rate."""
-    T, v = track(dw["T_c_plan_nm"], dw["T_plan_slope"], goal, p["k_T_smooth"],
+    T, v = track(dw["T_c_plan_nm"], dw["T_c_plan_slope_nm"], goal, p["k_T_smooth"],
                  p["T_rate_nm_s"][g] * p["dt_s"], p["T_rate_nm_s"][g] * p["dt_s"], p["T_slope_step"][g])
     dw["T_c_plan_nm"] = T
-    dw["T_plan_slope"] = v
+    dw["T_c_plan_slope_nm"] = v
     return T
 
 
@@ -81,14 +81,14 @@ def _plan(p, dw, g, goal):
 def _landing_torques(p, dw, u, g, T_hat, s):
     """Gearshift (and the end of a launch): the plan, the engine's request, and the clutch's
     torque before its rate limit."""
-    T_d = governed_torque_nm(p, dw["obs_we"], u["pedal"])
+    T_d = governed_torque_nm(p, dw["w_e_obs_rad_s"], u["pedal"])
     if T_d < dw["T_hill_nm"]:
         T_d = dw["T_hill_nm"]  # a hill start's torque holds the car after the launch too
     T_plan = _plan(p, dw, g, T_d + p["T_hump_nm"])
     # the clutch's torque rate reaches the clutch shaft through the halfshaft's damping (i^2 /
     # beta of slip acceleration per N m/s): while the plan still moves the slip lands on s_hold,
     # and on zero once it is steady
-    settled = dw["felt"] != 0 and abs(dw["T_plan_slope"]) <= p["T_slope_step"][g]
+    settled = dw["felt"] != 0 and abs(dw["T_c_plan_slope_nm"]) <= p["T_slope_step"][g]
     r = landing_decel(s if settled and _engine_there(p, dw, T_hat) else s - p["s_hold_rad_s"],
                       p["s_final_rad_s"], p["rho_land_rad_s3"], p["k_final_1_s"], p["s_end_rad_s"])
     # the engine lands the slip (the car does not feel its torque while the clutch slips): it
@@ -96,10 +96,10 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     # (what the engine gives beyond the TCU's belief, the ECU estimate's bias, or the clutch's
     # characteristic's error: J_e (ds/dt + r) of torque too much)
     T_c = T_plan if dw["felt"] != 0 else dw["T_c_hat_nm"]  # until felt the plan runs ahead of the clutch
-    T_e = T_c - p["J_e"] * (r - dw["a_c_rad_s2"]) - dw["i_land"]
+    T_e = T_c - p["J_e"] * (r - dw["a_c_rad_s2"]) - dw["i_land_nm"]
     if dw["felt"] != 0 and p["T_e_min_nm"] < T_e < p["T_e_max_nm"]:
         e_rate = dw["a_e_rad_s2"] - dw["a_c_rad_s2"] + r
-        dw["i_land"] = clamp(dw["i_land"] + p["ki_land_dt"] * e_rate, -p["T_c_band_nm"], p["T_c_band_nm"])
+        dw["i_land_nm"] = clamp(dw["i_land_nm"] + p["ki_land_dt"] * e_rate, -p["T_c_band_nm"], p["T_c_band_nm"])
     dw["T_e_ref_nm"] = clamp(T_e, p["T_e_min_nm"], p["T_e_max_nm"])
     return T_plan
 
@@ -124,17 +124,17 @@ def _launch_torques(p, dw, u, g, T_hat, s):
     back), the clutch holding the engine at w_e_launch: J_e b_s (s - s_hold) beyond the
     engine's own torque."""
     zero = lit(s, 0.0)
-    T_goal = governed_torque_nm(p, dw["obs_we"], u["pedal"])
-    if dw["obs_wc"] < zero:
+    T_goal = governed_torque_nm(p, dw["w_e_obs_rad_s"], u["pedal"])
+    if dw["w_c_obs_rad_s"] < zero:
         dw["T_hill_nm"] = clamp(dw["T_hill_nm"] + p["T_rate_nm_s"][g] * p["dt_s"], zero, p["T_e_max_nm"])
     if T_goal < dw["T_hill_nm"]:
         T_goal = dw["T_hill_nm"]
     torque_ramp(p, dw, T_goal, p["T_rate_nm_s"][g], p["T_slope_step"][g])
-    hold = p["w_e_launch_rad_s"] - dw["obs_wc"]
+    hold = p["w_e_launch_rad_s"] - dw["w_c_obs_rad_s"]
     s_hold = hold if hold > zero else zero
     T_c = T_hat + p["J_e"] * p["b_s_1_s"] * (s - s_hold)
     dw["T_c_plan_nm"] = dw["T_c_ref_nm"]  # the landing goes on from the clutch's torque
-    dw["T_plan_slope"] = zero
+    dw["T_c_plan_slope_nm"] = zero
     return T_c
 
 
@@ -143,7 +143,7 @@ def _clutch_torque(p, dw, g, T_c):
     """The clutch torque reference: within the no-kill guard's limit, changing at most at the
     jerk-sized rate. Returns status bits."""
     zero, one = lit(T_c, 0.0), lit(T_c, 1.0)
-    guard = (dw["obs_we"] - p["w_e_min_rad_s"]) * p["inv_guard"]
+    guard = (dw["w_e_obs_rad_s"] - p["w_e_min_rad_s"]) * p["inv_guard"]
     st = ST_NOKILL if guard < one else 0
     hi = p["T_c_ref_max_nm"] * clamp(guard, zero, one)
     step = p["T_rate_nm_s"][g] * p["dt_s"]
@@ -151,7 +151,7 @@ def _clutch_torque(p, dw, g, T_c):
     T = clamp(T_c, lo, clamp(dw["T_c_ref_nm"] + step, lo, hi))
     # the plan as feedforward, the corrections as P, the limit flag where the rate limit holds
     loop_info(dw, 1, T_c - dw["T_c_plan_nm"], zero, dw["T_c_plan_nm"], T)
-    dw["loop_info"][1, 1] = dw["i_land"]  # the landing's integral, on the engine
+    dw["loop_info"][1, 1] = dw["i_land_nm"]  # the landing's integral, on the engine
     dw["T_c_ref_nm"] = T
     return st
 
@@ -210,19 +210,19 @@ def _anchor(p, dw, x_kiss):
 def law_closing(p, dw, u, entry):
     st = 0
     g = dw["target_gear"]
-    zero = lit(dw["obs_we"], 0.0)
+    zero = lit(dw["w_e_obs_rad_s"], 0.0)
     if entry:
         dw["x_slow_mm"] = dw["x_c_ref_mm"]
         dw["x_shift_kiss_mm"] = dw["x_kiss_est_mm"] - dw["kiss_unc_mm"]
         dw["T_c_ref_nm"] = zero
         dw["T_c_plan_nm"] = zero
-        dw["T_plan_slope"] = zero
+        dw["T_c_plan_slope_nm"] = zero
         dw["T_hill_nm"] = zero
-        dw["i_land"] = zero
+        dw["i_land_nm"] = zero
         dw["k_there"] = 0
-    launching = dw["launch"] != 0 and dw["obs_wc"] < p["w_lock_min_rad_s"]
+    launching = dw["launch"] != 0 and dw["w_c_obs_rad_s"] < p["w_lock_min_rad_s"]
     T_hat = u["T_e_est_nm"] - dw["bias_nm"]
-    s = dw["obs_we"] - dw["obs_wc"]
+    s = dw["w_e_obs_rad_s"] - dw["w_c_obs_rad_s"]
     _felt(p, dw)
     if launching:
         T_c = _launch_torques(p, dw, u, g, T_hat, s)
@@ -244,6 +244,6 @@ def law_closing(p, dw, u, entry):
         _bearing(p, dw, u, g, entry)
     dw["T_s_ref_nm"] = 0.0
     dw["gear_cmd"] = g
-    dw["w_e_ref_rad_s"] = dw["obs_wc"] + (s if s > zero else zero)
-    dw["w_c_ref_rad_s"] = dw["obs_wc"]
+    dw["w_e_ref_rad_s"] = dw["w_c_obs_rad_s"] + (s if s > zero else zero)
+    dw["w_c_ref_rad_s"] = dw["w_c_obs_rad_s"]
     return st

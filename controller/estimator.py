@@ -99,12 +99,12 @@ def _learn_bias(p, dw, T, d):
 def estimator_reset(p, dw, w_e, w_c, T_e, x_c, w_w):
     """Start every observer in steady state at the given measurements (no clutch torque seen
     beyond what the torque estimate says, no bias)."""
-    dw["obs_we"] = w_e
-    dw["obs_ve"] = -T_e * p["inv_J_e"]  # steady: the clutch carries what the engine gives
-    dw["obs_wc"] = w_c
-    dw["obs_ac"] = 0.0
-    dw["obs_ww"] = w_w
-    dw["obs_aw"] = 0.0
+    dw["w_e_obs_rad_s"] = w_e
+    dw["a_e_dist_rad_s2"] = -T_e * p["inv_J_e"]  # steady: the clutch carries what the engine gives
+    dw["w_c_obs_rad_s"] = w_c
+    dw["a_c_dist_rad_s2"] = 0.0
+    dw["w_w_obs_rad_s"] = w_w
+    dw["a_w_obs_rad_s2"] = 0.0
     dw["c_model_on"] = 0
     dw["c_model_was"] = 0
     dw["T_c_model_nm"] = 0.0
@@ -115,8 +115,6 @@ def estimator_reset(p, dw, w_e, w_c, T_e, x_c, w_w):
         dw["bias_acc"][i] = 0.0
     dw["T_c_hat_nm"] = T_e
     dw["x_c_lp_mm"] = x_c
-    dw["est_xc"] = x_c
-    dw["a_w_rad_s2"] = 0.0
     dw["a_c_rad_s2"] = 0.0
     dw["a_e_rad_s2"] = 0.0
 
@@ -133,11 +131,11 @@ def _model_switch(p, dw):
     a_k = T_k * p["kc_accel"][g]
     if on != dw["c_model_was"]:
         if on != 0:
-            dw["obs_ve"] += T_k * p["inv_J_e"]
-            dw["obs_ac"] -= a_k
+            dw["a_e_dist_rad_s2"] += T_k * p["inv_J_e"]
+            dw["a_c_dist_rad_s2"] -= a_k
         else:
-            dw["obs_ve"] -= dw["T_c_model_nm"] * p["inv_J_e"]
-            dw["obs_ac"] += dw["T_c_model_nm"] * p["kc_accel"][dw["gear"]]
+            dw["a_e_dist_rad_s2"] -= dw["T_c_model_nm"] * p["inv_J_e"]
+            dw["a_c_dist_rad_s2"] += dw["T_c_model_nm"] * p["kc_accel"][dw["gear"]]
         dw["c_model_was"] = on
     dw["T_c_model_nm"] = T_k
     return T_k, a_k
@@ -149,9 +147,9 @@ def estimator_step(p, dw, w_e, w_c, T_e_est, x_c, w_w):
     dt = p["dt_s"]
     inv_je = p["inv_J_e"]
     T_k, a_k = _model_switch(p, dw)
-    we, ve = _observe(dw["obs_we"], dw["obs_ve"], w_e, (T_e_est - T_k) * inv_je, p["obs_e_g1"], p["obs_e_g2"], dt)
-    dw["obs_we"] = we
-    dw["obs_ve"] = ve
+    we, ve = _observe(dw["w_e_obs_rad_s"], dw["a_e_dist_rad_s2"], w_e, (T_e_est - T_k) * inv_je, p["obs_e_g1"], p["obs_e_g2"], dt)
+    dw["w_e_obs_rad_s"] = we
+    dw["a_e_dist_rad_s2"] = ve
     d_hat = T_k - p["J_e"] * ve  # clutch torque plus the estimate's bias
     if x_c <= dw["x_kiss_est_mm"] - p["x_bias_open_mm"]:
         _learn_bias(p, dw, T_e_est, d_hat)
@@ -164,18 +162,16 @@ def estimator_step(p, dw, w_e, w_c, T_e_est, x_c, w_w):
     # decelerates at thousands of rad/s^2 without lag; in the closing, the clutch's expected
     # torque through the car (kc_accel)
     a_cone = dw["sync_dir"] * dw["T_s_ref_nm"] * p["inv_J_c"] + a_k
-    wc, ac = _observe(dw["obs_wc"], dw["obs_ac"], w_c, a_cone, p["obs_c_g1"], p["obs_c_g2"], dt)
-    dw["obs_wc"] = wc
-    dw["obs_ac"] = ac
+    wc, ac = _observe(dw["w_c_obs_rad_s"], dw["a_c_dist_rad_s2"], w_c, a_cone, p["obs_c_g1"], p["obs_c_g2"], dt)
+    dw["w_c_obs_rad_s"] = wc
+    dw["a_c_dist_rad_s2"] = ac
     dw["a_c_rad_s2"] = ac + a_cone
 
-    ww, aw = _observe(dw["obs_ww"], dw["obs_aw"], w_w, lit(dt, 0.0), p["obs_w_g1"], p["obs_w_g2"], dt)
-    dw["obs_ww"] = ww
-    dw["obs_aw"] = aw
-    dw["a_w_rad_s2"] = aw
+    ww, aw = _observe(dw["w_w_obs_rad_s"], dw["a_w_obs_rad_s2"], w_w, lit(dt, 0.0), p["obs_w_g1"], p["obs_w_g2"], dt)
+    dw["w_w_obs_rad_s"] = ww
+    dw["a_w_obs_rad_s2"] = aw
 
-    dw["est_xc"] = lowpass_step(dw["est_xc"], x_c, p["est_a"], p["est_b"])
-    dw["x_c_lp_mm"] = dw["est_xc"]
+    dw["x_c_lp_mm"] = lowpass_step(dw["x_c_lp_mm"], x_c, p["est_a"], p["est_b"])
 
 
 @njit
@@ -184,6 +180,6 @@ def estimator_released(p, dw, w_e_meas):
     torque, so the disturbance estimate is the ECU estimate's learned bias alone. Setting it
     there spares the kiss detection and the bias fit the observer's settling from the torque
     the clutch carried before (a double pole at 2 / tau_est takes 2 to 3 tau_est)."""
-    dw["obs_we"] = w_e_meas
-    dw["obs_ve"] = -dw["bias_nm"] * p["inv_J_e"]
+    dw["w_e_obs_rad_s"] = w_e_meas
+    dw["a_e_dist_rad_s2"] = -dw["bias_nm"] * p["inv_J_e"]
     dw["T_c_hat_nm"] = lit(dw["bias_nm"], 0.0)

@@ -81,7 +81,7 @@ def fixed_fracs(dtype, prefixes) -> dict:
 # as the fixed-point step did; with GUARD more bits on the integrators, the filters and the
 # trackers' references all ten distinct built-ins meet issue 9's bounds. These states are int64
 # in the fixed-point records (fixedpoint.GUARD past the table's format; docs/controller.md 10.3).
-GUARDED = ("T_e_ref_nm", "T_slope", "w_e_ref_rad_s", "w_e_slope", "T_c_plan_nm", "T_plan_slope", "x_slow_mm",
+GUARDED = ("T_e_ref_nm", "T_e_slope_nm", "w_e_ref_rad_s", "w_e_slope_rad_s", "T_c_plan_nm", "T_c_plan_slope_nm", "x_slow_mm",
            "x_c_ref_mm", "T_c_ref_nm", "T_s_ref_nm", "T_hill_nm")
 
 

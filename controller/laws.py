@@ -75,41 +75,45 @@ def engine_goal_rad_s(p, dw, u):
     elif dw["launch"] != 0:
         goal = p["w_e_launch_rad_s"] if u["pedal"] >= p["pedal_launch_min"] else p["w_e_idle_rad_s"]
     else:
-        goal = p["i_tot"][tg] * dw["obs_ww"] + p["w_slip_sync_rad_s"]
+        goal = p["i_tot"][tg] * dw["w_w_obs_rad_s"] + p["w_slip_sync_rad_s"]
     return clamp(goal, nokill_floor(p), p["w_e_limit_rad_s"])
 
 
 @njit
 def engine_tracking(p, dw, u, entry):
-    w_ref, v = track(dw["w_e_ref_rad_s"], dw["w_e_slope"], engine_goal_rad_s(p, dw, u), p["k_track"],
+    w_ref, v = track(dw["w_e_ref_rad_s"], dw["w_e_slope_rad_s"], engine_goal_rad_s(p, dw, u), p["k_track"],
                      p["w_e_up_step"], p["w_e_dn_step"], p["w_e_jerk_step"])
     dw["w_e_ref_rad_s"] = w_ref
-    dw["w_e_slope"] = v
-    dw["T_e_ref_nm"] = engine_speed_law(p, dw, dw["obs_we"], w_ref, v * p["inv_dt"], entry)
+    dw["w_e_slope_rad_s"] = v
+    dw["T_e_ref_nm"] = engine_speed_law(p, dw, dw["w_e_obs_rad_s"], w_ref, v * p["inv_dt"], entry)
 
 
 @njit
 def law_engaged(p, dw, u, entry):
     """Clutch closed: torque request follows the driver (rate-limited), clutch to full travel."""
-    w_e = dw["obs_we"]
+    w_e = dw["w_e_obs_rad_s"]
     T = governed_torque_nm(p, w_e, u["pedal"])
-    if dw["k_locked"] < p["n_lock_soft"] and T < dw["T_hill_nm"]:
-        T = dw["T_hill_nm"]  # right after a hill start the car is held until the driver asks more
-    # right after a lock-up the torque goes on at the shift's jerk-sized rate and the clamp rises
-    # gently: what slip is left is taken up softly
-    soft = dw["k_locked"] < p["n_lock_soft"]
+    # right after a lock-up the torque goes on (or, after a hill start, off to the driver's
+    # request once the hold ends) at the shift's jerk-sized rate and the clamp rises gently:
+    # what slip is left is taken up softly. The soft phase lasts n_lock_soft ticks and then
+    # until the ramp is at the driver's request, so that it never ends with a step.
+    k = dw["k_locked"]
+    if k < p["n_lock_soft"] - 1 and T < dw["T_hill_nm"]:
+        T = dw["T_hill_nm"]  # a hill start's car is held until the driver asks more
+    soft = k < p["n_lock_soft"]
     if soft:
         torque_ramp(p, dw, T, p["T_fade_rate_nm_s"][dw["gear"]], p["T_fade_slope_step"][dw["gear"]])
+        if k < p["n_lock_soft"] - 1 or abs(dw["T_e_ref_nm"] - T) <= p["T_e_step_nm"]:
+            dw["k_locked"] = k + 1
     else:
         dw["T_e_ref_nm"] = rate_limit(dw["T_e_ref_nm"], T, p["T_e_step_nm"])
     step = p["x_lock_step_mm"] if soft else p["x_close_step_mm"]
-    dw["k_locked"] += 1
     dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], p["x_full_mm"], step)
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = dw["T_c_hat_nm"]
     dw["gear_cmd"] = dw["gear"]
     dw["w_e_ref_rad_s"] = w_e
-    dw["w_c_ref_rad_s"] = dw["obs_wc"]
+    dw["w_c_ref_rad_s"] = dw["w_c_obs_rad_s"]
     return 0
 
 
@@ -127,7 +131,7 @@ def law_neutral(p, dw, u, entry):
     dw["T_s_ref_nm"] = 0.0
     dw["T_c_ref_nm"] = 0.0
     dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], park_mm(p, dw), p["x_step_mm"])
-    dw["w_c_ref_rad_s"] = dw["obs_wc"]
+    dw["w_c_ref_rad_s"] = dw["w_c_obs_rad_s"]
     engine_tracking(p, dw, u, entry)
     return 0
 
@@ -149,8 +153,8 @@ def torque_ramp(p, dw, T_goal, rate_nm_s, slope_step):
     changing by at most slope_step per tick (within t_T_smooth), so the car sees an S-shaped
     torque change and never a step."""
     step = rate_nm_s * p["dt_s"]
-    T, v = track(dw["T_e_ref_nm"], dw["T_slope"], T_goal, p["k_T_smooth"], step, step, slope_step)
-    dw["T_slope"] = v
+    T, v = track(dw["T_e_ref_nm"], dw["T_e_slope_nm"], T_goal, p["k_T_smooth"], step, step, slope_step)
+    dw["T_e_slope_nm"] = v
     dw["T_e_ref_nm"] = clamp(T, p["T_e_min_nm"], p["T_e_max_nm"])
 
 
@@ -169,4 +173,4 @@ def launch_hopeless(p, dw):
     zero = lit(a, 0.0)
     if a < zero:
         a = zero
-    return dw["obs_wc"] + a * lit(a, p["n_launch_max"]) * p["dt_s"] < p["w_lock_min_rad_s"]
+    return dw["w_c_obs_rad_s"] + a * lit(a, p["n_launch_max"]) * p["dt_s"] < p["w_lock_min_rad_s"]

@@ -34,7 +34,7 @@ def law_opening(p, dw, u, entry):
     if entry:
         dw["open_stage"] = 0
         dw["k_faded"] = 0
-        dw["T_slope"] = 0.0
+        dw["T_e_slope_nm"] = 0.0
     T_hat = u["T_e_est_nm"] - dw["bias_nm"]
     torque_ramp(p, dw, p["T_open_target_nm"], p["T_fade_rate_nm_s"][g], p["T_fade_slope_step"][g])
     # faded when the request is there and the engine's torque as the TCU believes it follows;
@@ -69,8 +69,8 @@ def law_opening(p, dw, u, entry):
         dw["T_c_ref_nm"] = zero
     dw["x_c_ref_mm"] = rate_limit(dw["x_c_ref_mm"], clamp(goal, zero, p["x_full_mm"]), p["x_step_mm"])
     dw["T_s_ref_nm"] = 0.0
-    dw["w_e_ref_rad_s"] = dw["obs_we"]
-    dw["w_c_ref_rad_s"] = dw["obs_wc"]
+    dw["w_e_ref_rad_s"] = dw["w_e_obs_rad_s"]
+    dw["w_c_ref_rad_s"] = dw["w_c_obs_rad_s"]
     # the fork takes t_fork_s to pull the gear and the gearbox lets it out only unloaded: it is
     # told that long before the clutch's capacity is at zero
     left = abs(T_hat - p["T_open_target_nm"]) + p["T_open_margin_nm"] if dw["open_stage"] == 0 else dw["T_c_ref_nm"]

@@ -11,8 +11,8 @@ beside the formats the records store (controller.fixedrecords.signal_table).
 """
 
 GUARD = 8  # extra fraction bits of the integrator and filter states (controller.fixedpoint)
-INTEGRATORS = ('i3', 'i_land', 'obs_ve', 'obs_ac', 'obs_aw')
-FILTERS = ('obs_we', 'obs_wc', 'obs_ww', 'est_xc', 'x_c_lp_mm', 'slip_lock_f', 'bias_acc')
+INTEGRATORS = ('i3', 'i_land_nm', 'a_e_dist_rad_s2', 'a_c_dist_rad_s2', 'a_w_obs_rad_s2')
+FILTERS = ('w_e_obs_rad_s', 'w_c_obs_rad_s', 'w_w_obs_rad_s', 'est_xc', 'x_c_lp_mm', 'slip_lock_rad_s', 'bias_acc')
 
 FORMATS = {
     'dw.T_c_hat_nm': (-84.88995382540865, 738.453111548547, 'int32', 21, 'measured x2'),
@@ -21,9 +21,9 @@ FORMATS = {
     'dw.T_c_ref_nm': (-12.116639246955634, 689.7749178453931, 'int32', 21, 'measured x2'),
     'dw.T_e_ref_nm': (-50.0, 448.0, 'int32', 22, 'DBC EngineTorqueReq [-50, 250] + measured x2'),
     'dw.T_hill_nm': (0.0, 386.2691868037754, 'int32', 22, 'measured x2'),
-    'dw.T_plan_slope': (-1.1496106750112447, 3.8753306061724304, 'int32', 29, 'measured x2'),
+    'dw.T_c_plan_slope_nm': (-1.1496106750112447, 3.8753306061724304, 'int32', 29, 'measured x2'),
     'dw.T_s_ref_nm': (0.0, 200.0, 'int32', 23, 'DBC SyncTorqueReq [0, 200] + measured x2'),
-    'dw.T_slope': (-3.563859392166631, 2.668625581626447, 'int32', 29, 'measured x2'),
+    'dw.T_e_slope_nm': (-3.563859392166631, 2.668625581626447, 'int32', 29, 'measured x2'),
     'dw.a_c_rad_s2': (-10063.980926864784, 14901.77363321128, 'int32', 17, 'measured x2'),
     'dw.a_e_rad_s2': (-2412.133890132335, 2322.9903006431496, 'int32', 19, 'measured x2'),
     'dw.a_w_rad_s2': (-10.773937562774634, 54.48349853263878, 'int32', 25, 'measured x2'),
@@ -50,7 +50,7 @@ FORMATS = {
     'dw.gear_from': (0.0, 5.0, 'int', 0, 'integer, measured'),
     'dw.good_count': (0.0, 0.0, 'int', 0, 'integer, measured'),
     'dw.i3': (-488.0, 488.0, 'int32', 22, 'measured x2 + clamp +-p.i3_lim [-488, 488]'),
-    'dw.i_land': (-200.0, 200.0, 'int32', 23, 'measured x2 + clamp +-p.T_c_band_nm [-200, 200]'),
+    'dw.i_land_nm': (-200.0, 200.0, 'int32', 23, 'measured x2 + clamp +-p.T_c_band_nm [-200, 200]'),
     'dw.k_faded': (0.0, 118.0, 'int', 0, 'integer, measured'),
     'dw.k_locked': (0.0, 6752.0, 'int', 0, 'integer, measured'),
     'dw.k_phase': (1.0, 6752.0, 'int', 0, 'integer, measured'),
@@ -80,12 +80,12 @@ FORMATS = {
     'dw.loop_info.sync.I': (0.0, 0.0, 'int32', 31, 'measured x2'),
     'dw.loop_info.sync.P': (0.0, 0.0, 'int32', 31, 'measured x2'),
     'dw.loop_info.sync.limit': (0.0, 0.0, 'int', 0, 'integer, measured'),
-    'dw.obs_ac': (-2735.7495053856037, 9956.756055514776, 'int32', 17, 'measured x2'),
-    'dw.obs_aw': (-10.773937562774634, 54.48349853263878, 'int32', 25, 'measured x2'),
-    'dw.obs_ve': (-2240.0, 1034.5849227310136, 'int32', 19, 'measured x2'),
-    'dw.obs_wc': (-18.94812295550575, 1385.7755320726756, 'int32', 20, 'measured x2'),
-    'dw.obs_we': (0.0, 1385.4007046856989, 'int32', 20, 'measured x2'),
-    'dw.obs_ww': (-3.623496299224264, 181.01243938336293, 'int32', 23, 'measured x2'),
+    'dw.a_c_dist_rad_s2': (-2735.7495053856037, 9956.756055514776, 'int32', 17, 'measured x2'),
+    'dw.a_w_obs_rad_s2': (-10.773937562774634, 54.48349853263878, 'int32', 25, 'measured x2'),
+    'dw.a_e_dist_rad_s2': (-2240.0, 1034.5849227310136, 'int32', 19, 'measured x2'),
+    'dw.w_c_obs_rad_s': (-18.94812295550575, 1385.7755320726756, 'int32', 20, 'measured x2'),
+    'dw.w_e_obs_rad_s': (0.0, 1385.4007046856989, 'int32', 20, 'measured x2'),
+    'dw.w_w_obs_rad_s': (-3.623496299224264, 181.01243938336293, 'int32', 23, 'measured x2'),
     'dw.open_stage': (0.0, 2.0, 'int', 0, 'integer, measured'),
     'dw.pedal_last': (0.0, 2.0, 'int32', 29, 'measured x2'),
     'dw.phase': (0.0, 5.0, 'int', 0, 'integer, measured'),
@@ -97,14 +97,14 @@ FORMATS = {
     'dw.retry': (0.0, 1.0, 'int', 0, 'integer, measured'),
     'dw.safe_mode': (0.0, 0.0, 'int', 0, 'integer, measured'),
     'dw.shift_count': (0.0, 4.0, 'int', 0, 'integer, measured'),
-    'dw.slip_lock_f': (-1385.7755320726756, 2041.2800000000002, 'int32', 20, 'measured x2 + a low-pass of the slip w_e - w_c [-1385.78, 2041.28]'),
+    'dw.slip_lock_rad_s': (-1385.7755320726756, 2041.2800000000002, 'int32', 20, 'measured x2 + a low-pass of the slip w_e - w_c [-1385.78, 2041.28]'),
     'dw.sync_approach': (0.0, 2.0, 'int', 0, 'integer, measured'),
     'dw.sync_dir': (-2.0, 2.0, 'int32', 29, 'measured x2'),
     'dw.sync_released': (0.0, 1.0, 'int', 0, 'integer, measured'),
     'dw.target_gear': (0.0, 5.0, 'int', 0, 'integer, measured'),
     'dw.w_c_ref_rad_s': (-25.749070722407684, 1385.7755320726756, 'int32', 20, 'measured x2'),
     'dw.w_e_ref_rad_s': (0.0, 1385.4007046856989, 'int32', 20, 'measured x2'),
-    'dw.w_e_slope': (-0.18, 2.0, 'int32', 29, 'measured x2'),
+    'dw.w_e_slope_rad_s': (-0.18, 2.0, 'int32', 29, 'measured x2'),
     'dw.x_c_lp_mm': (0.0, 18.06, 'int32', 26, 'measured x2'),
     'dw.x_c_ref_mm': (0.0, 18.0, 'int32', 26, 'DBC BearingPositionReq [0, 12] + measured x2'),
     'dw.x_kiss_est_mm': (0.0, 12.0, 'int32', 27, 'DBC KissPointEst [0, 12] + measured x2'),

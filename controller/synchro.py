@@ -51,8 +51,8 @@ def cone_torque_nm(p, dw, tg, to_go, released):
 @njit
 def law_synchronization(p, dw, u, entry):
     tg = dw["target_gear"]
-    w_tgt = p["i_tot"][tg] * dw["obs_ww"]
-    w_c = dw["obs_wc"]
+    w_tgt = p["i_tot"][tg] * dw["w_w_obs_rad_s"]
+    w_c = dw["w_c_obs_rad_s"]
     d = lit(w_tgt, 1.0) if w_tgt >= w_c else lit(w_tgt, -1.0)
     if entry:
         dw["T_s_ref_nm"] = 0.0

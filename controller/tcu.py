@@ -100,20 +100,20 @@ TCU_DW = np.dtype([
     ("phase", I), ("k_phase", I), ("entry", I), ("first", I),
     ("gear", I), ("target_gear", I), ("gear_cmd", I), ("req_last", I), ("launch", I),
     ("gear_from", I), ("retry", I), ("shift_count", I), ("open_stage", I), ("k_faded", I), ("sync_approach", I), ("sync_released", I),
-    ("lock_count", I), ("k_there", I), ("slip_lock_f", F), ("launch_giveup_k", I), ("k_locked", I), ("felt", I),
+    ("lock_count", I), ("k_there", I), ("slip_lock_rad_s", F), ("launch_giveup_k", I), ("k_locked", I), ("felt", I),
     ("loop_info", F, (3, 4)),  # per loop (C3, clutch torque, synchronizer): P, I, FF, limit; zero while inactive
     # integrators: C3's, and the landing's of the slip rate's error (N m)
-    ("i3", F), ("i_land", F),
+    ("i3", F), ("i_land_nm", F),
     # estimator states and estimates
-    ("obs_we", F), ("obs_ve", F), ("obs_wc", F), ("obs_ac", F), ("obs_ww", F), ("obs_aw", F),
-    ("bias_nm", F), ("bias0_nm", F), ("bias1", F), ("bias_acc", F, (5,)), ("est_xc", F),
+    ("w_e_obs_rad_s", F), ("a_e_dist_rad_s2", F), ("w_c_obs_rad_s", F), ("a_c_dist_rad_s2", F), ("w_w_obs_rad_s", F), ("a_w_obs_rad_s2", F),
+    ("bias_nm", F), ("bias0_nm", F), ("bias1", F), ("bias_acc", F, (5,)),
     ("c_model_on", I), ("c_model_was", I), ("T_c_model_nm", F),  # the observers' known clutch torque
-    ("T_c_hat_nm", F), ("x_c_lp_mm", F), ("a_w_rad_s2", F), ("a_c_rad_s2", F), ("a_e_rad_s2", F),
+    ("T_c_hat_nm", F), ("x_c_lp_mm", F), ("a_c_rad_s2", F), ("a_e_rad_s2", F),
     # last commands and references (bumpless transfer starts from these)
     ("T_e_ref_nm", F), ("x_c_ref_mm", F), ("T_s_ref_nm", F), ("T_c_ref_nm", F),
-    ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F), ("w_e_slope", F), ("dw_e_ref_rad_s2", F),
+    ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F), ("w_e_slope_rad_s", F), ("dw_e_ref_rad_s2", F),
     # torque ramps and the closing's plan
-    ("T_slope", F), ("T_c_plan_nm", F), ("T_plan_slope", F), ("T_hill_nm", F),
+    ("T_e_slope_nm", F), ("T_c_plan_nm", F), ("T_c_plan_slope_nm", F), ("T_hill_nm", F),
     ("x_slow_mm", F), ("x_shift_kiss_mm", F), ("sync_dir", F),
     # kiss-point learning
     ("x_kiss_est_mm", F), ("kiss_unc_mm", F), ("kiss_base_nm", F), ("kiss_detected", I), ("kiss_run", I), ("kiss_cand_mm", F),
@@ -169,7 +169,7 @@ def tcu_reset(p, dw, y, gear):
     dw["lock_count"] = 0
     dw["shift_count"] = 0
     dw["i3"] = 0.0
-    dw["i_land"] = 0.0
+    dw["i_land_nm"] = 0.0
     dw["T_e_ref_nm"] = 0.0
     zero = lit(p["x_full_mm"], 0.0)
     dw["x_c_ref_mm"] = p["x_full_mm"] if g > 0 else zero
@@ -178,7 +178,7 @@ def tcu_reset(p, dw, y, gear):
     dw["w_e_ref_rad_s"] = 0.0
     dw["w_c_ref_rad_s"] = 0.0
     dw["dw_e_ref_rad_s2"] = 0.0
-    dw["w_e_slope"] = 0.0
+    dw["w_e_slope_rad_s"] = 0.0
     dw["bad_count"] = 0
     dw["good_count"] = 0
     dw["safe_mode"] = 0

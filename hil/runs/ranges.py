@@ -44,10 +44,10 @@ LOOP_COLS = ("P", "I", "FF", "limit")
 CAN_FIELDS = {"u": ("PLANT_Speeds", "PLANT_Actuation", "DRIVER"), "y": ("TCU_Command", "TCU_Status")}
 # states that are copies of a CAN output (same quantity, same range)
 DW_AS_Y = ("T_e_ref_nm", "x_c_ref_mm", "T_s_ref_nm", "x_kiss_est_mm")
-INTEGRATORS = ("i3", "i_land", "obs_ve", "obs_ac", "obs_aw")
+INTEGRATORS = ("i3", "i_land_nm", "a_e_dist_rad_s2", "a_c_dist_rad_s2", "a_w_obs_rad_s2")
 # the PI integrators that controller.laws clamps, and the limit each is clamped to
-INTEGRATOR_CLAMPS = {"i3": "i3_lim", "i_land": "T_c_band_nm"}
-FILTERS = ("obs_we", "obs_wc", "obs_ww", "est_xc", "x_c_lp_mm", "slip_lock_f", "bias_acc")
+INTEGRATOR_CLAMPS = {"i3": "i3_lim", "i_land_nm": "T_c_band_nm"}
+FILTERS = ("w_e_obs_rad_s", "w_c_obs_rad_s", "w_w_obs_rad_s", "x_c_lp_mm", "slip_lock_rad_s", "bias_acc")
 # states the TCU clamps to +-a parameter (the bias fit's gain part, controller.estimator)
 STATE_CLAMPS = {"bias1": "bias_gain_max"}
 # each loop's proportional gain (controller.laws: loop_info's P part is that gain times the error;
@@ -88,7 +88,7 @@ INTERMEDIATES = {
 
 def _intermediates(p, u, dw):
     acc = dw["bias_acc"]
-    slip = dw["obs_we"] - dw["obs_wc"]
+    slip = dw["w_e_obs_rad_s"] - dw["w_c_obs_rad_s"]
     return {
         "int.T_hat_nm": u["T_e_est_nm"] - dw["bias_nm"],
         "int.inv_tab_index": np.clip(dw["T_c_ref_nm"] * p["inv_dT_tab"], 0.0, None),
@@ -232,13 +232,13 @@ def propose(measured: dict) -> dict:
     for state, lim in (INTEGRATOR_CLAMPS | STATE_CLAMPS).items():
         top = out[f"p.{lim}"][1]
         _join(out, f"dw.{state}", -top, top, f"clamp +-p.{lim} [{-top:g}, {top:g}]")
-    # the lock detection's low-pass of the observed slip obs_we - obs_wc (controller.phases)
+    # the lock detection's low-pass of the observed slip w_e_obs_rad_s - w_c_obs_rad_s (controller.phases)
     # stays within the slip's range, which the two speeds' ranges give (the observers' and,
     # wider where they are, the inputs'). It and bias1's clamp were inside the sample's x2 and
     # beyond it in the envelope-fine-sensors campaign's sample (85 saturating stores of
-    # slip_lock_f in a launch whose engine flared, bias1 on its clamp of 0.25 in three downshifts)
+    # slip_lock_rad_s in a launch whose engine flared, bias1 on its clamp of 0.25 in three downshifts)
     s_lo, s_hi = slip_range(out)
-    _join(out, "dw.slip_lock_f", s_lo, s_hi, f"a low-pass of the slip w_e - w_c [{s_lo:g}, {s_hi:g}]")
+    _join(out, "dw.slip_lock_rad_s", s_lo, s_hi, f"a low-pass of the slip w_e - w_c [{s_lo:g}, {s_hi:g}]")
     # the loops' telemetry (loop_info, twelve parts in one format) reports a P part the loop's
     # output need not follow (its saturation is what the limit flag says): a gain times an
     # error, the gain within what its format holds (a parameter set past it is refused), the
@@ -263,10 +263,10 @@ def _join(out: dict, name: str, lo: float, hi: float, why: str) -> None:
 def slip_range(formats: dict) -> tuple[float, float]:
     """(lo, hi) of a slip w_e - w_c (rad/s) from the speeds' ranges in `formats` (propose's or
     controller.qformats.FORMATS): the observers' states and the inputs, the wider of each."""
-    we_lo = min(formats["dw.obs_we"][0], formats["u.w_e_meas_rad_s"][0])
-    we_hi = max(formats["dw.obs_we"][1], formats["u.w_e_meas_rad_s"][1])
-    wc_lo = min(formats["dw.obs_wc"][0], formats["u.w_c_meas_rad_s"][0])
-    wc_hi = max(formats["dw.obs_wc"][1], formats["u.w_c_meas_rad_s"][1])
+    we_lo = min(formats["dw.w_e_obs_rad_s"][0], formats["u.w_e_meas_rad_s"][0])
+    we_hi = max(formats["dw.w_e_obs_rad_s"][1], formats["u.w_e_meas_rad_s"][1])
+    wc_lo = min(formats["dw.w_c_obs_rad_s"][0], formats["u.w_c_meas_rad_s"][0])
+    wc_hi = max(formats["dw.w_c_obs_rad_s"][1], formats["u.w_c_meas_rad_s"][1])
     return we_lo - wc_hi, we_hi - wc_lo
 
 

@@ -89,7 +89,7 @@ def test_wheel_acceleration_reads_a_ramp():
     estimator_reset(p, dw, 300.0, 0.0, 0.0, 4.0, 20.0)
     for k in range(1, 3000):
         estimator_step(p, dw, 300.0, 0.0, 0.0, 4.0, 20.0 - 0.6 * k * p["dt_s"])
-    assert dw["a_w_rad_s2"] == pytest.approx(-0.6, rel=1e-6)
+    assert dw["a_w_obs_rad_s2"] == pytest.approx(-0.6, rel=1e-6)
 
 
 def test_the_ecu_estimate_gain_and_offset_are_learned_with_the_clutch_open():

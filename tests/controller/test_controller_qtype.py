@@ -68,7 +68,8 @@ def test_every_float_field_of_the_records_has_a_format():
     # (controller.fixedrecords.guard_bits); a state that does not accumulate keeps its int32
     assert qt.qfields_of(DW_DT)["i3"][:2] == (9, 22 + GUARD) and DW_DT.fields["i3"][0] == np.int64
     assert qt.qfields_of(DW_DT)["w_e_ref_rad_s"][:2] == (11, 20 + GUARD)  # the tracker's reference
-    assert qt.qfields_of(DW_DT)["T_c_hat_nm"][:2] == (9, 22) and DW_DT.fields["T_c_hat_nm"][0] == np.int32
+    frac = FORMATS["dw.T_c_hat_nm"][3]
+    assert qt.qfields_of(DW_DT)["T_c_hat_nm"][:2] == (31 - frac, frac) and DW_DT.fields["T_c_hat_nm"][0] == np.int32
     assert qt.qfields_of(DW_DT)["loop_info"][:2] == (17, 14)  # y.loop_info.c3.P's Q17.14 (kp3's format x the slip's span)
 
 
@@ -355,12 +356,12 @@ def test_array_elements_of_one_format_bit_for_bit_and_counted():
 @numba.njit
 def engine_tick(p, dw):
     """How _engine_tracking calls the law: inputs from the state record, output into it."""
-    dw["T_e_ref_nm"] = engine_speed_law(p, dw, dw["obs_we"], dw["w_e_ref_rad_s"], dw["dw_e_ref_rad_s2"], dw["entry"])
+    dw["T_e_ref_nm"] = engine_speed_law(p, dw, dw["w_e_obs_rad_s"], dw["w_e_ref_rad_s"], dw["dw_e_ref_rad_s2"], dw["entry"])
 
 
 @numba.njit
 def governor_tick(p, dw, u):
-    dw["T_c_ref_nm"] = governed_torque_nm(p, dw["obs_we"], u["pedal"])
+    dw["T_c_ref_nm"] = governed_torque_nm(p, dw["w_e_obs_rad_s"], u["pedal"])
 
 
 def _range(name):
@@ -370,12 +371,12 @@ def _range(name):
 
 def _random_state(n):
     """n states within the table's ranges (the law's inputs and the states it reads)."""
-    keys = {"obs_we": "dw.obs_we", "w_e_ref_rad_s": "dw.w_e_ref_rad_s", "dw_e_ref_rad_s2": "dw.dw_e_ref_rad_s2",
+    keys = {"w_e_obs_rad_s": "dw.w_e_obs_rad_s", "w_e_ref_rad_s": "dw.w_e_ref_rad_s", "dw_e_ref_rad_s2": "dw.dw_e_ref_rad_s2",
             "T_c_hat_nm": "dw.T_c_hat_nm", "T_e_ref_nm": "dw.T_e_ref_nm", "i3": "dw.i3"}
     out = []
     for _ in range(n):
         d = {k: RNG.uniform(*_range(v)) for k, v in keys.items()}
-        d["w_e_ref_rad_s"] = d["obs_we"] + RNG.uniform(-60.0, 60.0) * RNG.choice([0.01, 0.1, 1.0])  # near, as it runs
+        d["w_e_ref_rad_s"] = d["w_e_obs_rad_s"] + RNG.uniform(-60.0, 60.0) * RNG.choice([0.01, 0.1, 1.0])  # near, as it runs
         d["entry"] = int(RNG.random() < 0.3)
         out.append(d)
     return out
@@ -426,7 +427,7 @@ def test_engine_speed_law_in_fixed_point_carries_its_integrator_like_float64():
     for k in range(3000):
         w_ref = 100.0 + min(k, 1000) * 0.3
         for d, fixed in ((d64, False), (dq, True)):
-            st = {"obs_we": w, "w_e_ref_rad_s": w_ref, "dw_e_ref_rad_s2": 300.0 if k < 1000 else 0.0,
+            st = {"w_e_obs_rad_s": w, "w_e_ref_rad_s": w_ref, "dw_e_ref_rad_s2": 300.0 if k < 1000 else 0.0,
                   "T_c_hat_nm": 40.0 + 30.0 * np.sin(k / 200.0), "entry": int(k == 0)}
             for name, v in st.items():
                 d[name] = v if (name == "entry" or not fixed) else qt.raw_for(DW_DT, name, v)
@@ -449,9 +450,9 @@ def test_governed_torque_in_fixed_point_follows_float64():
     fu = qt.qfields_of(U_DT)["pedal"][1]
     for w in np.linspace(0.0, 1385.0, 277):
         for pedal in np.linspace(0.0, 1.2, 25):
-            _, dq = _both({"obs_we": w})
+            _, dq = _both({"w_e_obs_rad_s": w})
             d64 = np.zeros(1, TCU_DW)[0]
-            d64["obs_we"] = qt.value_of(dq, "obs_we")
+            d64["w_e_obs_rad_s"] = qt.value_of(dq, "w_e_obs_rad_s")
             uq["pedal"] = qt.to_q_raw(pedal, fu)
             u64["pedal"] = qt.value_of(uq, "pedal")
             governor_tick(P64, d64, u64)

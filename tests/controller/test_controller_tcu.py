@@ -291,7 +291,7 @@ def test_outputs_are_finite_and_within_limits_for_any_finite_inputs(start_gear, 
         assert 0.0 <= y["T_s_ref_nm"] <= p["T_s_max_nm"]
         assert 0 <= y["gear_cmd"] <= 5 and 0 <= y["phase"] <= 6 and 0 <= y["target_gear"] <= 5
         assert p["x_kiss_min_mm"] <= y["x_kiss_est_mm"] <= p["x_kiss_max_mm"]
-        for name in ("i3", "i_land"):
+        for name in ("i3", "i_land_nm"):
             assert np.isfinite(dw[name])
 
 

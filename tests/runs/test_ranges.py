@@ -88,9 +88,9 @@ def test_a_clamped_state_the_low_passed_slip_and_the_loop_telemetry_hold_their_d
     # inputs' allow
     from controller import phases
 
-    assert 'dw["obs_we"] - dw["obs_wc"]' in inspect.getsource(phases.enter_phase)
+    assert 'dw["w_e_obs_rad_s"] - dw["w_c_obs_rad_s"]' in inspect.getsource(phases.enter_phase)
     s_lo, s_hi = ranges.slip_range(qformats.FORMATS)
-    lo, hi = qformats.FORMATS["dw.slip_lock_f"][:2]
+    lo, hi = qformats.FORMATS["dw.slip_lock_rad_s"][:2]
     assert lo <= s_lo and s_hi <= hi
     # the loops' telemetry: a P part is the loop's gain (what its format holds) times an error
     # within the slip's span; the twelve parts share the widest format

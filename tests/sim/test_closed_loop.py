@@ -15,7 +15,7 @@ from controller.status import (
     ST_SYNC_TIMEOUT,
 )
 from controller.tcu import make_tcu_params, tcu_step
-from hil.runs.metrics import compute_metrics
+from hil.runs.metrics import compute_metrics, scenario_metrics
 from hil.sim.cosim import DRIVER_PERIOD_TICKS, sensors_to_tcu, simulate, tcu_to_plant
 from hil.sim.rig import build_rig
 from hil.sim.scenario import Event, builtin_names, load_scenario
@@ -96,6 +96,24 @@ def test_every_builtin_scenario_completes_its_shifts_within_bounds(name):
     requested = [e.shift_to for e in sc.events if e.shift_to is not None]
     assert [sh["to_gear"] for sh in m["shifts"]] == requested
     assert sig["gear"][-1] == requested[-1] and sig["phase"][-1] == ENGAGED and sig["locked"][-1] == 1
+
+
+FLOOR_MARGIN = 0.95  # a run below its floor means the floor model (plant.floor) is wrong
+
+
+@pytest.mark.parametrize("calibration", ["standard", "comfort", "sport"])
+def test_no_run_falls_below_its_physical_floor(calibration):
+    """Every shift of every built-in scenario, with each shift program, takes at least 0.95 of
+    the floor its plant allows at its program's jerk bound (docs/plant.md section 9)."""
+    ratios = []
+    for name in builtin_names():
+        sc = dataclasses.replace(load_scenario(name), calibration=calibration)
+        sig = _run(name) if calibration == "standard" else simulate(sc).signals
+        for sh in scenario_metrics(sc, sig)["shifts"]:
+            if sh["outcome"] == "completed" and np.isfinite(sh["duration_floor_s"] or np.inf):
+                assert sh["duration_s"] >= FLOOR_MARGIN * sh["duration_floor_s"], (name, sh)
+                ratios.append(sh["floor_ratio"])
+    assert len(ratios) >= 20 and min(ratios) >= FLOOR_MARGIN
 
 
 @pytest.mark.parametrize("name", [n for n in builtin_names() if not load_scenario(n).faults])

@@ -235,7 +235,7 @@ def test_the_rigs_sensor_quantization_is_what_turns_roundings_into_ticks(results
 
 
 # the runs of envelope-fine-sensors (design seed, variant, base) in which the fixed-point TCU
-# saturated, its formats then sized on the sample's ranges alone: dw.slip_lock_f (a launch whose
+# saturated, its formats then sized on the sample's ranges alone: dw.slip_lock_rad_s (a launch whose
 # engine flared: 85 stores), dw.bias1 (on its clamp: 15, 5, 28), and with the design's seed 9
 # the loops' telemetry (the slip loop's P part past 2048 N m in two launches: 76, 732)
 FINE_SATURATED = ((8, 55, "launch"), (8, 528, "down-3-2"), (8, 557, "down-2-1"), (8, 557, "down-3-2"),
