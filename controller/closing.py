@@ -84,24 +84,47 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     T_d = governed_torque_nm(p, dw["w_e_obs_rad_s"], u["pedal"])
     if T_d < dw["T_hill_nm"]:
         T_d = dw["T_hill_nm"]  # a hill start's torque holds the car after the launch too
-    T_plan = _plan(p, dw, g, T_d + p["T_hump_nm"])
+    # the engine must end above the clutch's torque to land the slip: the plan leaves it room
+    top = p["T_e_max_nm"] - p["T_room_min_nm"]
+    goal = T_d + p["T_hump_nm"]
+    T_plan = _plan(p, dw, g, goal if goal < top else top)
     # the clutch's torque rate reaches the clutch shaft through the halfshaft's damping (i^2 /
     # beta of slip acceleration per N m/s): while the plan still moves the slip lands on s_hold,
     # and on zero once it is steady
     settled = dw["felt"] != 0 and abs(dw["T_c_plan_slope_nm"]) <= p["T_slope_step"][g]
-    r = landing_decel(s if settled and _engine_there(p, dw, T_hat) else s - p["s_hold_rad_s"],
-                      p["s_final_rad_s"], p["rho_land_rad_s3"], p["k_final_1_s"], p["s_end_rad_s"])
+    T_c = T_plan if dw["felt"] != 0 else dw["T_c_hat_nm"]  # until felt the plan runs ahead of the clutch
+    s_land, rho = _lagging_engine(p, dw, s, T_c)
+    r = landing_decel(s_land if settled and _engine_there(p, dw, T_hat) else s_land - p["s_hold_rad_s"],
+                      p["s_final_rad_s"], rho, p["k_final_1_s"], p["s_end_rad_s"])
     # the engine lands the slip (the car does not feel its torque while the clutch slips): it
     # meets the clutch's torque as the plan has it, less the integral of the slip rate's error
     # (what the engine gives beyond the TCU's belief, the ECU estimate's bias, or the clutch's
     # characteristic's error: J_e (ds/dt + r) of torque too much)
-    T_c = T_plan if dw["felt"] != 0 else dw["T_c_hat_nm"]  # until felt the plan runs ahead of the clutch
     T_e = T_c - p["J_e"] * (r - dw["a_c_rad_s2"]) - dw["i_land_nm"]
     if dw["felt"] != 0 and p["T_e_min_nm"] < T_e < p["T_e_max_nm"]:
         e_rate = dw["a_e_rad_s2"] - dw["a_c_rad_s2"] + r
         dw["i_land_nm"] = clamp(dw["i_land_nm"] + p["ki_land_dt"] * e_rate, -p["T_c_band_nm"], p["T_c_band_nm"])
     dw["T_e_ref_nm"] = clamp(T_e, p["T_e_min_nm"], p["T_e_max_nm"])
     return T_plan
+
+
+@njit
+def _lagging_engine(p, dw, s, T_c):
+    """The slip the landing acts on and its slip jerk (rad/s^3), for an engine with a learned
+    rising lag (controller.engine_lag): the slip as it will be when the led engine answers (its
+    observed rate over min(lag, t_e_lead)), and a jerk within the rate the led engine still has
+    at the landing's end, its headroom to T_e_max over its lag."""
+    tau = dw["tau_e_hat_s"][1]
+    rho = p["rho_land_rad_s3"]
+    if tau <= lit(tau, 0.0):
+        return s, rho
+    t_eff = tau if tau < p["t_e_lead_s"] else p["t_e_lead_s"]
+    s_pred = s + (dw["a_e_rad_s2"] - dw["a_c_rad_s2"]) * t_eff
+    T_end = T_c + p["J_e"] * dw["a_c_rad_s2"]
+    room = p["T_e_max_nm"] - T_end
+    least = p["T_room_min_nm"]
+    rho_lag = (room if room > least else least) * p["inv_J_e"] / tau
+    return s_pred, (rho_lag if rho_lag < rho else rho)
 
 
 @njit

@@ -112,6 +112,9 @@ def tcu_design(p):
     p["obs_w_g1"] = g1
     p["obs_w_g2"] = g2
     p["bias_forget"] = 1.0 - dt / p["tau_bias_s"]
+    p["k_tau_e_dt"] = p["k_tau_e"] * dt
+    p["inv_t_e_lead"] = 1.0 / p["t_e_lead_s"]
+    p["T_lag_step_nm"] = p["T_lag_rate_nm_s"] * dt
     p["bias_spread_nm2"] = p["bias_spread_nm"] * p["bias_spread_nm"]
 
     p["x_step_mm"] = p["x_rate_max_mm_s"] * dt

@@ -95,6 +95,11 @@ TCU = ParamTable(
         P("tau_est_s", 0.05, "s", 0.002, 0.5, "mean delay of the clutch torque estimate (7): the engine and clutch speed observers' poles at 2 / tau_est_s"),
         P("tau_acc_s", 0.2, "s", 0.005, 2.0, "mean delay of the wheel acceleration estimate: the wheel speed observer's poles at 2 / tau_acc_s"),
         P("tau_bias_s", 0.3, "s", 0.005, 5.0, "memory of the fit of the ECU torque estimate's bias (gain and offset) while the clutch is open"),
+        P("tau_e_max_s", 0.2, "s", 0.0, 1.0, "the longest engine torque lag the TCU learns (controller.engine_lag)"),
+        P("k_tau_e", 0.03, "s/(N m s)", 0.0, 1.0, "the lag's learning rate: s of lag per N m of the engine's torque behind its model, per second, while the request moves"),
+        P("T_lag_rate_nm_s", 300.0, "N m/s", 1.0, 1e5, "the lag is learned while the request moves faster than this"),
+        P("T_room_min_nm", 20.0, "N m", 1.0, 500.0, "a lagging engine's landing is sized for at least this headroom below T_e_max"),
+        P("t_e_lead_s", 0.02, "s", 0.001, 1.0, "in the shift phases the request leads so that the engine follows its plan with this time constant instead of its learned lag"),
         P("bias_spread_nm", 20.0, "N m", 0.1, 500.0, "the bias's gain part is fitted only once the engine's torque has spread this much (standard deviation)"),
         P("bias_gain_max", 0.25, "-", 0.0, 1.0, "largest gain part of the bias the fit believes (|1 - 1/g| of an ECU off by g)"),
         P("x_bias_open_mm", 1.8, "mm", 0.3, 5.0, "the bias is learned only with the bearing this far below the kiss estimate (more than the belief's error)"),
@@ -216,7 +221,10 @@ TCU = ParamTable(
         ("obs_c_g2", np.float64, ()),
         ("obs_w_g1", np.float64, ()),
         ("obs_w_g2", np.float64, ()),
-        ("bias_forget", np.float64, ()),            # 1 - dt / tau_bias
+        ("bias_forget", np.float64, ()),
+        ("k_tau_e_dt", np.float64, ()),             # k_tau_e dt
+        ("inv_t_e_lead", np.float64, ()),
+        ("T_lag_step_nm", np.float64, ()),          # T_lag_rate dt            # 1 - dt / tau_bias
         ("bias_spread_nm2", np.float64, ()),
         ("x_step_mm", np.float64, ()),              # per-tick bearing steps
         ("x_close_step_mm", np.float64, ()),

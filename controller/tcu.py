@@ -28,6 +28,7 @@ from blocks.detectors import DET_TCU_GEAR, DET_TCU_RANGE
 from blocks.jit import njit, njit_inline
 from blocks.params import state_record
 from controller.design import tcu_design
+from controller.engine_lag import engine_lag_reset, engine_lag_step, leads
 from controller.estimator import estimator_reset, estimator_step
 from controller.kiss import kiss_reset
 from controller.closing import law_approach, law_closing
@@ -109,6 +110,8 @@ TCU_DW = np.dtype([
     ("bias_nm", F), ("bias0_nm", F), ("bias1", F), ("bias_acc", F, (5,)),
     ("c_model_on", I), ("c_model_was", I), ("T_c_model_nm", F),  # the observers' known clutch torque
     ("T_c_hat_nm", F), ("x_c_lp_mm", F), ("a_c_rad_s2", F), ("a_e_rad_s2", F),
+    # the engine's lag (controller.engine_lag): learned per direction, its model, the request sent
+    ("tau_e_hat_s", F, (2,)), ("T_e_model_nm", F), ("T_e_sent_nm", F),
     # last commands and references (bumpless transfer starts from these)
     ("T_e_ref_nm", F), ("x_c_ref_mm", F), ("T_s_ref_nm", F), ("T_c_ref_nm", F),
     ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F), ("w_e_slope_rad_s", F), ("dw_e_ref_rad_s2", F),
@@ -189,6 +192,7 @@ def tcu_reset(p, dw, y, gear):
     plausibility_reset(dw)
     kiss_reset(p, dw, p["x_kiss_init_mm"])
     estimator_reset(p, dw, zero, zero, zero, dw["x_c_ref_mm"], zero)
+    engine_lag_reset(p, dw)
     _outputs(p, dw, y, 0, 0)
 
 
@@ -197,6 +201,8 @@ def _first_tick(p, dw, u):
     """Filters and commands start from the measurements: nothing jumps on the first tick."""
     estimator_reset(p, dw, u["w_e_meas_rad_s"], u["w_c_meas_rad_s"], u["T_e_est_nm"], u["x_c_meas_mm"], u["w_w_meas_rad_s"])
     dw["T_e_ref_nm"] = clamp(u["T_e_est_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
+    dw["T_e_model_nm"] = dw["T_e_ref_nm"]
+    dw["T_e_sent_nm"] = dw["T_e_ref_nm"]
     dw["x_c_ref_mm"] = clamp(u["x_c_meas_mm"], lit(p["x_full_mm"], 0.0), p["x_full_mm"])
     dw["w_e_ref_rad_s"] = u["w_e_meas_rad_s"]
     dw["w_c_ref_rad_s"] = u["w_c_meas_rad_s"]
@@ -228,7 +234,7 @@ def _run_law(p, dw, u):
 @njit
 def _outputs(p, dw, y, status, faults):
     """Copy the commands out, each within its bounds (the last line of defence)."""
-    y["T_e_ref_nm"] = clamp(dw["T_e_ref_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
+    y["T_e_ref_nm"] = clamp(dw["T_e_sent_nm"], p["T_e_min_nm"], p["T_e_max_nm"])
     zero = lit(p["x_full_mm"], 0.0)
     y["x_c_ref_mm"] = clamp(dw["x_c_ref_mm"], zero, p["x_full_mm"])
     y["T_s_ref_nm"] = clamp(dw["T_s_ref_nm"], zero, p["T_s_max_nm"])
@@ -284,6 +290,7 @@ def tcu_step(p, dw, u, y):
             dw["phase"] = SAFE
             dw["fault_latched"] = 1
         law_safe(p, dw)
+        dw["T_e_sent_nm"] = dw["T_e_ref_nm"]
         st |= ST_SAFE
         _outputs(p, dw, y, st, faults | FLT_SAFE_LATCHED)
         return st
@@ -298,6 +305,7 @@ def tcu_step(p, dw, u, y):
         dw["good_count"] += 1
         if dw["good_count"] < p["n_recover"]:
             law_safe(p, dw)
+            engine_lag_step(p, dw, u["T_e_est_nm"] - dw["bias_nm"], False)
             st |= ST_SAFE
             _outputs(p, dw, y, st, faults | FLT_SAFE_LATCHED)
             return st
@@ -305,6 +313,7 @@ def tcu_step(p, dw, u, y):
 
     st |= phase_update(p, dw, u)
     st |= _run_law(p, dw, u)
+    engine_lag_step(p, dw, u["T_e_est_nm"] - dw["bias_nm"], leads(dw["phase"]))
     if dw["phase"] == ENGAGED and u["gear_meas"] != dw["gear"]:
         faults |= FLT_GEAR_MISMATCH
         dw["detectors"] |= DET_TCU_GEAR

@@ -1,4 +1,5 @@
-"""docs/controller.md carries the generated parameter table."""
+"""docs/controller.md carries the generated parameter table, docs/number-formats.md the
+generated fixed-point signal table."""
 from pathlib import Path
 
 from controller.params import TCU
@@ -12,5 +13,5 @@ def test_the_doc_parameter_table_is_the_generated_one():
 def test_the_doc_fixed_point_signal_table_is_the_generated_one():
     from controller.fixedrecords import signal_table
 
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "controller.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "number-formats.md").read_text()
     assert signal_table() in doc
