@@ -104,6 +104,12 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     if dw["felt"] != 0 and p["T_e_min_nm"] < T_e < p["T_e_max_nm"]:
         e_rate = dw["a_e_rad_s2"] - dw["a_c_rad_s2"] + r
         dw["i_land_nm"] = clamp(dw["i_land_nm"] + p["ki_land_dt"] * e_rate, -p["T_c_band_nm"], p["T_c_band_nm"])
+        # what the integral holds, the clutch giving less than its plan (a kiss point off, a
+        # capacity off), moves on into the bearing's map at 1 / t_offload: the clutch comes to
+        # its plan and the integral keeps its band for what it must catch next
+        move = dw["i_land_nm"] * p["k_offload_dt"]
+        dw["i_land_nm"] -= move
+        dw["x_shift_kiss_mm"] += move * p["inv_k_lin"]
     dw["T_e_ref_nm"] = clamp(T_e, p["T_e_min_nm"], p["T_e_max_nm"])
     return T_plan
 

@@ -144,6 +144,7 @@ TCU = ParamTable(
         P("k_final_1_s", 40.0, "1/s", 1.0, 1000.0, "... an exponential approach at this rate ..."),
         P("s_end_rad_s", -0.1, "rad/s", -5.0, -0.001, "... to this slip, just below zero: the slip crosses zero (the plant locks) at k_final |s_end| (4 rad/s^2), whatever small torque errors remain"),
         P("T_c_band_nm", 50.0, "N m", 0.0, 200.0, "the landing's integral takes up at most this of engine torque beyond the TCU's belief (the ECU estimate's bias, the clutch characteristic's error)"),
+        P("t_offload_s", 0.1, "s", 0.005, 10.0, "the landing's integral moves into the bearing's map (this shift's kiss point) with this time constant"),
         P("KI_land_1_s", 10.0, "1/s", 0.0, 1000.0, "the landing's integral rate on the slip rate's error (J_e KI_land of engine torque per rad/s^2 per s)"),
         P("T_there_nm", 5.0, "N m", 0.1, 100.0, "the last of the slip lands once the engine's torque (its estimate less the bias) is this close to its request ..."),
         P("a_there_rad_s2", 20.0, "rad/s^2", 0.1, 1000.0, "... or the slip's observed rate has stayed within this of zero ..."),
@@ -206,6 +207,7 @@ TCU = ParamTable(
         ("kp3", np.float64, ()),
         ("ki3_dt", np.float64, ()),
         ("ki_land_dt", np.float64, ()),             # J_e KI_land dt
+        ("k_offload_dt", np.float64, ()),           # dt / t_offload
         ("i3_lim", np.float64, ()),                 # integrator limit, same unit as the output
         ("inv_J_e", np.float64, ()),
         ("inv_J_c", np.float64, ()),
