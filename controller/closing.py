@@ -93,14 +93,19 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     # and on zero once it is steady
     settled = dw["felt"] != 0 and abs(dw["T_c_plan_slope_nm"]) <= p["T_slope_step"][g]
     T_c = T_plan if dw["felt"] != 0 else dw["T_c_hat_nm"]  # until felt the plan runs ahead of the clutch
-    s_land, rho = _lagging_engine(p, dw, s, T_c)
-    r = landing_decel(s_land if settled and _engine_there(p, dw, T_hat) else s_land - p["s_hold_rad_s"],
-                      p["s_final_rad_s"], rho, p["k_final_1_s"], p["s_end_rad_s"])
+    s_land, rho = _lagging_engine(p, dw, s, T_c, p["i_tot"][g] * dw["a_w_obs_rad_s2"])
+    # the hold comes off (and back on) at a_hold_release: the law's input never steps
+    hold = lit(s, 0.0) if settled and _engine_there(p, dw, T_hat) else p["s_hold_rad_s"]
+    dw["s_hold_now_rad_s"] = rate_limit(dw["s_hold_now_rad_s"], hold, p["s_hold_step"])
+    r = landing_decel(s_land - dw["s_hold_now_rad_s"], p["s_final_rad_s"], rho, p["k_final_1_s"], p["s_end_rad_s"])
     # the engine lands the slip (the car does not feel its torque while the clutch slips): it
     # meets the clutch's torque as the plan has it, less the integral of the slip rate's error
     # (what the engine gives beyond the TCU's belief, the ECU estimate's bias, or the clutch's
     # characteristic's error: J_e (ds/dt + r) of torque too much)
-    T_e = T_c - p["J_e"] * (r - dw["a_c_rad_s2"]) - dw["i_land_nm"]
+    # the clutch shaft's acceleration through the car, the wheels' observed: the clutch shaft's
+    # own observer still carries the synchronizer's deceleration for a while after the gear is in
+    a_car = p["i_tot"][g] * dw["a_w_obs_rad_s2"]
+    T_e = T_c - p["J_e"] * (r - a_car) - dw["i_land_nm"]
     if dw["felt"] != 0 and p["T_e_min_nm"] < T_e < p["T_e_max_nm"]:
         e_rate = dw["a_e_rad_s2"] - dw["a_c_rad_s2"] + r
         dw["i_land_nm"] = clamp(dw["i_land_nm"] + p["ki_land_dt"] * e_rate, -p["T_c_band_nm"], p["T_c_band_nm"])
@@ -115,7 +120,7 @@ def _landing_torques(p, dw, u, g, T_hat, s):
 
 
 @njit
-def _lagging_engine(p, dw, s, T_c):
+def _lagging_engine(p, dw, s, T_c, a_car):
     """The slip the landing acts on and its slip jerk (rad/s^3), for an engine with a learned
     rising lag (controller.engine_lag): the slip as it will be when the led engine answers (its
     observed rate over min(lag, t_e_lead)), and a jerk within the rate the led engine still has
@@ -126,7 +131,7 @@ def _lagging_engine(p, dw, s, T_c):
         return s, rho
     t_eff = tau if tau < p["t_e_lead_s"] else p["t_e_lead_s"]
     s_pred = s + (dw["a_e_rad_s2"] - dw["a_c_rad_s2"]) * t_eff
-    T_end = T_c + p["J_e"] * dw["a_c_rad_s2"]
+    T_end = T_c + p["J_e"] * a_car
     room = p["T_e_max_nm"] - T_end
     least = p["T_room_min_nm"]
     rho_lag = (room if room > least else least) * p["inv_J_e"] / tau
@@ -248,6 +253,7 @@ def law_closing(p, dw, u, entry):
         dw["T_c_plan_slope_nm"] = zero
         dw["T_hill_nm"] = zero
         dw["i_land_nm"] = zero
+        dw["s_hold_now_rad_s"] = p["s_hold_rad_s"]
         dw["k_there"] = 0
     launching = dw["launch"] != 0 and dw["w_c_obs_rad_s"] < p["w_lock_min_rad_s"]
     T_hat = u["T_e_est_nm"] - dw["bias_nm"]

@@ -115,6 +115,7 @@ def tcu_design(p):
     p["k_tau_e_dt"] = p["k_tau_e"] * dt
     p["inv_t_e_lead"] = 1.0 / p["t_e_lead_s"]
     p["k_offload_dt"] = dt / p["t_offload_s"]
+    p["s_hold_step"] = p["a_hold_release_rad_s2"] * dt
     p["T_lag_step_nm"] = p["T_lag_rate_nm_s"] * dt
     p["bias_spread_nm2"] = p["bias_spread_nm"] * p["bias_spread_nm"]
 

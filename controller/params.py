@@ -150,6 +150,7 @@ TCU = ParamTable(
         P("a_there_rad_s2", 20.0, "rad/s^2", 0.1, 1000.0, "... or the slip's observed rate has stayed within this of zero ..."),
         P("n_there", 10, "ticks", 1, 1000, "... for this many ticks in a row (an engine that lags its request, or a biased estimate)", dtype=I64),
         P("s_hold_rad_s", 3.0, "rad/s", 0.0, 100.0, "the slip lands on this, not on zero, while the car's torque plan still changes (its rate reaches the clutch shaft through the halfshaft's damping) or the engine has not caught up with its request"),
+        P("a_hold_release_rad_s2", 50.0, "rad/s^2", 1.0, 10000.0, "the hold comes off (or back on) at this rate of slip"),
         P("b_s_1_s", 30.0, "1/s", 0.5, 200.0, "launch: the clutch holds the engine at w_e_launch with J_e b_s of torque per rad/s of slip beyond it"),
         P("t_sc_max_s", 1.5, "s", 0.05, 10.0, "slipping-closing bound in a shift: the clutch is then closed (no-kill permitting)"),
         P("t_launch_max_s", 3.5, "s", 0.1, 20.0, "slipping-closing bound in a launch: past it, a car that would not reach w_lock_min within as long again at its present acceleration (grade, pedal) is let go and the TCU goes to neutral; at twice it, any launch"),
@@ -208,6 +209,7 @@ TCU = ParamTable(
         ("ki3_dt", np.float64, ()),
         ("ki_land_dt", np.float64, ()),             # J_e KI_land dt
         ("k_offload_dt", np.float64, ()),           # dt / t_offload
+        ("s_hold_step", np.float64, ()),            # a_hold_release dt
         ("i3_lim", np.float64, ()),                 # integrator limit, same unit as the output
         ("inv_J_e", np.float64, ()),
         ("inv_J_c", np.float64, ()),

@@ -116,7 +116,7 @@ TCU_DW = np.dtype([
     ("T_e_ref_nm", F), ("x_c_ref_mm", F), ("T_s_ref_nm", F), ("T_c_ref_nm", F),
     ("w_e_ref_rad_s", F), ("w_c_ref_rad_s", F), ("w_e_slope_rad_s", F), ("dw_e_ref_rad_s2", F),
     # torque ramps and the closing's plan
-    ("T_e_slope_nm", F), ("T_c_plan_nm", F), ("T_c_plan_slope_nm", F), ("T_hill_nm", F),
+    ("T_e_slope_nm", F), ("T_c_plan_nm", F), ("T_c_plan_slope_nm", F), ("T_hill_nm", F), ("s_hold_now_rad_s", F),
     ("x_slow_mm", F), ("x_shift_kiss_mm", F), ("sync_dir", F),
     # kiss-point learning
     ("x_kiss_est_mm", F), ("kiss_unc_mm", F), ("kiss_base_nm", F), ("kiss_detected", I), ("kiss_run", I), ("kiss_cand_mm", F),
