@@ -159,7 +159,7 @@ def _launch_torques(p, dw, u, g, T_hat, s):
     engine's own torque."""
     zero = lit(s, 0.0)
     T_goal = governed_torque_nm(p, dw["w_e_obs_rad_s"], u["pedal"])
-    if dw["w_c_obs_rad_s"] < zero:
+    if dw["w_c_obs_rad_s"] < -p["w_rollback_rad_s"]:
         dw["T_hill_nm"] = clamp(dw["T_hill_nm"] + p["T_rate_nm_s"][g] * p["dt_s"], zero, p["T_e_max_nm"])
     if T_goal < dw["T_hill_nm"]:
         T_goal = dw["T_hill_nm"]

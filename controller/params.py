@@ -151,6 +151,7 @@ TCU = ParamTable(
         P("n_there", 10, "ticks", 1, 1000, "... for this many ticks in a row (an engine that lags its request, or a biased estimate)", dtype=I64),
         P("s_hold_rad_s", 3.0, "rad/s", 0.0, 100.0, "the slip lands on this, not on zero, while the car's torque plan still changes (its rate reaches the clutch shaft through the halfshaft's damping) or the engine has not caught up with its request"),
         P("a_hold_release_rad_s2", 50.0, "rad/s^2", 1.0, 10000.0, "the hold comes off (or back on) at this rate of slip"),
+        P("w_rollback_rad_s", 1.0, "rad/s", 0.0, 50.0, "launch: the car rolls back (the hill torque rises) once the clutch shaft turns backward faster than this (the observer's noise at rest stays within it)"),
         P("b_s_1_s", 30.0, "1/s", 0.5, 200.0, "launch: the clutch holds the engine at w_e_launch with J_e b_s of torque per rad/s of slip beyond it"),
         P("t_sc_max_s", 1.5, "s", 0.05, 10.0, "slipping-closing bound in a shift: the clutch is then closed (no-kill permitting)"),
         P("t_launch_max_s", 3.5, "s", 0.1, 20.0, "slipping-closing bound in a launch: past it, a car that would not reach w_lock_min within as long again at its present acceleration (grade, pedal) is let go and the TCU goes to neutral; at twice it, any launch"),

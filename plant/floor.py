@@ -30,7 +30,7 @@ from blocks.jit import njit
 from plant.plant import load_torque_nm
 
 T_LAND_S = 0.05             # the landing's length (ours): zero slip with zero slip rate
-W_LOCK_LAUNCH_RAD_S = 140.0  # the clutch-shaft speed a launch locks up at (ours)
+W_LOCK_LAUNCH_RAD_S = 110.0  # the lowest clutch-shaft speed a launch locks up at and drives on (ours: just above idle)
 H_S = 5e-4                  # integration step of the inertia phase and the launch, s (midpoint rule)
 T_MAX_S = 30.0              # beyond this a launch counts as hopeless
 

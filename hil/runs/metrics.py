@@ -83,7 +83,7 @@ SHIFT_DTYPE = np.dtype([
     ("slip_accel_lockup_rad_s2", F), ("jerk_peak_m_s3", F), ("w_e_min_rad_s", F),
     ("t_slipping_opening", F), ("t_synchronization", F), ("t_go_to_slipping", F), ("t_slipping_closing", F),
     ("w_e_request", F), ("w_lockup", F),  # engine speed at the request, clutch speed at lock-up
-    ("pedal_request", F),  # the pedal at the request
+    ("pedal_request", F),  # the largest pedal from the request to the shift's end
     # the physical floor (plant.floor) and duration / floor: filled by floor_kernel, NaN without
     # the run's plant parameters; the floor is inf for a launch the pedal cannot make
     ("duration_floor_s", F), ("floor_ratio", F),
@@ -124,7 +124,13 @@ def _shift_numbers(sig, start, end, outcome, row):
     row["energy_J"] = sig[last]["E_clutch"] - sig[start - 1]["E_clutch"]
     row["w_e_request"] = sig[start]["w_e"]
     row["w_lockup"] = sig[end]["w_c"] if completed else np.nan
-    row["pedal_request"] = sig[start]["pedal"]
+    # the most the driver asks during the shift: a launch's pedal rises after its request, and
+    # the floor at the largest pedal is the lowest (a bound whatever the driver does meanwhile)
+    pedal = sig[start]["pedal"]
+    for k in range(start, last + 1):
+        if sig[k]["pedal"] > pedal:
+            pedal = sig[k]["pedal"]
+    row["pedal_request"] = pedal
     row["duration_floor_s"] = np.nan
     row["floor_ratio"] = np.nan
 
@@ -285,7 +291,7 @@ def metrics_kernel(sig, shifts, requests, run):
 @njit
 def floor_kernel(pp, jerk_bound_m_s3, shifts, n_shifts):
     """Each shift's physical floor (plant.floor.shift_floor_s) from its gears, engine speed and
-    pedal at the request, in the run's plant `pp`, judged at `jerk_bound_m_s3`, and its
+    largest pedal of the shift, in the run's plant `pp`, judged at `jerk_bound_m_s3`, and its
     duration over it (completed shifts with a finite floor)."""
     for k in range(n_shifts):
         row = shifts[k]
