@@ -80,6 +80,29 @@ def _rates(p, dt):
 
 
 @njit
+def _estimation(p, dt):
+    """The observers', the bias fit's, the engine lag's and the landing's per-tick constants."""
+    a, b = lowpass_coeffs(p["tau_est_s"], dt)
+    p["est_a"] = a
+    p["est_b"] = b
+    g1, g2 = observer_gains(2.0 / p["tau_est_s"], dt)
+    p["obs_e_g1"] = g1
+    p["obs_e_g2"] = g2
+    p["obs_c_g1"] = g1
+    p["obs_c_g2"] = g2
+    g1, g2 = observer_gains(2.0 / p["tau_acc_s"], dt)
+    p["obs_w_g1"] = g1
+    p["obs_w_g2"] = g2
+    p["bias_forget"] = 1.0 - dt / p["tau_bias_s"]
+    p["k_tau_e_dt"] = p["k_tau_e"] * dt
+    p["inv_t_e_lead"] = 1.0 / p["t_e_lead_s"]
+    p["k_offload_dt"] = dt / p["t_offload_s"]
+    p["s_hold_step"] = p["a_hold_release_rad_s2"] * dt
+    p["T_lag_step_nm"] = p["T_lag_rate_nm_s"] * dt
+    p["bias_spread_nm2"] = p["bias_spread_nm"] * p["bias_spread_nm"]
+
+
+@njit
 def tcu_design(p):
     """Fill every derived field of the TCU parameter record `p`."""
     p["dt_s"] = TICK_S
@@ -100,24 +123,7 @@ def tcu_design(p):
     # time constants of its loop
     p["t_approach_s"] = (p["x_open_depth_mm"] - p["x_kiss_unc_min_mm"]) / p["x_rate_max_mm_s"] + 2.0 * p["tau_x_s"]
     p["a_lock"], p["b_lock"] = lowpass_coeffs(p["tau_lock_s"], dt)
-    a, b = lowpass_coeffs(p["tau_est_s"], dt)
-    p["est_a"] = a
-    p["est_b"] = b
-    g1, g2 = observer_gains(2.0 / p["tau_est_s"], dt)
-    p["obs_e_g1"] = g1
-    p["obs_e_g2"] = g2
-    p["obs_c_g1"] = g1
-    p["obs_c_g2"] = g2
-    g1, g2 = observer_gains(2.0 / p["tau_acc_s"], dt)
-    p["obs_w_g1"] = g1
-    p["obs_w_g2"] = g2
-    p["bias_forget"] = 1.0 - dt / p["tau_bias_s"]
-    p["k_tau_e_dt"] = p["k_tau_e"] * dt
-    p["inv_t_e_lead"] = 1.0 / p["t_e_lead_s"]
-    p["k_offload_dt"] = dt / p["t_offload_s"]
-    p["s_hold_step"] = p["a_hold_release_rad_s2"] * dt
-    p["T_lag_step_nm"] = p["T_lag_rate_nm_s"] * dt
-    p["bias_spread_nm2"] = p["bias_spread_nm"] * p["bias_spread_nm"]
+    _estimation(p, dt)
 
     p["x_step_mm"] = p["x_rate_max_mm_s"] * dt
     p["n_open_max"] = _ticks(p["t_open_max_s"], dt)
