@@ -97,7 +97,12 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     # the hold comes off (and back on) at a_hold_release: the law's input never steps
     hold = lit(s, 0.0) if settled and _engine_there(p, dw, T_hat) else p["s_hold_rad_s"]
     dw["s_hold_now_rad_s"] = rate_limit(dw["s_hold_now_rad_s"], hold, p["s_hold_step"])
-    r = landing_decel(s_land - dw["s_hold_now_rad_s"], p["s_final_rad_s"], rho, p["k_final_1_s"], p["s_end_rad_s"])
+    # until the disks are felt the slip lands no lower than s_unfelt: the clutch's first torque,
+    # which the estimate does not see yet, must not find the engine cut on a small slip
+    h = dw["s_hold_now_rad_s"]
+    if dw["felt"] == 0 and h < p["s_unfelt_rad_s"]:
+        h = p["s_unfelt_rad_s"]
+    r = landing_decel(s_land - h, p["s_final_rad_s"], rho, p["k_final_1_s"], p["s_end_rad_s"])
     # the engine lands the slip (the car does not feel its torque while the clutch slips): it
     # meets the clutch's torque as the plan has it, less the integral of the slip rate's error
     # (what the engine gives beyond the TCU's belief, the ECU estimate's bias, or the clutch's

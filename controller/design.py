@@ -99,6 +99,7 @@ def _estimation(p, dt):
     p["k_offload_dt"] = dt / p["t_offload_s"]
     p["s_hold_step"] = p["a_hold_release_rad_s2"] * dt
     p["T_lag_step_nm"] = p["T_lag_rate_nm_s"] * dt
+    p["n_bumpless"] = _ticks(p["t_bumpless_s"], dt)
     p["bias_spread_nm2"] = p["bias_spread_nm"] * p["bias_spread_nm"]
 
 

@@ -19,7 +19,7 @@ slip locks at the rate of the torque it still lacks. Ours:
   follows T_want with t_e_lead_s instead of tau_hat. With tau_hat = 0 the request is sent as
   the law wants it, bit for bit.
 """
-from blocks.codes import ENGAGED, NEUTRAL
+from blocks.codes import ENGAGED, NEUTRAL, SAFE
 from blocks.jit import njit
 from controller.precision import lit
 from controller.saturation import clamp
@@ -49,6 +49,10 @@ def engine_lag_step(p, dw, T_hat, lead):
     if lead:
         gain = dw["tau_e_hat_s"][1 if want > T_m else 0] * p["inv_t_e_lead"]
         want = clamp(want + gain * (want - T_m), p["T_e_min_nm"], p["T_e_max_nm"])
+    # a phase's law that starts from another torque than the last one sent reaches it over
+    # the phase's first ticks, at T_e_step_max a tick: a phase change never steps the request
+    if dw["k_phase"] <= p["n_bumpless"]:
+        want = clamp(want, sent - p["T_e_step_max_nm"], sent + p["T_e_step_max_nm"])
     dw["T_e_sent_nm"] = want
     step = want - sent
     if abs(step) > p["T_lag_step_nm"]:
@@ -63,5 +67,6 @@ def engine_lag_step(p, dw, T_hat, lead):
 
 @njit
 def leads(phase):
-    """The phases whose engine torque plan is led: the shift phases, not driving or neutral."""
-    return phase != ENGAGED and phase != NEUTRAL
+    """The phases whose engine torque plan is led: the shift phases (driving, neutral and SAFE
+    leave the engine its own response)."""
+    return phase != SAFE and phase != ENGAGED and phase != NEUTRAL

@@ -99,6 +99,8 @@ TCU = ParamTable(
         P("k_tau_e", 0.03, "s/(N m s)", 0.0, 1.0, "the lag's learning rate: s of lag per N m of the engine's torque behind its model, per second, while the request moves"),
         P("T_lag_rate_nm_s", 300.0, "N m/s", 1.0, 1e5, "the lag is learned while the request moves faster than this"),
         P("T_room_min_nm", 20.0, "N m", 1.0, 500.0, "a lagging engine's landing is sized for at least this headroom below T_e_max"),
+        P("T_e_step_max_nm", 6.0, "N m", 0.1, 500.0, "over a phase's first t_bumpless_s the torque request sent to the ECU moves at most this in a tick: a phase whose law starts from another torque reaches it without a step"),
+        P("t_bumpless_s", 0.03, "s", 0.0, 1.0, "... for this long after each phase change"),
         P("t_e_lead_s", 0.02, "s", 0.001, 1.0, "in the shift phases the request leads so that the engine follows its plan with this time constant instead of its learned lag"),
         P("bias_spread_nm", 20.0, "N m", 0.1, 500.0, "the bias's gain part is fitted only once the engine's torque has spread this much (standard deviation)"),
         P("bias_gain_max", 0.25, "-", 0.0, 1.0, "largest gain part of the bias the fit believes (|1 - 1/g| of an ECU off by g)"),
@@ -150,6 +152,7 @@ TCU = ParamTable(
         P("a_there_rad_s2", 20.0, "rad/s^2", 0.1, 1000.0, "... or the slip's observed rate has stayed within this of zero ..."),
         P("n_there", 10, "ticks", 1, 1000, "... for this many ticks in a row (an engine that lags its request, or a biased estimate)", dtype=I64),
         P("s_hold_rad_s", 3.0, "rad/s", 0.0, 100.0, "the slip lands on this, not on zero, while the car's torque plan still changes (its rate reaches the clutch shaft through the halfshaft's damping) or the engine has not caught up with its request"),
+        P("s_unfelt_rad_s", 30.0, "rad/s", 0.0, 500.0, "until the disks are felt the engine lands the slip no lower than this (a downshift's small slip is held for the clutch's first torque)"),
         P("a_hold_release_rad_s2", 50.0, "rad/s^2", 1.0, 10000.0, "the hold comes off (or back on) at this rate of slip"),
         P("w_rollback_rad_s", 1.0, "rad/s", 0.0, 50.0, "launch: the car rolls back (the hill torque rises) once the clutch shaft turns backward faster than this (the observer's noise at rest stays within it)"),
         P("b_s_1_s", 30.0, "1/s", 0.5, 200.0, "launch: the clutch holds the engine at w_e_launch with J_e b_s of torque per rad/s of slip beyond it"),
@@ -229,7 +232,8 @@ TCU = ParamTable(
         ("bias_forget", np.float64, ()),
         ("k_tau_e_dt", np.float64, ()),             # k_tau_e dt
         ("inv_t_e_lead", np.float64, ()),
-        ("T_lag_step_nm", np.float64, ()),          # T_lag_rate dt            # 1 - dt / tau_bias
+        ("T_lag_step_nm", np.float64, ()),          # T_lag_rate dt
+        ("n_bumpless", np.int64, ()),            # 1 - dt / tau_bias
         ("bias_spread_nm2", np.float64, ()),
         ("x_step_mm", np.float64, ()),              # per-tick bearing steps
         ("x_close_step_mm", np.float64, ()),
