@@ -13,7 +13,7 @@ from __future__ import annotations
 CALIBRATIONS: dict[str, dict] = {
     "standard": {},
     "comfort": {
-        "j_max_m_s3": 9.4,
+        "j_max_m_s3": 8.5,
         "x_creep_rate_mm_s": 8.0,
         "t_T_smooth_s": 0.06,
         # the full torque (224 N m) fades at this jerk in 1st gear in about 0.7 s: the opening's

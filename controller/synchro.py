@@ -8,7 +8,8 @@ bringing the clutch shaft to the new gear's speed, the engine toward it too, the
   difference does. It keeps T_s_end until the gear is in: the plant's sleeve goes through when
   the cone has closed the difference (plant.plant), and the car feels i T_s_end end. It starts
   only once the bearing is below the kiss belief by x_open_margin (the clutch released); the
-  clutch-speed observer takes the cone's torque as a known input (controller.estimator).
+  clutch-speed observer takes the cone's torque as a known input (controller.estimator), and
+  what it sees beyond it dragging the shaft away from the target is added to the cone's torque.
 - The engine tracks the new gear's speed plus w_slip_sync (C1 + C3): down at its least torque
   in an upshift, a blip up in a downshift.
 - The bearing parks (the ECU torque's bias is learned there) and, once the cone has less than
@@ -67,6 +68,14 @@ def law_synchronization(p, dw, u, entry):
     to_go = d * (w_tgt - w_c) - lit(w_c, 1.5) * p["dt_s"] * dw["T_s_ref_nm"] * p["inv_J_c"]
     ts = cone_torque_nm(p, dw, tg, to_go, released)
     dw["T_s_ref_nm"] = ts
+    # what drags the clutch shaft away from the target beyond the cone (disks that touch before
+    # the belief says, a dragging clutch: the observer's unexplained acceleration) is added on
+    # top, so that the cone still closes the difference against it
+    drag = -d * p["J_c"] * dw["a_c_dist_rad_s2"]
+    zero = lit(drag, 0.0)
+    if released and drag > zero and dw["launch"] == 0:
+        ts_out = ts + drag
+        dw["T_s_ref_nm"] = ts_out if ts_out < p["T_s_max_nm"] else p["T_s_max_nm"]
     dw["sync_dir"] = d
     # the cone's work left, J_c dw, against what it does in t_approach at its present torque
     if released and dw["sync_approach"] == 0 and p["J_c"] * d * (w_tgt - w_c) <= ts * p["t_approach_s"]:

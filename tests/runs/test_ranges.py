@@ -45,22 +45,29 @@ def test_every_format_holds_its_range_and_the_measured_one_with_margin(measured)
 def test_every_clamped_pi_integrator_holds_its_clamp():
     """A PI integrator's format holds +- its limit's largest value: a run the sample does not
     have can take it there (the whole envelope campaign did, dw.i5). Every PI of the laws is
-    listed: its integrator and its limit read off the source (pi_step's and pi_step_rate's
-    fifth and eighth arguments, the field a pi_bumpless result is stored in and its last one)."""
+    listed: its integrator and its limit read off the source (pi_step's fifth and eighth
+    arguments, the field a pi_bumpless result is stored in and its last one), and every state
+    integrated within a clamp (`dw["x"] = clamp(dw["x"] + ..., -p["lim"], p["lim"])`)."""
     import ast
     import inspect
 
-    from controller import laws
+    from controller import closing, laws
 
     def key(node):  # dw["x"] or p["x"] -> "x"
         return node.slice.value if isinstance(node, ast.Subscript) and isinstance(node.slice, ast.Constant) else None
 
     found = set()
-    for node in ast.walk(ast.parse(inspect.getsource(laws))):
-        if isinstance(node, ast.Call) and getattr(node.func, "id", "") in ("pi_step", "pi_step_rate"):
+    nodes = [n for mod in (laws, closing) for n in ast.walk(ast.parse(inspect.getsource(mod)))]
+    for node in nodes:
+        if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "pi_step":
             found.add((key(node.args[4]), key(node.args[7])))
         if isinstance(node, ast.Assign) and isinstance(node.value, ast.Call) and getattr(node.value.func, "id", "") == "pi_bumpless":
             found.add((key(node.targets[0]), key(node.value.args[-1])))
+        if (isinstance(node, ast.Assign) and isinstance(node.value, ast.Call)
+                and getattr(node.value.func, "id", "") == "clamp" and isinstance(node.value.args[0], ast.BinOp)
+                and key(node.value.args[0].left) == key(node.targets[0]) is not None
+                and isinstance(node.value.args[1], ast.UnaryOp)):  # a clamp to +-p["lim"]
+            found.add((key(node.targets[0]), key(node.value.args[2])))
     assert found == set(ranges.INTEGRATOR_CLAMPS.items())
     for integ, lim in ranges.INTEGRATOR_CLAMPS.items():
         lo, hi = qformats.FORMATS[f"dw.{integ}"][:2]
@@ -160,4 +167,4 @@ def test_what_the_records_store_holds_each_signals_range():
             assert (m, f - t_frac) == (31 - t_frac, qformats.GUARD), name
         elif ".loop_info." not in name:
             assert (m, f) == (31 - t_frac, t_frac), name
-    assert kinds["int64"] >= 20 and kinds["typed"] == 6, kinds
+    assert kinds["int64"] >= 20 and kinds["typed"] == 5, kinds  # int.T_hat_nm, bias_cov, bias_var, inv_tab_index, slip_rad_s

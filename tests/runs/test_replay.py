@@ -90,16 +90,18 @@ def test_a_bare_trace_replays_with_the_defaults_and_the_trace_s_first_gear(runs,
 def test_a_changed_calibration_diverges_where_the_shift_starts(runs, tmp_path, capsys):
     run_dir = runs["blf"].parent
     text = (run_dir / "scenario.toml").read_text()
-    assert "\nb3_1_s = 60.0\n" in text
-    changed = tmp_path / "b3-30.toml"
-    changed.write_text(text.replace("\nb3_1_s = 60.0\n", "\nb3_1_s = 30.0\n"))  # C3 bandwidth halved
+    assert "\nj_max_m_s3 = 16.5\n" in text
+    changed = tmp_path / "j-12.toml"
+    changed.write_text(text.replace("\nj_max_m_s3 = 16.5\n", "\nj_max_m_s3 = 12.0\n"))  # a gentler torque fade
     rc, rep, text = replay(capsys, runs["blf"], "--out", tmp_path / "rep", "--scenario", changed)
     assert rc == 1, text
     assert rep["scenario"]["used"] == "--scenario"
     per = rep["mismatches_per_signal"]
     assert rep["mismatches"] == sum(n for p in per.values() for n in p.values()) > 0
-    assert per["TCU_Command"]["EngineTorqueReq"] > 100  # C3 shapes the engine torque during the shift
-    assert per["TCU_Command"]["GearCmd"] == 0  # the inputs are the trace's, so is the gear sequence
+    assert per["TCU_Command"]["EngineTorqueReq"] > 100  # the fade shapes the engine torque from the request on
+    # the gear is commanded out once the (slower) fade is done: later than the torque diverges
+    gear_first = rep["first_divergence_per_signal"]["TCU_Command"]["GearCmd"]
+    assert gear_first["t_s"] > rep["first_divergence"]["t_s"] + 0.05
 
     first = rep["first_divergence"]
     shift = json.loads((run_dir / "metrics.json").read_text())["shifts"][0]

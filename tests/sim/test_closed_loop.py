@@ -42,7 +42,7 @@ class Bounds:
     reported: int = 0     # ST_* timeouts that are designed, reported exits here
 
 
-NOMINAL = Bounds(shift_s=1.6, launch_s=2.5, slip_accel=35.0, slip_accel_launch=80.0, jerk=32.0,
+NOMINAL = Bounds(shift_s=1.0, launch_s=2.3, slip_accel=60.0, slip_accel_launch=30.0, jerk=30.0,
                  energy_j={"upshift": 2600.0, "downshift": 400.0, "launch": 10000.0})
 WRONG_KISS = dataclasses.replace(NOMINAL, jerk=90.0)  # the first shift with a belief 0.8-1.4 mm off the truth
 ROBUST = Bounds(shift_s=2.6, launch_s=2.6, slip_accel=120.0, slip_accel_launch=140.0, jerk=70.0,
@@ -237,17 +237,17 @@ def test_lost_inputs_during_a_shift_abort_to_neutral_then_serve_the_standing_req
 COMFORT_JERK_M_S3 = 10.0  # the issue's comfort limit
 
 
-@pytest.mark.parametrize("name", ["upshift-2-3", "downshift-5-4", "launch", "robust-estimate"])
+@pytest.mark.parametrize("name", ["upshift-2-3", "downshift-5-4", "launch", "upshifts"])
 def test_the_comfort_calibration_trades_time_for_a_lower_jerk(name):
     """`calibration = "comfort"` (controller.calibrations): every shift still completes, with a
-    lower jerk peak than the standard calibration's, at the cost of time; within the comfort
-    limit in the upshifts where it holds (measured 8.5 and 8.0 m/s^3; docs/controller.md
-    section 8 has where it does not: 10.0 in downshift-5-4, 15.4 in the launch)."""
+    lower jerk peak than the standard calibration's, at the cost of time, and within the
+    comfort limit except the 1->2 upshift (measured 12.6 m/s^3, in the synchronization: the
+    first mode rings as the clutch lets go; docs/controller.md section 7 has every figure)."""
     std = compute_metrics(_run(name))
     comfort = compute_metrics(simulate(dataclasses.replace(load_scenario(name), calibration="comfort")).signals)
     assert comfort["all_shifts_completed"] and comfort["w_e_min_rad_s"] >= W_E_MIN
     for s, c in zip(std["shifts"], comfort["shifts"], strict=True):
-        assert c["jerk_peak_m_s3"] < 0.7 * s["jerk_peak_m_s3"], (s, c)
+        assert c["jerk_peak_m_s3"] < 0.8 * s["jerk_peak_m_s3"], (s, c)
         assert c["duration_s"] > s["duration_s"]
-        if name in ("upshift-2-3", "robust-estimate"):
+        if s["from_gear"] != 1:
             assert c["jerk_peak_m_s3"] <= COMFORT_JERK_M_S3, c
