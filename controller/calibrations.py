@@ -4,9 +4,8 @@ A calibration is a set of overrides of the TCU's parameter table (controller.par
 before the scenario's own `[tcu]` overrides. `standard` is the table's defaults. The torque
 changes of every phase are sized for a vehicle jerk (`j_max_m_s3`, controller.design): each
 program sets it a little under the jerk bound it is judged against (JERK_BOUND_M_S3), since
-the driveline's first mode adds its overshoot on top. `comfort` also creeps onto the kiss
-point more slowly and smooths the torque ramps' ends over more time; `sport` only raises the
-jerk. The numbers are ours (docs/controller.md section 8 gives their measured effect).
+the driveline's first mode adds its overshoot on top. `comfort` also smooths the torque
+ramps' ends over more time; `sport` only raises the jerk. The numbers are ours (docs/controller.md section 7 gives their measured effect).
 """
 from __future__ import annotations
 
@@ -14,7 +13,6 @@ CALIBRATIONS: dict[str, dict] = {
     "standard": {},
     "comfort": {
         "j_max_m_s3": 8.5,
-        "x_creep_rate_mm_s": 8.0,
         "t_T_smooth_s": 0.06,
         # the full torque (224 N m) fades at this jerk in 1st gear in about 0.7 s: the opening's
         # bound must leave that time, or it cuts the fade short with a step

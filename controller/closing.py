@@ -5,26 +5,24 @@ x_kiss_est - kiss_unc - x_gts_margin, where the clutch is surely open; the synch
 usually taken it there already, so the phase lasts a tick or two. A launch waits there for the
 pedal.
 
-Slipping-closing (ours; the paper's C1-C4 structure with our references):
+Slipping-closing (ours; the paper's C1 + C3 idea, the engine's torque from its inertia and the
+estimated clutch torque; its C2 and C4 are retired):
 
-- the approach: until the torque estimate feels the disks touch (`controller.kiss`), the
-  bearing creeps through the band at the rate whose torque rise gives the program's jerk
-  through the nominal slope (`x_creep_step_mm`), so a kiss point anywhere in the band is met
-  at the jerk bound; then this shift's kiss point is where the torque started;
-- the car's torque plan T_c_plan: from what the clutch gives when felt, up at the slipping
-  car's jerk-sized rate (S-shaped) to the driver's torque plus T_hump_nm: the clutch's torque
-  is the car's;
+- the car's torque plan T_c_plan: up at the slipping car's jerk-sized rate (S-shaped) to the
+  driver's torque plus T_hump_nm (below T_e_max - T_room_min: the engine must end above it),
+  mapped to the bearing from this shift's kiss point, which starts at the band's near end and
+  moves to where the disks are felt (`controller.kiss`); the bearing leads the actuator's lag;
 - the landing: the slip s must reach zero with zero slip rate (the no-lurch condition, eq. 16).
-  The deceleration that still lands it is r(s) (`landing_decel_rad_s2`: the difference clutch
-  less engine torque falling at T_land_rate_nm_s, and the last s_final_rad_s at the slip jerk
-  rho_final_rad_s3); the engine, whose torque the car does not feel while the clutch slips,
-  is asked for T_c_plan - J_e (r(s) - a_c), at least T_e_min: it is cut while the clutch
-  pulls it down and comes back to meet the clutch's torque as the slip lands (C1 + the
-  estimated clutch torque, no speed loop);
-- the clutch keeps the plan, corrected within T_c_band_nm for what the engine does not do
-  (its estimated torque against the request it had) and, while landing, for the slip rate's
-  error; C4 (the paper's PI on the clutch torque, KP4 and KI4) trims the bearing for the
-  characteristic's error once the disks are felt; the bearing leads the actuator's lag.
+  The deceleration that still lands it is r(s) (`references.landing_decel`: a square-root law
+  at the slip jerk T_land_rate_nm_s / J_e, the last s_final_rad_s an exponential at
+  k_final_1_s to s_end_rad_s just below zero); the engine, whose torque the car does not feel
+  while the clutch slips, is asked for T_c_plan - J_e (r(s) - a_car) - i_land, at least
+  T_e_min: cut while the clutch pulls it down, back to meet the clutch's torque as the slip
+  lands. The slip lands on s_hold until the plan is steady and the engine follows its request
+  (released at a_hold_release), on s_unfelt until the disks are felt; a learned engine lag
+  (controller.engine_lag) moves the landing earlier and slower;
+- i_land integrates the slip rate's error within +-T_c_band_nm (the ECU estimate's bias, the
+  clutch characteristic's error) and moves into the bearing's map at 1 / t_offload_s.
 
 A launch (from standstill, until the clutch shaft is at w_lock_min) holds the engine at
 w_e_launch with the clutch instead, the engine's torque going to the driver's (a hill start

@@ -1,9 +1,10 @@
-"""The TCU's own belief of the clutch characteristic and its inverse (the C4 feedforward).
+"""The TCU's own belief of the clutch characteristic and its inverse (the closing's bearing map).
 
 Nominal shape (our choice, the paper's Fig. 2 is lost): zero up to the kiss estimate, a
 quadratic toe of length x_toe, then linear with slope k_lin; C1 at the joint, so
-c_toe = k_lin / (2 x_toe). Only the kiss point is learned (`controller.kiss`); C4's integrator
-absorbs the rest of the mismatch with the true curve.
+c_toe = k_lin / (2 x_toe). Only the kiss point is learned (`controller.kiss`); within a shift
+the landing's integral moves the map for the rest of the mismatch with the true curve
+(controller.closing).
 
 The inverse x(T) - x_kiss is a calibration table, uniform in torque: a lookup is one multiply,
 one truncation and one interpolation, and the square root of the toe is taken in init only.

@@ -8,7 +8,7 @@ x_rate_max * dt per tick, every engaged torque command at most T_e_rate * dt.
 
 C1 + C3 (engine speed, clutch open):  Te_ref = Je dw_e_ref/dt + C3(w_e_ref - w_e) + Tc_hat
 The shift phases' laws: controller.opening (slipping-opening), controller.synchro
-(synchronization), controller.closing (go-to-slipping, slipping-closing: C1, the landing, C4).
+(synchronization), controller.closing (go-to-slipping, slipping-closing: the torque plan and the landing).
 """
 from blocks.jit import njit
 from controller.pi import pi_bumpless, pi_step

@@ -1,7 +1,8 @@
 """The TCU's parameter table: every tunable of the gearshift controller with unit, range, source.
 
 `source="paper"` values are Glielmo et al. (2006): the model constants of Section II (the TCU's
-nominal model of the car, not the plant's truth) and the C2/C3/C4 integral gains of Section IV-B.
+nominal model of the car, not the plant's truth) and C3's integral gain of Section IV-B (C2 and C4
+are retired).
 Everything else is the project's choice (Table II of the paper, the per-gear proportional
 gains, is lost; our replacement is the bandwidth design of `controller.design`, see
 docs/controller.md). Derived constants (per-gear gains, filter coefficients, tick counts, the
@@ -33,18 +34,18 @@ RETIRED = {
     'w_slip_detect_rad_s': 'the opening no longer watches for slip',
     't_rise_min_s': "the closing's torque rises at the jerk-sized rate (j_max_m_s3)",
     't_rise_max_s': "the closing's torque rises at the jerk-sized rate (j_max_m_s3)",
-    'sc_torque_frac': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    'sc_torque_frac': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and k_final_1_s',
     'T_c_target_min_nm': "the closing follows the engine's torque (no clutch acceleration target)",
     'a_c_max_rad_s2': "the closing follows the engine's torque (no clutch acceleration target)",
-    'tau_land_s': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    'tau_land_s': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and k_final_1_s',
     'b5_1_s': "the synchronizer's cone follows a torque law (T_s_end_nm and the jerk-sized rate), not a speed loop",
     'KI5_1_s': "the synchronizer's cone follows a torque law (T_s_end_nm and the jerk-sized rate), not a speed loop",
     't_sync_s': "the synchronizer's cone follows a torque law (T_s_end_nm and the jerk-sized rate), not a speed ramp",
     'k_sync_land_nm_s': "the cone's torque comes down at the jerk-sized rate to T_s_end_nm",
-    'r_end_rad_s2': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
-    't_land_tail_s': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
-    'land_share': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
-    'r_land_max_rad_s2': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and rho_final_rad_s3',
+    'r_end_rad_s2': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and k_final_1_s',
+    't_land_tail_s': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and k_final_1_s',
+    'land_share': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and k_final_1_s',
+    'r_land_max_rad_s2': 'the closing lands the slip with T_land_rate_nm_s, s_final_rad_s and k_final_1_s',
     's_flare_rad_s': 'the closing goes straight to a landing (no slip plateau to flare from)',
     'T_there_gain': 'the closing goes straight to a landing (no torque handover stage)',
     't_handover_max_s': 'the closing goes straight to a landing (no torque handover stage)',
@@ -53,6 +54,8 @@ RETIRED = {
     's_ref_min_rad_s': 'the closing has no slip reference',
     'w_gts_tol_rad_s': "go-to-slipping ends at the band's near end with w_slip_gts of slip",
     'x_gts_tol_mm': 'the opening pulls the gear once the torque has faded',
+    'x_creep_rate_mm_s': "the closing's bearing follows its torque plan from the band's near end (T_rate_nm_s through the clutch's slope): no separate creep",
+    'kd_s': "the landing's slip rate is the engine's (references.landing_decel and the landing's integral, KI_land_1_s)",
 }
 
 P = Param
@@ -86,7 +89,7 @@ TCU = ParamTable(
         P("x_rate_max_mm_s", 200.0, "mm/s", 5.0, 5000.0, "fastest bearing reference rate the TCU asks for (actuator limit)"),
         P("T_s_max_nm", 20.0, "N m", 0.0, 200.0, "synchronizer torque request limit"),
         P("T_s_end_nm", 1.0, "N m", 0.0, 20.0, "the synchronizer's cone keeps this torque until the gear is in (the plant's sleeve goes through once the cone has closed the speed difference); the car feels i T_s_end end"),
-        P("T_c_ref_max_nm", 450.0, "N m", 10.0, 2000.0, "clutch torque reference limit (C2 output); above the map's capacity so that the bearing travel, not the torque, is what saturates when the map is optimistic"),
+        P("T_c_ref_max_nm", 450.0, "N m", 10.0, 2000.0, "clutch torque reference limit; above the map's capacity so that the bearing travel, not the torque, is what saturates when the map is optimistic"),
         # the TCU's nominal clutch characteristic: quadratic toe then linear, shifted by the kiss estimate
         P("x_kiss_init_mm", 3.6, "mm", 0.5, 8.0, "initial kiss-point estimate (medium wear belief)"),
         P("x_toe_mm", 0.6, "mm", 0.05, 3.0, "toe length of the TCU's nominal characteristic"),
@@ -134,11 +137,9 @@ TCU = ParamTable(
         P("x_kiss_unc_mm", 0.5, "mm", 0.0, 4.0, "how far the kiss belief may be off before anything is learned: the bearing moves fast to this far below it, then creeps"),
         P("x_kiss_unc_max_mm", 2.0, "mm", 0.0, 4.0, "the widest band: after a kiss point found outside the band (the synchronization's approach touched the disks, or a sample that far off)"),
         P("x_kiss_unc_min_mm", 0.3, "mm", 0.0, 4.0, "the band the creep shrinks to while the learned kiss point keeps being confirmed"),
-        P("x_creep_rate_mm_s", 40.0, "mm/s", 0.5, 200.0, "bearing rate through the kiss belief's band until the clutch is felt, at most the rate whose torque rise through k_lin gives the program's jerk"),
         P("t_kiss_lag_s", 0.0, "s", 0.0, 0.5, "lag between the bearing and the felt torque (actuator + estimate): the found kiss point is corrected by rate * this"),
         P("t_gts_max_s", 0.5, "s", 0.01, 5.0, "go-to-slipping timeout: continue into slipping-closing"),
         # slipping-closing references
-        P("kd_s", 0.5, "-", 0.0, 2.0, "slip-rate feedback while the slip lands, as a share of Je (1: the whole observed torque error at once)"),
         P("x_lead_gain", 1.0, "-", 0.0, 2.0, "lead on the closing's bearing reference, as a share of tau_x (1 cancels a first-order actuator's lag)"),
         P("T_hump_nm", 40.0, "N m", 0.0, 300.0, "in slipping-closing the car's torque may rise this far above the driver's: the engine's inertia, given to the car while the clutch pulls the engine down"),
         P("T_land_rate_nm_s", 2500.0, "N m/s", 100.0, 1e5, "the landing: the clutch's torque less the engine's comes down at this rate as the slip lands (the engine's torque rising, which the car does not feel while the clutch slips)"),
@@ -202,7 +203,7 @@ TCU = ParamTable(
         ("T_fade_rate_nm_s", np.float64, (N_GEARS + 1,)),  # engine torque rate that gives j_max, clutch locked, the first mode's overshoot included
         ("T_fade_slope_step", np.float64, (N_GEARS + 1,)),
         ("kc_accel", np.float64, (N_GEARS + 1,)),          # clutch-shaft acceleration per N m of slipping clutch, i^2 / (J_w + J_c i^2)
-        ("x_creep_step_mm", np.float64, (N_GEARS + 1,)),   # creep per tick: x_creep_rate within T_rate / k_lin
+        ("x_creep_step_mm", np.float64, (N_GEARS + 1,)),   # the bearing's rise per tick as the plan's torque rises: T_rate / k_lin dt
         ("n_open_max", np.int64, ()),
         ("n_T_smooth", np.int64, ()),
         ("n_launch_max", np.int64, ()),
