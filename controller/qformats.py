@@ -32,7 +32,7 @@ FORMATS = {
     'dw.a_e_rad_s2': (-1884.8101732829352, 2264.528893764148, 'int32', 19, 'measured x2'),
     'dw.a_w_obs_rad_s2': (-10.773937562774634, 55.11550004208212, 'int32', 25, 'measured x2'),
     'dw.bad_count': (0.0, 0.0, 'int', 0, 'integer, measured'),
-    'dw.bias0_nm': (-1.2969608817492908, 16.1, 'int32', 26, 'measured x2'),
+    'dw.bias0_nm': (-563.0309151471021, 1279.651438478008, 'int32', 20, 'measured x2 + bound: mean(d) -+ p.bias_gain_max max|T_e_est| [-563.031, 1279.65]'),
     'dw.bias1': (-1.0, 1.0, 'int32', 30, 'measured x2 + clamp +-p.bias_gain_max [-1, 1]'),
     'dw.bias_acc.n': (0.0, 1.065853786944029, 'int32', 30, 'measured x2 + bound: a weighted mean of 1 [0, 1]'),
     'dw.bias_acc.sum_T': (-74.92, 505.56, 'int32', 22, 'measured x2 + bound: a weighted mean of u.T_e_est_nm [-74.92, 505.56]'),

@@ -42,6 +42,7 @@ MODES = ("lockstep", "realtime")
 LOCKSTEP_REPLY_TIMEOUT_S = 1.0  # a lost reply costs this much; the VM runs ~20x slower; a dead TCU is caught by the supervisor
 START_TIMEOUT_S = 600.0  # node start-up incl. numba import and cache load: minutes inside the emulated VM
 SUPERVISE_PERIOD_S = 0.02
+TCU_STOP_TIMEOUT_S = 30.0  # the TCU stops once the bus is quiet for its idle time; slack for the emulated VM
 # Fault injection for the supervision tests: the TCU node process exits abruptly (status 3)
 # once it has made this many steps. Not an option of the command line on purpose.
 DIE_AT_ENV = "AMT_HIL_TCU_DIE_AT_STEP"
@@ -493,11 +494,17 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
                 raise HilError(f"nodes did not start within {START_TIMEOUT_S:.0f} s")
         sup.release(ticks())
         stop.set()
-        tcu.join(10.0)
+        tcu.join(TCU_STOP_TIMEOUT_S)
         recorder.drain(0.05)
-        if tcu.exitcode not in (0, None) and tcu.name not in sup.killed:
-            raise HilError(f"TCU node failed at exit (exit code {tcu.exitcode})")
+        if tcu.is_alive():
+            raise HilError(f"TCU node did not stop within {TCU_STOP_TIMEOUT_S:.0f} s of the plant's end "
+                           f"(still serving the bus after {ticks()} ticks)")
+        if tcu.exitcode != 0 and tcu.name not in sup.killed:
+            raise HilError(f"TCU node failed at exit (exit code {tcu.exitcode}) after {ticks()} ticks")
         w = Path(workdir)
+        for node, f in (("PLANT", "plant_state.json"), ("TCU", "tcu_counts.json")):
+            if not (w / f).exists() and node.lower() + "-node" not in sup.killed:
+                raise HilError(f"{node} node left no results ({f}) after {ticks()} ticks")
         if plant.name in sup.killed:  # what the plant made before it was killed
             sig_all = np.load(w / "plant_sig.npy")
             done = int(np.count_nonzero(np.abs(sig_all["t"] - np.arange(n) * TICK_S) < 1e-12 * (1 + np.arange(n))))

@@ -213,6 +213,7 @@ class TcuNode:
         moves the next own step a slack later."""
         recv = self.bus.recv
         handle = self._handle
+        own = self._own_ids
         clock = time.perf_counter
         slack = OWN_CLOCK_SLACK * own_clock_s
         next_own = float("inf")
@@ -232,7 +233,11 @@ class TcuNode:
                 if now - last_frame >= idle_s and stopped():
                     return "stopped"
                 continue
-            last_frame = now
+            # only the others' frames are the bus's activity: on a bus that echoes its senders
+            # (udp_multicast) the TCU's own frames, sent every tick by its own clock, would
+            # keep a bus the plant has left looking busy for ever
+            if msg.arbitration_id not in own:
+                last_frame = now
             steps = handle(msg)
             if steps and own_clock_s > 0:
                 next_own = now + slack

@@ -290,6 +290,12 @@ def _bias_means(out: dict) -> None:
               "sum_Td": (min(corners), max(corners), "u.T_e_est_nm d")}
     for name, (b_lo, b_hi, what) in bounds.items():
         _join(out, f"dw.bias_acc.{name}", b_lo, b_hi, f"bound: a weighted mean of {what} [{b_lo:.6g}, {b_hi:.6g}]")
+    # the fit's offset b0 = mean(d) - b1 mean(T), its gain on its clamp at most: the sample's
+    # shifts hardly learn (their bearing stays within about 1.1 mm of the kiss point, inside
+    # x_bias_open_mm), so a measured range would hold only a neutral's or a launch's fit
+    # (envelope-fine-sensors: 46 saturating stores in a 2->1 downshift)
+    g = out["p.bias_gain_max"][1] * max(abs(t_lo), abs(t_hi))
+    _join(out, "dw.bias0_nm", d_lo - g, d_hi + g, f"bound: mean(d) -+ p.bias_gain_max max|T_e_est| [{d_lo - g:.6g}, {d_hi + g:.6g}]")
 
 
 def qformats_source(formats: dict) -> str:

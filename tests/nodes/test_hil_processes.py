@@ -159,3 +159,21 @@ def _group_alive(pgid: int) -> bool:
         return True
     except ProcessLookupError:
         return False
+
+
+def test_a_real_time_two_process_run_over_udp_multicast_runs_to_its_end(tmp_path, udp_run):
+    """The regression of issue 27: the TCU's own clock sends every tick and udp_multicast echoes
+    a sender's frames, so a TCU that took its own echoes for the plant's never saw the bus go
+    quiet, never stopped, and the run died reading results it had not written."""
+    out = tmp_path / "o"
+    r = _run(AMT + ["run", "upshift-2-3", "--bus", f"udp_multicast:{GROUP}", "--mode", "realtime", "--out", str(out)])
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["hil"]["processes"] == 2 and m["hil"]["mode"] == "realtime" and m["hil"]["ticks"] == 2500
+    assert m["hil"]["tcu_own_clock_steps"] >= 0
+    lock = json.loads((udp_run[0] / "metrics.json").read_text())
+    # the same shift, completed; its timing is the machine's (a shared machine's lateness shows
+    # in the run's hil section, not here)
+    assert [(s["from_gear"], s["to_gear"], s["outcome"]) for s in m["shifts"]] == \
+        [(s["from_gear"], s["to_gear"], s["outcome"]) for s in lock["shifts"]] == [(2, 3, "completed")]
+    assert len(list(can.LogReader(str(out / "trace.blf")))) > 2500 * 3

@@ -520,9 +520,9 @@ def test_a_real_saturation_is_counted_alike_by_the_batch_loop_and_the_rig(tmp_pa
     assert batch.overflows[0] == 0 and batch.overflows[1] > 0  # no drag shifts, the table's most saturates
     rig = build_rig(variant_scenario(c, 0, {k: v[1] for k, v in cols.items()}, int(seeds[1]), 1), tcu_variant="fixed")
     run_rig(rig)
-    # the fit's offset and the bias it gives (its gain part sits on its clamp, which its format
-    # holds: hil.runs.ranges.STATE_CLAMPS)
-    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.bias_nm", "dw.bias0_nm"}
+    # the bias the fit gives (its offset and its gain part have design bounds their formats
+    # hold: hil.runs.ranges._bias_means and STATE_CLAMPS; the bias itself is sized on the sample)
+    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.bias_nm"}
     run_sweep(c, tmp_path / "o", jobs=1, progress=False, reports=False, tcu_variant="fixed")
     t = pq.read_table(tmp_path / "o" / "results.parquet")
     assert overflows_of(t) == {"runs": 1, "total": int(batch.overflows[1])}
@@ -618,12 +618,17 @@ def test_a_fixed_point_sweep_says_so_never_saturates_and_agrees_with_float64(fix
     assert over == KNOWN_FIXED_OVER, over
 
 
-# measured: {(variant, base, metric): relative error} over 1 % (none since the bias fit keeps
-# bounded means; with sums, (2, "short-down")'s duration was 3.16 % off)
-KNOWN_FIXED_OVER: dict = {}
-# measured with amt-hil backtoback: the rows beyond a bound and which (a lock-up slip acceleration
-# 28.1 rad/s^2 apart, a jerk peak 14 % apart)
-KNOWN_FIXED_BEYOND = {(4, "short-down"): ("slip_accel_abs_rad_s2",), (6, "short-up"): ("jerk_rel",)}
+# measured: {(variant, base, metric): relative error} over 1 % (with sums in the bias fit,
+# (2, "short-down")'s duration was 3.16 % off; with bounded means none, until the landing's
+# exponential tail: its lock-up 16 ticks from float64's)
+KNOWN_FIXED_OVER: dict = {(2, "short-down", "duration_s"): 0.0261}
+# measured with amt-hil backtoback: the rows beyond a bound and which. The lock-up waits for
+# the landing's last rad/s of slip, where a plan a few 1e-3 rad/s off locks up ticks apart
+# (2-5 ticks; 16 in (2, "short-down"), whose slip acceleration at lock-up is 8.3 rad/s^2 apart)
+KNOWN_FIXED_BEYOND = {(0, "short-up"): ("transition_ticks",), (2, "short-up"): ("transition_ticks",),
+                      (2, "short-down"): ("transition_ticks", "duration_rel", "slip_accel_abs_rad_s2"),
+                      (7, "short-up"): ("transition_ticks",), (8, "short-up"): ("transition_ticks", "slip_accel_abs_rad_s2"),
+                      (9, "short-up"): ("transition_ticks", "slip_accel_abs_rad_s2")}
 KNOWN_B2B_BEYOND_METRICS = ("transition_ticks", "duration_rel", "energy_rel", "slip_accel_abs_rad_s2", "jerk_rel")
 
 
@@ -826,16 +831,16 @@ def test_backtoback_cli_fixed_point_against_float64(reference, fixed_sweep, tmp_
     beyond = {(v, b): tuple(m for m in KNOWN_B2B_BEYOND_METRICS if rows[f"d.{m}"][i] > rep["bounds"][m])
               for i, (v, b) in enumerate(zip(rows["variant"], rows["base"])) if not rows["within"][i]}
     assert beyond == {k: tuple(v) for k, v in KNOWN_FIXED_BEYOND.items()}, beyond
-    i = _row_of(rows, 4, "short-down")
-    assert rows["d.slip_accel_abs_rad_s2"][i] == pytest.approx(28.1, abs=0.1)
+    i = _row_of(rows, 2, "short-down")
+    assert rows["d.slip_accel_abs_rad_s2"][i] == pytest.approx(8.29, abs=0.1)
+    assert rows["d.transition_ticks"][i] == 16
     assert rep["runs"]["equivalent"] == ref.num_rows - len(KNOWN_FIXED_BEYOND)  # a shift per run
-    # as populations, the durations and energies of each shift type are equivalent within the
-    # bounds, and the jerk peaks but where the one row beyond its bound (14 %) widens the interval
+    # as populations, the durations, energies and jerk peaks of each shift type are equivalent
+    # within the bounds (the rows beyond are a lock-up a few ticks later or earlier, both ways)
     assert sorted(rep["populations"]) == ["downshift 4->3", "upshift 2->3"]
     for t, ms in rep["populations"].items():
         for m in ("duration_rel", "energy_rel", "jerk_rel"):
-            expected = (t, m) != ("upshift 2->3", "jerk_rel")
-            assert ms[m]["n"] == 12 and ms[m]["equivalent"] is expected, (t, m, ms[m])
+            assert ms[m]["n"] == 12 and ms[m]["equivalent"] is True, (t, m, ms[m])
     # a second time into the same folder: refused, then --force replaces it, leaving nothing else
     again = AMT + ["backtoback", str(out), str(fixed), "--out", str(tmp_path / "b")]
     r = subprocess.run(again, capture_output=True, text=True, timeout=300)

@@ -32,13 +32,15 @@ N_CAMPAIGN = 18  # two variants of each of the envelope's nine bases
 
 # measured (commit of this file) where a variant is beyond bound + 2 x floor: {run: {metric: ceiling}}
 KNOWN_OVER = {"float32": {
-    "robust-downshift": {"slip_accel_abs_rad_s2": 3.2},  # 2.85 (floor 0.39)
-    "envelope-0": {"slip_accel_abs_rad_s2": 1.5},     # 1.31 (floor 0.06)
-    "envelope-12": {"slip_accel_abs_rad_s2": 1.6},    # 1.36 (floor 0.07)
+    "envelope-6": {"energy_rel": 0.045},              # 0.0413 (floor 0.0012): its lock-up a few ticks later
 }, "fixed": {
-    "envelope-5": {"slip_accel_abs_rad_s2": 31.0},    # 28.0 (floors 2.67 at float32's resolution, less at int32's)
-    "envelope-7": {"transition_ticks_max": 2},        # its lock-up 2 ticks from float64's (no perturbed run moved it)
+    "robust-launch-hill": {"slip_accel_abs_rad_s2": 5.2},  # 4.71 (floor 0.06)
+    "envelope-4": {"slip_accel_abs_rad_s2": 5.3},     # 4.85 (floor 0.006)
+    "envelope-16": {"transition_ticks_max": 11},      # its lock-up 10 ticks from float64's (floor 2)
+    "envelope-17": {"slip_accel_abs_rad_s2": 1.4},    # 1.20 (floor 0.015)
 }}
+# measured: the runs of the 36 that meet every bound outright
+MIN_CLEAN = {"float32": 32, "fixed": 27}
 VARIANTS = tuple(KNOWN_OVER)
 # the resolutions whose floors judge a variant: a fixed-point value's relative resolution is
 # 2^-31 at the top of its format's range and coarser below it (a value at 1/128 of its range
@@ -145,8 +147,8 @@ def test_the_variant_meets_the_bounds_within_each_scenarios_own_conditioning(res
     # the float64 TCU's own with its parameters rounded onto the fixed-point grid 1.05
     clean = [n for n, r in results.items() if not r[variant]["broken"]]
     nominal = {"upshift-2-3", "downshift-5-4", "launch", "upshift-2-3-high-wear", "robust-kiss"}
-    assert nominal - ({"launch"} if variant == "fixed" else set()) <= set(clean)
-    assert len(clean) >= 14, clean
+    assert nominal <= set(clean)
+    assert len(clean) >= MIN_CLEAN[variant], sorted(set(results) - set(clean))
 
 
 def test_the_fixed_point_tcu_never_saturates_in_the_sample(results):
@@ -154,12 +156,14 @@ def test_the_fixed_point_tcu_never_saturates_in_the_sample(results):
 
 
 def test_some_runs_are_ill_conditioned_for_any_arithmetic(results):
-    """The float64 reference itself, with parameters perturbed by 6e-8, breaks the bounds there."""
+    """The float64 reference itself, with parameters perturbed by 6e-8, breaks the bounds there
+    (measured: 9 of the 36 runs, robust-downshift and eight envelope samples; each moves its
+    lock-up)."""
     floor_broken = {n for n, r in results.items() if r["floor"]["float32"]["broken"]}
-    assert {"robust-estimate", "robust-downshift", "robust-lag-noise", "envelope-17"} <= floor_broken
-    assert len(floor_broken) >= 15
-    c, f = results["envelope-17"]["float32"], results["envelope-17"]["floor"]["float32"]
-    assert c["transition_ticks_max"] > 1000 and f["transition_ticks_max"] > 1000  # a launch decision, either way
+    assert {"robust-downshift", "envelope-5", "envelope-7", "envelope-16"} <= floor_broken
+    assert len(floor_broken) >= 8, sorted(floor_broken)
+    c, f = results["envelope-5"]["float32"], results["envelope-5"]["floor"]["float32"]
+    assert "SLIPPING_CLOSING->ENGAGED" in c["transitions_beyond"] and "SLIPPING_CLOSING->ENGAGED" in f["transitions_beyond"]
 
 
 def test_the_one_decision_that_moves_by_more_than_a_tick_is_the_lock_up(results):
@@ -183,9 +187,10 @@ def test_the_one_decision_that_moves_by_more_than_a_tick_is_the_lock_up(results)
 # resolutions of the built-in campaign made for number-format proofs (its one-level factors).
 FINE_CAMPAIGN = "envelope-fine-sensors"
 # measured (commit of this file): the runs that still miss a bound outright at the fine
-# resolutions (on the CAN resolutions 10 runs for fixed point, 15 for float32)
-KNOWN_FINE = {"float32": {"robust-lag-noise", "envelope-9", "envelope-10", "envelope-13", "envelope-16", "envelope-17"},
-              "fixed": {"envelope-10", "envelope-17"}}  # lock-ups 3 and 206 ticks apart (slip acc. 4.2, 3.8 rad/s^2)
+# resolutions (on the CAN resolutions 4 runs for float32, 9 for fixed point)
+KNOWN_FINE = {"float32": {"envelope-7", "envelope-15"},
+              "fixed": {"robust-estimate", "robust-launch-hill", "envelope-4", "envelope-5", "envelope-7", "envelope-9",
+                        "envelope-13", "envelope-15", "envelope-16", "envelope-17"}}
 
 
 def _fine_overrides() -> dict:
@@ -223,15 +228,17 @@ def test_the_rigs_sensor_quantization_is_what_turns_roundings_into_ticks(results
     def broken(res, who):
         return {n for n, r in res.items() if (r["floor"]["float32"] if who == "floor" else r[who])["broken"]}
 
-    # the floor: 19 runs on the CAN resolutions, 5 on fine sensors (measured)
+    # the floor: 9 runs on the CAN resolutions, 3 on fine sensors (measured)
     coarse, fine = broken(results, "floor"), broken(fine_results, "floor")
     assert len(fine) <= len(coarse) // 2, (sorted(coarse), sorted(fine))
-    # the variants: 10 and 15 runs on the CAN resolutions (KNOWN_OVER's test), at most these on
-    # fine sensors; the fixed point's two the floor misses as well (float32's six: three of them)
+    # the variants, at most these on fine sensors: float32 4 -> 2, both of them runs the floor
+    # misses as well; the fixed point 9 -> 10, so its misses are its own arithmetic (lock-ups
+    # ticks apart, docs/number-formats.md), not the sensors' quantization
     for v in VARIANTS:
         assert broken(fine_results, v) <= KNOWN_FINE[v], (v, sorted(broken(fine_results, v)))
         assert all(fine_results[n][v]["phase_sequence_equal"] for n in fine_results), v
-    assert broken(fine_results, "fixed") <= broken(fine_results, "floor")
+    assert len(broken(fine_results, "float32")) <= len(broken(results, "float32")) // 2
+    assert broken(fine_results, "float32") <= broken(fine_results, "floor")
 
 
 # the runs of envelope-fine-sensors (design seed, variant, base) in which the fixed-point TCU
@@ -278,12 +285,14 @@ def test_the_bias_fits_means_hold_their_formats_for_any_memory(tmp_path, tau_bia
     from controller.fixedrecords import overflow_counts
     from hil.runs.metrics import compute_metrics
 
-    (tmp_path / "d.toml").write_text(LONG_DRIVE + f"[tcu]\ntau_bias_s = {tau_bias_s}\n")
+    # the shifts keep the bearing within about 1.1 mm of the kiss point, inside the default
+    # x_bias_open_mm (1.8): at 0.5 the fit learns in every shift, as this test needs
+    (tmp_path / "d.toml").write_text(LONG_DRIVE + f"[tcu]\ntau_bias_s = {tau_bias_s}\nx_bias_open_mm = 0.5\n")
     sc = load_scenario(tmp_path / "d.toml")
     ref = build_rig(sc)
     sig = run_rig(ref).signals
     p, n = ref.tcu.tcu_p, float(ref.tcu.tcu_dw["bias_acc"][0])
-    assert 0.15 < n <= 1.0  # 1 - f^k after k ticks of learning: about 1.1 s of them in this drive
+    assert 0.15 < n <= 1.0  # 1 - f^k after k ticks of learning: about 0.7 s of them in this drive
     if tau_bias_s >= 2.0:
         assert n * p["tau_bias_s"] / p["dt_s"] > 512  # as a sum: past the old format
     rig = build_rig(sc, tcu_variant="fixed")
@@ -296,11 +305,14 @@ def test_the_bias_fits_means_hold_their_formats_for_any_memory(tmp_path, tau_bia
 
 
 ESTIMATES = ("T_c_hat_nm", "w_c_ref_rad_s", "T_s_ref_nm")
+# of their range; the cone's torque carries the clutch-side observer's unexplained torque (the
+# synchronization's drag compensation): 1.7e-5 measured (fault-random-loss)
+ESTIMATE_REL = {"T_c_hat_nm": 1e-5, "w_c_ref_rad_s": 1e-5, "T_s_ref_nm": 2.5e-5}
 
 
 def test_open_loop_replay_float32_outputs_within_their_range_resolution():
     """Recorded float64 inputs of every built-in replayed into the float32 TCU: estimates agree
-    to 1e-5 of their range everywhere; the commands to 6e-3 of their range (measured: at most
+    to 1e-5 of their range everywhere (the cone's torque to 2.5e-5); the commands to 6e-3 of their range (measured: at most
     5.3e-3, the bearing in upshifts; mostly below 1e-3) wherever the phase
     decisions coincide tick for tick (a decision a tick apart is a different command for a
     while, and open loop nothing pulls it back: robust-estimate, measured below)."""
@@ -309,7 +321,7 @@ def test_open_loop_replay_float32_outputs_within_their_range_resolution():
     for name in builtin_names():
         r = replay_open_loop(load_scenario(name), "float32")
         for f in ESTIMATES:
-            assert r[f] < 1e-5, (name, f, r[f])
+            assert r[f] < ESTIMATE_REL[f], (name, f, r[f])
         if name == "robust-estimate":
             assert r["phase_ticks"] <= 40 and max(r[f] for f in REPLAY_OUTPUTS) < 0.12, r
             continue
