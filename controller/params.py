@@ -134,9 +134,9 @@ TCU = ParamTable(
         # go-to-slipping
         P("x_gts_margin_mm", 0.2, "mm", 0.0, 2.0, "go-to-slipping stops this far before the kiss estimate"),
         P("w_slip_gts_rad_s", 15.0, "rad/s", 0.0, 100.0, "the bearing approaches the kiss point only with at least this slip"),
-        P("x_kiss_unc_mm", 0.5, "mm", 0.0, 4.0, "how far the kiss belief may be off before anything is learned: the bearing moves fast to this far below it, then creeps"),
+        P("x_kiss_unc_mm", 0.5, "mm", 0.0, 4.0, "how far the kiss belief may be off before anything is learned: the bearing moves fast to this far below it, then rises with the torque plan"),
         P("x_kiss_unc_max_mm", 2.0, "mm", 0.0, 4.0, "the widest band: after a kiss point found outside the band (the synchronization's approach touched the disks, or a sample that far off)"),
-        P("x_kiss_unc_min_mm", 0.3, "mm", 0.0, 4.0, "the band the creep shrinks to while the learned kiss point keeps being confirmed"),
+        P("x_kiss_unc_min_mm", 0.3, "mm", 0.0, 4.0, "the band shrinks to this while the learned kiss point keeps being confirmed"),
         P("t_kiss_lag_s", 0.0, "s", 0.0, 0.5, "lag between the bearing and the felt torque (actuator + estimate): the found kiss point is corrected by rate * this"),
         P("t_gts_max_s", 0.5, "s", 0.01, 5.0, "go-to-slipping timeout: continue into slipping-closing"),
         # slipping-closing references

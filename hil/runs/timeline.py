@@ -35,7 +35,7 @@ WHAT = {
     "release": "the clutch's capacity comes off; the gear is pulled out",
     "sync": "the synchronizer's cone brings the clutch shaft to the new gear's speed",
     "approach": "the bearing moves fast to the near end of the kiss belief's band",
-    "to first torque": "the bearing creeps through the band until the disks carry torque",
+    "to first torque": "the bearing rises through the band at the torque plan's rate until the disks carry torque",
     "inertia phase": "the clutch's torque rises to the car's plan, the engine is pulled to the new speed",
     "landing": "the engine meets the clutch's torque: the slip lands with zero slip rate",
 }
