@@ -42,10 +42,16 @@ MODES = ("lockstep", "realtime")
 LOCKSTEP_REPLY_TIMEOUT_S = 1.0  # a lost reply costs this much; the VM runs ~20x slower; a dead TCU is caught by the supervisor
 START_TIMEOUT_S = 600.0  # node start-up incl. numba import and cache load: minutes inside the emulated VM
 SUPERVISE_PERIOD_S = 0.02
-TCU_STOP_TIMEOUT_S = 30.0  # the TCU stops once the bus is quiet for its idle time; slack for the emulated VM
+# the TCU stops once the bus is quiet for its idle time: this is slack for the emulated VM
+# (STOP_TIMEOUT_ENV overrides it, in seconds)
+TCU_STOP_TIMEOUT_S = 30.0
+STOP_TIMEOUT_ENV = "AMT_HIL_TCU_STOP_TIMEOUT_S"
 # Fault injection for the supervision tests: the TCU node process exits abruptly (status 3)
 # once it has made this many steps. Not an option of the command line on purpose.
 DIE_AT_ENV = "AMT_HIL_TCU_DIE_AT_STEP"
+# Fault injection for the supervision tests: the TCU node ignores the supervisor's stop and
+# keeps serving the bus (a hung node)
+IGNORE_STOP_ENV = "AMT_HIL_TCU_IGNORE_STOP"
 
 
 class HilError(RunError):
@@ -328,7 +334,8 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
         with _FrozenHeap():  # before `ready`: its collection is start-up, not the plant's first tick
             ready.set()
             own = TICK_S if mode == "realtime" else 0.0  # lock-step: the plant's frames are the clock
-            served = tcu.serve(stop.is_set, 0.01, die_at, own) if not 0 <= die_at <= tcu.j else "step"
+            stopped = (lambda: False) if os.environ.get(IGNORE_STOP_ENV) else stop.is_set
+            served = tcu.serve(stopped, 0.01, die_at, own) if not 0 <= die_at <= tcu.j else "step"
         if served == "step":
             os._exit(3)
         tcu.poll(0.0)
@@ -494,10 +501,11 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
                 raise HilError(f"nodes did not start within {START_TIMEOUT_S:.0f} s")
         sup.release(ticks())
         stop.set()
-        tcu.join(TCU_STOP_TIMEOUT_S)
+        stop_s = float(os.environ.get(STOP_TIMEOUT_ENV, TCU_STOP_TIMEOUT_S))
+        tcu.join(stop_s)
         recorder.drain(0.05)
         if tcu.is_alive():
-            raise HilError(f"TCU node did not stop within {TCU_STOP_TIMEOUT_S:.0f} s of the plant's end "
+            raise HilError(f"TCU node did not stop within {stop_s:g} s of the plant's end "
                            f"(still serving the bus after {ticks()} ticks)")
         if tcu.exitcode != 0 and tcu.name not in sup.killed:
             raise HilError(f"TCU node failed at exit (exit code {tcu.exitcode}) after {ticks()} ticks")

@@ -14,7 +14,7 @@ import can
 import numpy as np
 import pytest
 
-from hil.nodes.runner import DIE_AT_ENV
+from hil.nodes.runner import DIE_AT_ENV, IGNORE_STOP_ENV, STOP_TIMEOUT_ENV
 from hil.runs.metrics import compute_metrics
 from hil.sim.cosim import simulate
 from hil.sim.scenario import load_scenario
@@ -108,6 +108,22 @@ def test_a_dying_tcu_node_is_reported_within_a_few_ticks_and_the_trace_stays_rea
     assert not (tmp_path / "o").exists()
     frames = list(can.LogReader(str(trace)))
     assert sum(f.arbitration_id == 0x0B0 for f in frames) == 700
+
+
+def test_a_tcu_node_that_does_not_stop_is_reported_in_one_line_and_keeps_the_trace(tmp_path):
+    """A hung TCU (it keeps serving the bus after the plant's end): the supervisor waits its
+    stop timeout, names the node and what it was doing, and the folder keeps the whole trace."""
+    out = tmp_path / "o"
+    r = _run(AMT + ["run", "upshift-2-3", "--bus", f"udp_multicast:{GROUP}", "--out", str(out)],
+             env={IGNORE_STOP_ENV: "1", STOP_TIMEOUT_ENV: "2"})
+    assert r.returncode == 2
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "TCU node did not stop within 2 s of the plant's end" in err[0], err
+    assert "still serving the bus after 2500 ticks" in err[0] and f"kept {out}/" in err[0], err
+    assert sorted(p.name for p in out.iterdir()) == ["incomplete.json", "trace.blf"]
+    assert "did not stop" in json.loads((out / "incomplete.json").read_text())["reason"]
+    frames = list(can.LogReader(str(out / "trace.blf")))
+    assert sum(f.arbitration_id == 0x0B0 for f in frames) == 2500  # every tick's trigger
 
 
 def test_a_dying_tcu_node_keeps_the_run_folder_with_its_complete_trace(tmp_path):
