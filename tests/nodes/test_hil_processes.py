@@ -14,6 +14,7 @@ import can
 import numpy as np
 import pytest
 
+from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.nodes.runner import DIE_AT_ENV, IGNORE_STOP_ENV, STOP_TIMEOUT_ENV
 from hil.runs.metrics import compute_metrics
 from hil.sim.cosim import simulate
@@ -123,7 +124,8 @@ def test_a_tcu_node_that_does_not_stop_is_reported_in_one_line_and_keeps_the_tra
     assert sorted(p.name for p in out.iterdir()) == ["incomplete.json", "trace.blf"]
     assert "did not stop" in json.loads((out / "incomplete.json").read_text())["reason"]
     frames = list(can.LogReader(str(out / "trace.blf")))
-    assert sum(f.arbitration_id == 0x0B0 for f in frames) == 2500  # every tick's trigger
+    speeds = load_dbc(DEFAULT_DBC).messages["PLANT_Speeds"].frame_id
+    assert sum(f.arbitration_id == speeds for f in frames) == 2500  # every tick's trigger
 
 
 def test_a_dying_tcu_node_keeps_the_run_folder_with_its_complete_trace(tmp_path):

@@ -106,3 +106,21 @@ def test_metrics_over_vcan_match_the_in_process_run(vcan_run):
         assert abs(a["duration_s"] - b["duration_s"]) <= 0.005
         assert abs(a["energy_J"] - b["energy_J"]) <= 0.05 * abs(b["energy_J"]) + 5.0
     assert abs(hil["w_e_min_rad_s"] - sim["w_e_min_rad_s"]) < 1.0
+
+
+def test_a_real_time_two_process_run_over_vcan_runs_to_its_end(tmp_path):
+    """Issue 27's regression on SocketCAN: a real-time run (the TCU on its own clock) ends with
+    both nodes' results. In the emulated VM the plant cannot keep real time, so what is checked
+    is that the run ends whole, not its shift quality (that is the lock-step run's, above)."""
+    from hil.can.bus import parse_bus
+    from hil.nodes.runner import run_hil
+    from hil.sim.scenario import load_scenario
+
+    trace = tmp_path / "rt.asc"
+    result = run_hil(load_scenario("upshift-2-3"), parse_bus("socketcan:vcan0"), "realtime", trace=trace)
+    h = result.hil
+    assert h["processes"] == 2 and h["mode"] == "realtime" and h["ticks"] == 2500
+    assert len(result.signals) == 2500 and h["tcu_own_clock_steps"] >= 0
+    frames = list(can.LogReader(str(trace)))
+    speeds = load_dbc(DEFAULT_DBC).messages["PLANT_Speeds"].frame_id
+    assert sum(f.arbitration_id == speeds for f in frames) == 2500  # every tick's trigger, traced
