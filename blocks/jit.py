@@ -11,6 +11,8 @@ Every jitted function in `controller/`, `plant/` and `hil/` is decorated with `n
 - ``error_model="numpy"``: a division by zero gives inf/nan instead of raising; the blocks
   check their own inputs and return status codes, they never raise.
 
+Record names in symbols: by their layout, not by a process's counter (`_mangle_records_by_layout`).
+
 Stale cache guard: numba keys a cached function on its own source file only, so a cached caller
 (the closed loop in hil/cosim.py) would keep running an old `plant_step` inlined into it after
 plant/ changed. On import, this module hashes every source file that holds jitted code (in subpackages too);
@@ -28,6 +30,24 @@ JIT_OPTIONS = dict(cache=True, fastmath=False, nogil=True, error_model="numpy")
 _ROOT = Path(__file__).resolve().parents[1]
 _JIT_PACKAGES = ("blocks", "controller", "plant", "hil")
 _STAMP = "amt-hil-sources.sha256"
+
+
+def _mangle_records_by_layout() -> None:
+    """numba names a record type in symbol names by its type code, a counter of the process that
+    made the type (`types.Record.mangling_args`). Code cached by two processes can thus give
+    one symbol to functions compiled for two different records, and a process that loads both
+    libraries links the second caller to the first definition: code for another layout, a
+    segfault (the float32 and the fixed-point TCU nodes in one process, each compiled and
+    cached by a process of its own). Named by a digest of the record's description instead
+    (fields, types, offsets, titles, size), one name is one layout in every process."""
+    def mangling_args(self):
+        digest = int.from_bytes(hashlib.sha1(self.name.encode()).digest()[:7], "big")
+        return self.__class__.__name__, (digest,)
+
+    numba.core.types.Record.mangling_args = property(mangling_args)
+
+
+_mangle_records_by_layout()
 
 
 def njit(fn):
