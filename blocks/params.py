@@ -6,8 +6,9 @@ reads as ``p["name"]``. Derived constants (reciprocals, products) are computed b
 ``init`` into its parameter record, so the 1 kHz step only multiplies and adds.
 
 `source` says where a value comes from: ``"paper"`` (Glielmo et al. 2006, Section II) or
-``"ours"`` (the project's choice: the paper's Tables I-III and Fig. 2 were lost; see
-docs/parameters.md, generated from these tables).
+``"ours"`` (the project's choice: the paper's Tables I-III and Fig. 2 were lost). The tables
+are generated into docs/controller.md section 9 (the TCU's) and docs/plant.md (the plant's), and
+a test keeps each one the generated one.
 """
 from __future__ import annotations
 
