@@ -91,7 +91,10 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     # and on zero once it is steady
     settled = dw["felt"] != 0 and abs(dw["T_c_plan_slope_nm"]) <= p["T_slope_step"][g]
     T_c = T_plan if dw["felt"] != 0 else dw["T_c_hat_nm"]  # until felt the plan runs ahead of the clutch
-    s_land, rho = _lagging_engine(p, dw, s, T_c, p["i_tot"][g] * dw["a_w_obs_rad_s2"])
+    # the clutch shaft's acceleration through the car, the wheels' observed: the clutch shaft's
+    # own observer still carries the synchronizer's deceleration for a while after the gear is in
+    a_car = p["i_tot"][g] * dw["a_w_obs_rad_s2"]
+    s_land, rho = _lagging_engine(p, dw, s, T_c, a_car)
     # the hold comes off (and back on) at a_hold_release: the law's input never steps
     hold = lit(s, 0.0) if settled and _engine_there(p, dw, T_hat) else p["s_hold_rad_s"]
     dw["s_hold_now_rad_s"] = rate_limit(dw["s_hold_now_rad_s"], hold, p["s_hold_step"])
@@ -105,9 +108,6 @@ def _landing_torques(p, dw, u, g, T_hat, s):
     # meets the clutch's torque as the plan has it, less the integral of the slip rate's error
     # (what the engine gives beyond the TCU's belief, the ECU estimate's bias, or the clutch's
     # characteristic's error: J_e (ds/dt + r) of torque too much)
-    # the clutch shaft's acceleration through the car, the wheels' observed: the clutch shaft's
-    # own observer still carries the synchronizer's deceleration for a while after the gear is in
-    a_car = p["i_tot"][g] * dw["a_w_obs_rad_s2"]
     T_e = T_c - p["J_e"] * (r - a_car) - dw["i_land_nm"]
     if dw["felt"] != 0 and p["T_e_min_nm"] < T_e < p["T_e_max_nm"]:
         e_rate = dw["a_e_rad_s2"] - dw["a_c_rad_s2"] + r

@@ -459,10 +459,25 @@ def _stopped(pid: int) -> bool:
         return False
 
 
+def _stop_timeout_s() -> float:
+    """TCU_STOP_TIMEOUT_S, or STOP_TIMEOUT_ENV's seconds (read before a run: a bad value fails first)."""
+    raw = os.environ.get(STOP_TIMEOUT_ENV)
+    if raw is None:
+        return TCU_STOP_TIMEOUT_S
+    try:
+        s = float(raw)
+    except ValueError:
+        s = -1.0
+    if not s > 0.0:
+        raise HilError(f"{STOP_TIMEOUT_ENV}={raw!r}: a number of seconds above 0")
+    return s
+
+
 def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
     import blocks.jit  # noqa: F401  settles the stale-cache check once, before two nodes race on it
 
     n = scenario.n_ticks
+    stop_s = _stop_timeout_s()
     ctx = mp.get_context("spawn")
     rec_bus = open_bus(spec)
     # the recorder shares the cores with both nodes: its socket must hold what arrives while
@@ -501,7 +516,6 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
                 raise HilError(f"nodes did not start within {START_TIMEOUT_S:.0f} s")
         sup.release(ticks())
         stop.set()
-        stop_s = float(os.environ.get(STOP_TIMEOUT_ENV, TCU_STOP_TIMEOUT_S))
         tcu.join(stop_s)
         recorder.drain(0.05)
         if tcu.is_alive():
@@ -510,9 +524,9 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
         if tcu.exitcode != 0 and tcu.name not in sup.killed:
             raise HilError(f"TCU node failed at exit (exit code {tcu.exitcode}) after {ticks()} ticks")
         w = Path(workdir)
-        for node, f in (("PLANT", "plant_state.json"), ("TCU", "tcu_counts.json")):
-            if not (w / f).exists() and node.lower() + "-node" not in sup.killed:
-                raise HilError(f"{node} node left no results ({f}) after {ticks()} ticks")
+        for label, proc, f in (("PLANT", plant, "plant_state.json"), ("TCU", tcu, "tcu_counts.json")):
+            if proc.name not in sup.killed and not (w / f).exists():
+                raise HilError(f"{label} node left no results ({f}) after {ticks()} ticks")
         if plant.name in sup.killed:  # what the plant made before it was killed
             sig_all = np.load(w / "plant_sig.npy")
             done = int(np.count_nonzero(np.abs(sig_all["t"] - np.arange(n) * TICK_S) < 1e-12 * (1 + np.arange(n))))
