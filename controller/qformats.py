@@ -39,7 +39,7 @@ FORMATS = {
     'dw.bias_acc.sum_T2': (0.0, 255590.9136, 'int32', 13, 'measured x2 + bound: a weighted mean of u.T_e_est_nm^2 [0, 255591]'),
     'dw.bias_acc.sum_Td': (-57994.930570772354, 391349.6676369417, 'int32', 12, 'measured x2 + bound: a weighted mean of u.T_e_est_nm d [-57994.9, 391350]'),
     'dw.bias_acc.sum_d': (-57.4709151471021, 774.091438478008, 'int32', 21, 'measured x2 + bound: a weighted mean of d = dw.T_c_hat_nm + dw.bias_nm [-57.4709, 774.091]'),
-    'dw.bias_nm': (-1.2969608817492908, 35.772283187854846, 'int32', 25, 'measured x2'),
+    'dw.bias_nm': (-637.9509151471021, 1354.571438478008, 'int32', 20, 'measured x2 + bound: mean(d) -+ p.bias_gain_max (max - min)(T_e_est) [-637.951, 1354.57]'),
     'dw.c_model_on': (0.0, 1.0, 'int', 0, 'integer, measured'),
     'dw.c_model_was': (0.0, 1.0, 'int', 0, 'integer, measured'),
     'dw.detectors': (0.0, 0.0, 'int', 0, 'integer, measured'),

@@ -296,6 +296,10 @@ def _bias_means(out: dict) -> None:
     # (envelope-fine-sensors: 46 saturating stores in a 2->1 downshift)
     g = out["p.bias_gain_max"][1] * max(abs(t_lo), abs(t_hi))
     _join(out, "dw.bias0_nm", d_lo - g, d_hi + g, f"bound: mean(d) -+ p.bias_gain_max max|T_e_est| [{d_lo - g:.6g}, {d_hi + g:.6g}]")
+    # the bias itself, b0 + b1 T = mean(d) + b1 (T - mean(T)), for the same reason (a launch's
+    # fit with a drag the sample lacks saturated a bias sized on the sample: envelope, fixed)
+    g = out["p.bias_gain_max"][1] * (t_hi - t_lo)
+    _join(out, "dw.bias_nm", d_lo - g, d_hi + g, f"bound: mean(d) -+ p.bias_gain_max (max - min)(T_e_est) [{d_lo - g:.6g}, {d_hi + g:.6g}]")
 
 
 def qformats_source(formats: dict) -> str:

@@ -488,19 +488,18 @@ def test_a_fixed_point_sweep_on_a_dask_localcluster_is_the_local_one(campaign_fi
     assert t.equals(ref) and t.column("run.tcu_overflows").null_count == 0
 
 
-# a plant beyond the TCU's model: engine drag growing with speed at the plant table's maximum
-# (1 N m s/rad), which the ECU's torque estimate leaves out, so the TCU sees it as the
-# estimate's bias; upshift-2-3 does not finish in float64 either, and in fixed point the bias
-# fit's outputs leave the formats the sample's ranges gave them (its five means cannot: they
-# are bounded by what they average)
-SATURATING = '''name = "engine-drag"
+# sensors beyond the envelope's: speed noise at the plant table's maximum (10 rad/s standard
+# deviation). The wheel-acceleration observer's state, sized on the sample's ranges, then
+# leaves its format on this seed's draws (its tail: 2 of 40 seeds saturate) (the bias fit's states cannot: their formats hold
+# design bounds, hil.runs.ranges._bias_means; the whole envelope saturates nothing)
+SATURATING = '''name = "sensor-noise"
 base = ["upshift-2-3"]
 [design]
 method = "full-factorial"
-seed = 3
+seed = 35
 [[factors]]
-key = "plant.T_drag_1_nm_s_rad"
-levels = [0.0, 1.0]
+key = "plant.noise_w_rad_s"
+levels = [0.0, 10.0]
 '''
 
 
@@ -517,18 +516,18 @@ def test_a_real_saturation_is_counted_alike_by_the_batch_loop_and_the_rig(tmp_pa
     one = run_one_by_one(c, Chunk(0, 0, 2), cols, seeds, "fixed")
     assert one.run.tobytes() == batch.run.tobytes() and one.shifts.tobytes() == batch.shifts.tobytes()
     assert batch.overflows.tolist() == one.overflows.tolist()
-    assert batch.overflows[0] == 0 and batch.overflows[1] > 0  # no drag shifts, the table's most saturates
+    assert batch.overflows[0] == 0 and batch.overflows[1] > 0  # quiet sensors saturate nothing, the noisiest do
     rig = build_rig(variant_scenario(c, 0, {k: v[1] for k, v in cols.items()}, int(seeds[1]), 1), tcu_variant="fixed")
     run_rig(rig)
-    # the bias the fit gives (its offset and its gain part have design bounds their formats
-    # hold: hil.runs.ranges._bias_means and STATE_CLAMPS; the bias itself is sized on the sample)
-    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.bias_nm"}
+    assert set(rig.tcu.overflows()["by_signal"]) == {"dw.a_w_obs_rad_s2"}
     run_sweep(c, tmp_path / "o", jobs=1, progress=False, reports=False, tcu_variant="fixed")
     t = pq.read_table(tmp_path / "o" / "results.parquet")
     assert overflows_of(t) == {"runs": 1, "total": int(batch.overflows[1])}
-    assert t.column("completed").to_pylist() == [True, False]  # and float64 does not complete it either
+    # the fixed-point TCU does not complete the noisy shift, float64 does (measured, a finding:
+    # noise this far beyond the envelope is where the formats sized on the sample stop holding)
+    assert t.column("completed").to_pylist() == [True, False]
     ref = run_batch(VariantBatch.of(Template.of(c.bases[0]), cols, seeds), "float64")
-    assert ref.run["all_shifts_completed"].tolist() == [1, 0]
+    assert ref.run["all_shifts_completed"].tolist() == [1, 1]
 
 
 def test_worst_cases_written_on_worker_processes_are_the_ones_written_in_turn(campaign_file, reference, tmp_path):
