@@ -6,6 +6,13 @@ It runs in the supervising process (the runner), not in a node, so that the deat
 node cannot leave a half-written trace: the runner closes it on exit, on Ctrl-C and when a node
 dies. The SQLite writer (.db) is refused (DESIGN.md section 2: it dropped frames in bursts).
 
+A .mf4 trace (ASAM MDF4 bus logging, python-can's MF4Writer) is not written directly: that
+writer writes its file only when it stops, so a run killed on the way would leave nothing. The
+frames go to a candump log beside it (`FILE.mf4.log`, flushed after every drain: a killed run
+leaves every frame drained so far in it), which `close` converts with python-can's own
+converter (`python -m can.logconvert FILE.mf4.log FILE.mf4`) and then deletes. A log left
+behind by a killed run is read by `amt-hil replay` as it is, or converted by the same command.
+
 Time stamps: in lock-step the wall clock says nothing about simulated time, so each frame is
 stamped with the simulated time of its tick (a tick starts with PLANT_Speeds, or, when a fault
 kept that off the bus, with the next of the plant's other per-tick frames that follows one of
@@ -14,6 +21,8 @@ them without a PLANT_Speeds between: PLANT_Actuation) plus its real offset withi
 """
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import can
@@ -28,6 +37,17 @@ class TraceError(InputError):
     """The trace file cannot be written (one-line reason)."""
 
 
+def require_asammdf(what: str) -> None:
+    """TraceError naming the optional extra to install if asammdf is missing (`what`: the
+    option asking). MDF4 files, bus logs (python-can's MF4Writer) and signals.mf4
+    (hil.runs.mdf) alike are written with asammdf."""
+    try:
+        import asammdf  # noqa: F401
+    except ImportError:
+        raise TraceError(f"{what}: MDF4 needs the asammdf package, the optional extra 'mdf' "
+                         "(pip install 'amt-hil[mdf]')") from None
+
+
 def check_trace_path(path: str | Path, must_exist_folder: bool = True) -> Path:
     """`path` if a trace can be written there (format from its suffix); TraceError otherwise.
     `must_exist_folder=False` for a trace inside a run folder that is made with the run."""
@@ -37,14 +57,28 @@ def check_trace_path(path: str | Path, must_exist_folder: bool = True) -> Path:
     if p.is_dir():
         raise TraceError(f"--trace {p}: is a folder")
     if p.suffix.lower() == ".mf4":
-        try:
-            import asammdf  # noqa: F401  python-can's MF4 writer is built on it
-        except ImportError:
-            raise TraceError(f"--trace {p}: .mf4 needs the asammdf package (pip install 'python-can[mf4]'); "
-                             "or use .blf, .asc, .log, .trc") from None
+        require_asammdf(f"--trace {p}")
     if must_exist_folder and not p.resolve().parent.is_dir():
         raise TraceError(f"--trace {p}: folder {p.resolve().parent} does not exist")
     return p
+
+
+def mf4_stage(path: str | Path) -> Path:
+    """The candump log a .mf4 trace is recorded into before its conversion."""
+    p = Path(path)
+    return p.with_name(p.name + ".log")
+
+
+def convert_log(src: Path, dest: Path) -> None:
+    """`src` converted into `dest` by python-can's can.logconvert (format from the suffixes)."""
+    try:
+        done = subprocess.run([sys.executable, "-m", "can.logconvert", str(src), str(dest)],
+                              capture_output=True, text=True, timeout=3600)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        raise TraceError(f"--trace {dest}: can.logconvert did not run ({e}); the frames are in {src}") from None
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        raise TraceError(f"--trace {dest}: can.logconvert failed ({last}); the frames are in {src}")
 
 
 class Recorder:
@@ -55,7 +89,8 @@ class Recorder:
         self.also_tick_ids = tuple(also_tick_ids)
         self._last_tick_id = None
         self.path = Path(path) if path else None
-        self.writer = can.Logger(str(self.path)) if self.path else None
+        self.mf4 = self.path is not None and self.path.suffix.lower() == ".mf4"
+        self.writer = can.Logger(str(mf4_stage(self.path) if self.mf4 else self.path)) if self.path else None
         self.tick_frame_id = tick_frame_id
         self.lockstep = lockstep
         self.n_frames = 0
@@ -95,9 +130,15 @@ class Recorder:
             self.take(msg)
             n += 1
             msg = self.bus.recv(timeout=0.0)
+        if n and self.mf4:
+            self.writer.file.flush()
         return n
 
     def close(self) -> None:
         if self.writer is not None:
             self.writer.stop()
             self.writer = None
+            if self.mf4:
+                stage = mf4_stage(self.path)
+                convert_log(stage, self.path)
+                stage.unlink()

@@ -45,6 +45,27 @@ def add_round_params_arg(p) -> None:
                         "nothing else changed: the closed loop's own conditioning (a floor, `amt-hil backtoback --floor`)")
 
 
+def add_mf4_arg(p, help_text: str | None = None) -> None:
+    p.add_argument("--mf4", action="store_true",
+                   help=help_text or "also write signals.mf4: the signals in ASAM MDF 4.10 with units, value texts and "
+                                     "the scenario (docs/mdf4.md; needs the optional extra mdf: pip install 'amt-hil[mdf]')")
+
+
+def check_mf4(args) -> None:
+    """With --mf4, fail before the run if asammdf is missing (one line naming the extra)."""
+    if getattr(args, "mf4", False):
+        from hil.can.recorder import require_asammdf
+
+        require_asammdf("--mf4")
+
+
+def run_files(args) -> list[str]:
+    """The run folder's files a command writes (RUN_FILES, and signals.mf4 with --mf4)."""
+    from hil.runs.outputs import MF4, RUN_FILES
+
+    return list(RUN_FILES) + ([MF4] if getattr(args, "mf4", False) else [])
+
+
 def print_written(folder, files) -> None:
     print(f"wrote {folder}/: {', '.join(files)}")
 

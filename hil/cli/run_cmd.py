@@ -3,7 +3,7 @@
 A HIL run: the PLANT node and the TCU node exchange only the DBC's frames over the bus. The
 output folder gets signals.csv, metrics.json (with its `hil` section), plot.png,
 scenario.toml and the CAN trace, `DIR/trace.blf` unless `--trace` names another file (inside
-DIR or elsewhere; the format is the file name's: .blf, .asc, .log, .trc) or `--no-trace`.
+DIR or elsewhere; the format is the file name's: .blf, .asc, .log, .trc, .mf4) or `--no-trace`.
 The trace is written while the run goes and closed whatever happens: a run that fails or is
 interrupted keeps its folder with the complete trace and `incomplete.json` only.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 
 from blocks.errors import RunError
-from hil.cli.parser import add_out_args, add_scenario_arg, add_tcu_arg, print_notes, print_written
+from hil.cli.parser import add_mf4_arg, add_out_args, add_scenario_arg, add_tcu_arg, check_mf4, print_notes, print_written, run_files
 
 DEFAULT_TRACE = "trace.blf"
 
@@ -32,10 +32,12 @@ def add_run(sub) -> None:
     add_out_args(p)
     trace = p.add_mutually_exclusive_group()
     trace.add_argument("--trace", metavar="FILE",
-                       help=f"CAN trace of every frame (.blf, .asc, .log, .trc); default DIR/{DEFAULT_TRACE}")
+                       help=f"CAN trace of every frame (.blf, .asc, .log, .trc, .mf4: ASAM MDF4 bus logging, "
+                            f"recorded as FILE.mf4.log and converted at the end); default DIR/{DEFAULT_TRACE}")
     trace.add_argument("--no-trace", action="store_true", help="record no trace")
     p.add_argument("--dbc", metavar="FILE", help="CAN matrix (default: the packaged hil/amt.dbc)")
     add_tcu_arg(p)
+    add_mf4_arg(p)
     p.set_defaults(func=cmd_run)
 
 
@@ -45,11 +47,12 @@ def cmd_run(args) -> int:
     from controller.variants import check_variant
     from hil.can.bus import parse_bus
     from hil.can.recorder import check_trace_path
-    from hil.runs.outputs import RUN_FILES, RunFolder, format_table
+    from hil.runs.outputs import RunFolder, format_table
     from hil.sim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     check_variant(args.tcu, "--tcu: ")
+    check_mf4(args)
     print_notes(scenario)
     spec = parse_bus(args.bus)
     trace = None if args.no_trace else Path(args.trace or Path(args.out) / DEFAULT_TRACE)
@@ -92,7 +95,8 @@ def cmd_run(args) -> int:
         report = fault_report(scenario, result.signals, result.injected, matrix, rig.tcu.design_p)
         if result.tcu_overflows is not None:
             record["tcu_overflows"] = result.tcu_overflows
-        metrics = folder.commit(scenario, result.signals, result.sim_wall_s, {**record, "hil": result.hil, **report}, toml)
+        metrics = folder.commit(scenario, result.signals, result.sim_wall_s, {**record, "hil": result.hil, **report}, toml,
+                                mf4=args.mf4)
     print(format_table(metrics))
     if scenario.faults or report["false_alarms"]["count"]:
         print(format_fault_table(report))
@@ -103,7 +107,7 @@ def cmd_run(args) -> int:
     if h.get("trace_frames_missing"):
         print(f"amt-hil: warning: the trace misses {h['trace_frames_missing']} of the frames the nodes sent "
               "(the recorder's socket overflowed); metrics.json hil.trace_frames_missing", file=sys.stderr)
-    files = list(RUN_FILES)
+    files = run_files(args)
     if trace is not None:
         files.append(str(trace.relative_to(args.out)) if _inside(trace, args.out) else f"trace {trace}")
     print_written(args.out, files)

@@ -1,8 +1,9 @@
 """`amt-hil sim SCENARIO --out DIR`: the closed loop in-process, no CAN (the fastest path)."""
 from __future__ import annotations
 
-from hil.cli.parser import add_out_args, add_round_params_arg, add_scenario_arg, add_tcu_arg, print_notes, print_written
-from hil.runs.outputs import RUN_FILES, RunFolder, format_table
+from hil.cli.parser import (add_mf4_arg, add_out_args, add_round_params_arg, add_scenario_arg, add_tcu_arg, check_mf4,
+                            print_notes, print_written, run_files)
+from hil.runs.outputs import RunFolder, format_table
 from hil.sim.scenario import load_scenario
 
 
@@ -11,12 +12,14 @@ def add_sim(sub) -> None:
         "sim",
         help="closed-loop simulation without CAN",
         description="Run a scenario in-process (TCU and plant step functions called directly, no CAN) and write "
-        "signals.csv, metrics.json, plot.png and scenario.toml (the resolved scenario) into the output folder.",
+        "signals.csv, metrics.json, plot.png and scenario.toml (the resolved scenario) into the output folder "
+        "(and signals.mf4 with --mf4).",
     )
     add_scenario_arg(p)
     add_out_args(p)
     add_tcu_arg(p)
     add_round_params_arg(p)
+    add_mf4_arg(p)
     p.set_defaults(func=cmd_sim)
 
 
@@ -27,6 +30,7 @@ def cmd_sim(args) -> int:
     check_variant(args.tcu, "--tcu: ")
     if args.round_params is not None:
         check_rounding(args.round_params, args.tcu, "--round-params: ")
+    check_mf4(args)
     print_notes(scenario)
     if scenario.faults:
         import sys
@@ -48,9 +52,9 @@ def cmd_sim(args) -> int:
             overflows = rig.tcu.overflows()
             if overflows is not None:
                 record["tcu_overflows"] = overflows
-            metrics = folder.commit(scenario, result.signals, result.sim_wall_s, record, toml, plotter=plotter)
+            metrics = folder.commit(scenario, result.signals, result.sim_wall_s, record, toml, plotter=plotter, mf4=args.mf4)
         finally:
             plotter.cancel()
     print(format_table(metrics))
-    print_written(args.out, RUN_FILES)
+    print_written(args.out, run_files(args))
     return 0

@@ -4,7 +4,7 @@
 the start of the run, so that a HIL run's trace can be written into it while the run goes
 (`trace.blf` by default). `commit(...)` writes `signals.csv`, `metrics.json`, `plot.png` and
 `scenario.toml` (the resolved scenario, every parameter explicit: `amt-hil sim` and `run`
-rerun it to the same metrics) into the stage and renames it into place: an error or Ctrl-C
+rerun it to the same metrics), and `signals.mf4` when asked (hil.runs.mdf), into the stage and renames it into place: an error or Ctrl-C
 part-way never leaves a half-written file under the target's name.
 
 A run that fails or is interrupted after it started recording keeps what is complete: the
@@ -30,6 +30,7 @@ from blocks.errors import InputError
 from hil.sim.signals import write_csv
 
 RUN_FILES = ("signals.csv", "metrics.json", "plot.png", "scenario.toml")
+MF4 = "signals.mf4"  # the signals in MDF4, with --mf4 (hil.runs.mdf)
 INCOMPLETE = "incomplete.json"
 _RUN_MARKERS = ("metrics.json", INCOMPLETE)
 
@@ -81,20 +82,21 @@ class RunFolder:
             return None
         if rel == Path("."):
             raise OutputError(f"{p}: is the run folder itself, not a file in it")
-        if rel.parts[0] in RUN_FILES + (INCOMPLETE,):
+        if rel.parts[0] in RUN_FILES + (MF4, INCOMPLETE):
             raise OutputError(f"{p}: {rel.parts[0]} is one of the run's own files")
         dest = self.stage / rel
         dest.parent.mkdir(parents=True, exist_ok=True)
         return dest
 
     def commit(self, scenario, signals: np.ndarray, sim_wall_s: float | None, extra_metrics: dict | None = None,
-               scenario_toml: str | None = None, plotter=None) -> dict:
+               scenario_toml: str | None = None, plotter=None, mf4: bool = False) -> dict:
         """Write the run's files into the stage and move it into place; returns the metrics.
 
         `sim_wall_s` is the wall time of the stepping loop alone (s); `extra_metrics` are merged
         into metrics.json at the top level; `scenario_toml` is the resolved scenario; `plotter`
         a `hil.runs.plot.PlotAhead` started earlier, which draws plot.png while the other files
-        are written (if it fails, the plot is drawn here)."""
+        are written (if it fails, the plot is drawn here); `mf4` also writes signals.mf4
+        (hil.runs.mdf: check `require_asammdf` before the run)."""
         # numba (the metrics kernel) and matplotlib: only when a run is written, not for every command
         from hil.runs import plot
         from hil.runs.metrics import scenario_metrics
@@ -108,6 +110,10 @@ class RunFolder:
             metrics.update(extra_metrics)
         try:
             write_csv(self.stage / "signals.csv", signals)
+            if mf4:
+                from hil.runs.mdf import write_signals_mf4
+
+                write_signals_mf4(self.stage / MF4, signals, metrics, scenario_toml)
             _write_json(self.stage / "metrics.json", metrics)
             if scenario_toml is not None:
                 (self.stage / "scenario.toml").write_text(scenario_toml)

@@ -48,7 +48,7 @@ from hil.runs.outputs import OutputError, check_out_dir
 from hil.sim.scenario import Scenario, load_scenario
 
 REPORT = "replay.json"
-TRACE_SUFFIXES = (".blf", ".asc", ".log", ".trc")  # what can.LogReader reads without extra packages
+TRACE_SUFFIXES = (".blf", ".asc", ".log", ".trc", ".mf4")  # what can.LogReader reads (.mf4: with asammdf)
 SCENARIO_BESIDE = "scenario.toml"  # what `amt-hil run` writes next to DIR/trace.blf
 GEAR_SOURCE = ("PLANT_Actuation", "GearEngaged")
 
@@ -60,8 +60,8 @@ class TraceReadError(InputError):
 # -- reading and sorting a trace --------------------------------------------------------------
 
 def read_trace(path: str | Path) -> list[can.Message]:
-    """Every frame of the trace at `path` (.blf, .asc, .log in candump -L format, .trc), in
-    time-stamp order (equal stamps keep the file's order); TraceReadError if it cannot be read
+    """Every frame of the trace at `path` (.blf, .asc, .log in candump -L format, .trc, .mf4
+    in the ASAM bus-logging layout), in time-stamp order (equal stamps keep the file's order); TraceReadError if it cannot be read
     or holds no frame."""
     p = Path(path)
     if p.suffix.lower() not in TRACE_SUFFIXES:
@@ -70,6 +70,10 @@ def read_trace(path: str | Path) -> list[can.Message]:
         raise TraceReadError(f"{p}: no such file")
     if not p.is_file():
         raise TraceReadError(f"{p}: not a file")
+    if p.suffix.lower() == ".mf4":
+        from hil.can.recorder import require_asammdf
+
+        require_asammdf(str(p))
     try:
         with can.LogReader(p) as reader:
             frames = list(reader)
@@ -299,6 +303,8 @@ def compare_frames(matrix, expected: dict, got: dict, names=TCU_TX) -> dict:
 class ReplayResult:
     report: dict
     sent: dict  # message name -> the replay's frames
+    expected: dict  # message name -> the trace's frames of the TCU messages
+    fed: list  # the trace's PLANT frames fed to the TCU
 
     @property
     def diverged(self) -> bool:
@@ -342,7 +348,7 @@ def replay_trace(trace: str | Path, dbc: str | Path | None = None, scenario: str
         "first_divergence_per_signal": cmp["first_divergence_per_signal"],
         "tolerances": cmp["tolerances"],
     }
-    return ReplayResult(report, got)
+    return ReplayResult(report, got, split.tcu, split.plant)
 
 
 def summary_line(report: dict) -> str:
@@ -369,8 +375,9 @@ def check_report_dir(out_dir: str | Path, force: bool = False) -> Path:
     return check_out_dir(out, False)
 
 
-def write_report(out_dir: str | Path, report: dict, force: bool = False) -> Path:
-    """Write `DIR/replay.json` atomically: into a folder staged beside DIR, then renamed."""
+def write_report(out_dir: str | Path, report: dict, force: bool = False, also=None) -> Path:
+    """Write `DIR/replay.json` atomically: into a folder staged beside DIR, then renamed.
+    `also(stage)`, if given, writes the report's other files into the staged folder."""
     out = check_report_dir(out_dir, force)
     parent = out.resolve().parent
     try:
@@ -385,6 +392,8 @@ def write_report(out_dir: str | Path, report: dict, force: bool = False) -> Path
         with open(stage / REPORT, "w") as f:
             json.dump(report, f, indent=2, allow_nan=False)
             f.write("\n")
+        if also is not None:
+            also(stage)
         _into_place(stage, out)
     except OSError as e:
         shutil.rmtree(stage, ignore_errors=True)
@@ -411,3 +420,20 @@ def _into_place(stage: Path, out: Path) -> None:
         raise
     shutil.rmtree(old, ignore_errors=True)
 
+
+
+def write_replay_mf4(folder: Path, result: ReplayResult, dbc=None) -> None:
+    """`folder`/signals.mf4: the trace's TCU and PLANT frames and the replay's TCU frames,
+    decoded with the DBC, one channel group per message and side (`trace.`, `replay.`), to lay
+    the expected and the replayed side by side in a measurement tool (hil.runs.mdf)."""
+    from hil.runs.mdf import write_frames_mf4
+    from hil.runs.outputs import MF4
+
+    matrix = load_dbc(dbc if dbc is not None else DEFAULT_DBC)
+    names = {m.frame_id: m.name for m in matrix.messages.values()}
+    plant = {}
+    for msg in result.fed:
+        plant.setdefault(names[msg.arbitration_id], []).append(msg)
+    groups = ([("trace", n, f) for n, f in plant.items()] + [("trace", n, f) for n, f in result.expected.items()]
+              + [("replay", n, f) for n, f in result.sent.items()])
+    write_frames_mf4(folder / MF4, matrix, groups, f"amt-hil replay of {result.report['trace']}")

@@ -204,7 +204,7 @@ def write_worst_case(campaign, out: Path, case: tuple, tcu_variant: str = DEFAUL
         record["tcu_overflows"] = overflows
     rel = f"worst/{type_folder(ty)}/{metric}"
     with RunFolder(out / rel, force=True) as folder:
-        folder.commit(scenario, result.signals, result.sim_wall_s, record, toml)
+        folder.commit(scenario, result.signals, result.sim_wall_s, record, toml, mf4=campaign.worst_mf4)
     return {"variant": r["variant"], "base": r["base"], "shift": r["shift"], "value": value,
             "scenario": f"{rel}/scenario.toml"}
 

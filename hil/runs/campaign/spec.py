@@ -130,6 +130,7 @@ class Campaign:
     variants: int
     seed: int
     bounds: tuple[Bound, ...]
+    worst_mf4: bool = False  # [report] mf4: each worst case's folder also gets signals.mf4 (hil.runs.mdf)
 
     def with_overrides(self, variants: int | None = None, seed: int | None = None) -> Campaign:
         """The campaign with `--variants` / `--seed` from the command line (checked)."""
@@ -204,7 +205,7 @@ class _Reader:
                 self.fail(f"unknown key '{where + '.' if where else ''}{k}' (allowed: {', '.join(allowed)})")
 
     def campaign(self, doc: dict, sha: str) -> Campaign:
-        self.no_unknown(doc, "", ("name", "description", "base", "design", "factors", "bounds"))
+        self.no_unknown(doc, "", ("name", "description", "base", "design", "factors", "bounds", "report"))
         name = doc.get("name")
         if not isinstance(name, str) or not name.strip() or len(name) > 64:
             self.fail(f"name must be a string of 1..64 characters, got {_kind(name)} {name!r}")
@@ -216,7 +217,17 @@ class _Reader:
         method, variants, seed = self.design(doc.get("design"), factors)
         bounds = self.bounds(doc.get("bounds", {}), factors)
         return Campaign(name.strip(), description.strip(), str(self.path.resolve()), sha, bases, factors,
-                        method, variants, seed, bounds)
+                        method, variants, seed, bounds, self.report(doc.get("report", {})))
+
+    def report(self, raw) -> bool:
+        """[report] mf4 = true|false (default false): signals.mf4 in every worst case's folder."""
+        if not isinstance(raw, dict):
+            self.fail(f"report must be a table ([report]), got {_kind(raw)}")
+        self.no_unknown(raw, "report", ("mf4",))
+        mf4 = raw.get("mf4", False)
+        if not isinstance(mf4, bool):
+            self.fail(f"report.mf4 = {mf4!r}: true or false")
+        return mf4
 
     def bases(self, raw) -> tuple:
         if isinstance(raw, str):

@@ -195,6 +195,10 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     check_variant(tcu_variant, "--tcu: ")
     if round_params is not None:
         check_rounding(round_params, tcu_variant, "--round-params: ")
+    if reports and campaign.worst_mf4:
+        from hil.can.recorder import require_asammdf
+
+        require_asammdf(f"{campaign.source}: report.mf4")
     chunks = plan_chunks(campaign, chunk_size)
     columns = design_columns(campaign)
     check_design(campaign, columns, tcu_variant, round_params)
