@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import argparse
 
-from hil.cli.parser import UsageError, add_tcu_arg
+from hil.cli.parser import UsageError, add_rt_arg, add_tcu_arg
 
 POLL_S = 0.05  # longest wait in one poll: bounds how late a signal or the idle limit is seen
 RCVBUF_BYTES = 8 << 20  # frames arrive while a step runs; the kernel's default holds a few hundred (capped at rmem_max)
@@ -66,6 +66,7 @@ def add_node(sub) -> None:
     p.add_argument("--max-steps", type=_positive_int, metavar="N", help="stop after N controller steps")
     p.add_argument("--idle-exit", type=_positive_seconds, metavar="S", help="stop after S seconds without any frame")
     p.add_argument("--log", metavar="FILE", help="write the node's counts as JSON to FILE on exit")
+    add_rt_arg(p, "off")
     add_tcu_arg(p)
     p.set_defaults(func=cmd_node)
 
@@ -152,6 +153,9 @@ def cmd_node(args) -> int:
     from controller.variants import check_variant
 
     check_variant(args.tcu, "--tcu: ")
+    from hil.nodes.realtime import apply_rt, check_rt
+
+    check_rt(args.rt)
     spec = parse_bus(args.bus)
     matrix = load_dbc(args.dbc or DEFAULT_DBC)
     scenario = load_scenario(args.scenario) if args.scenario else None
@@ -192,6 +196,7 @@ def cmd_node(args) -> int:
         watch = _Watch(bus, act_id, args.max_steps, None if scenario is not None else first_gear)
         node = TcuNode(matrix, watch, side, 0)  # loads the compiled step before it listens
         watch.node = node
+        rt_got = apply_rt("tcu", args.rt, pin=False)  # a node alone: not pinned
         if threading.current_thread() is threading.main_thread():  # signals reach the main thread only
             for sig in (signal.SIGINT, signal.SIGTERM):
                 handlers[sig] = signal.signal(sig, on_signal)
@@ -220,7 +225,8 @@ def cmd_node(args) -> int:
             signal.signal(sig, old)
         bus.shutdown()
     s = summary(node, reason, wall, node.n_unknown)
-    s.update({"bus": str(spec), "scenario": info, "frames_seen": watch.n_frames, "tcu_variant": side.variant})
+    s.update({"bus": str(spec), "scenario": info, "frames_seen": watch.n_frames, "tcu_variant": side.variant,
+              "rt": rt_got})
     overflows = node.overflows()
     if overflows is not None:
         s["tcu_overflows"] = overflows

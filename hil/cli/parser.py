@@ -51,6 +51,15 @@ def add_mf4_arg(p, help_text: str | None = None) -> None:
                                      "the scenario (docs/mdf4.md; needs the optional extra mdf: pip install 'amt-hil[mdf]')")
 
 
+def add_rt_arg(p, default: str) -> None:
+    from hil.nodes.realtime import RT_MODES  # numba-free
+
+    p.add_argument("--rt", default=default, choices=RT_MODES,
+                   help="real-time measures of a real-time run (SCHED_FIFO, one core per node, mlockall; "
+                        "docs/hil.md): auto applies what the machine allows, on fails if any is refused, off none; "
+                        f"reported in metrics.json hil.rt; default {default}")
+
+
 def check_mf4(args) -> None:
     """With --mf4, fail before the run if asammdf is missing (one line naming the extra)."""
     if getattr(args, "mf4", False):

@@ -12,7 +12,8 @@ from __future__ import annotations
 import sys
 
 from blocks.errors import RunError
-from hil.cli.parser import add_mf4_arg, add_out_args, add_scenario_arg, add_tcu_arg, check_mf4, print_notes, print_written, run_files
+from hil.cli.parser import (add_mf4_arg, add_out_args, add_rt_arg, add_scenario_arg, add_tcu_arg, check_mf4, print_notes,
+                            print_written, run_files)
 
 DEFAULT_TRACE = "trace.blf"
 
@@ -38,6 +39,7 @@ def add_run(sub) -> None:
     p.add_argument("--dbc", metavar="FILE", help="CAN matrix (default: the packaged hil/amt.dbc)")
     add_tcu_arg(p)
     add_mf4_arg(p)
+    add_rt_arg(p, "auto")
     p.set_defaults(func=cmd_run)
 
 
@@ -53,6 +55,9 @@ def cmd_run(args) -> int:
     scenario = load_scenario(args.scenario)
     check_variant(args.tcu, "--tcu: ")
     check_mf4(args)
+    from hil.nodes.realtime import check_rt
+
+    check_rt(args.rt if args.mode == "realtime" else "off")
     print_notes(scenario)
     spec = parse_bus(args.bus)
     trace = None if args.no_trace else Path(args.trace or Path(args.out) / DEFAULT_TRACE)
@@ -78,7 +83,7 @@ def cmd_run(args) -> int:
                                   dbc=str(matrix.path), dbc_sha256=matrix.sha256)
         trace_file = (folder.staged(trace) or trace) if trace is not None else None
         try:
-            result = run_hil(scenario, spec, args.mode, trace=trace_file, dbc_path=dbc, tcu_variant=args.tcu)
+            result = run_hil(scenario, spec, args.mode, trace=trace_file, dbc_path=dbc, tcu_variant=args.tcu, rt=args.rt)
         except KeyboardInterrupt:
             kept = folder.abandon("interrupted (Ctrl-C)")
             if kept is not None:

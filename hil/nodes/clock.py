@@ -29,7 +29,8 @@ class _Itimerspec(ctypes.Structure):
     _fields_ = [("it_interval", _Timespec), ("it_value", _Timespec)]
 
 
-def _libc():
+def libc():
+    """The C library through ctypes (errno kept), or None where there is none."""
     name = ctypes.util.find_library("c")
     return ctypes.CDLL(name, use_errno=True) if name else None
 
@@ -45,14 +46,14 @@ class Pacer:
         self.period_s = period_s
         self.kind = "sleep"
         self._fd = -1
-        libc = _libc()
-        if libc is not None and hasattr(libc, "timerfd_create"):
-            libc.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
-            fd = libc.timerfd_create(CLOCK_MONOTONIC, 0)
+        c = libc()
+        if c is not None and hasattr(c, "timerfd_create"):
+            c.prctl(PR_SET_TIMERSLACK, 1, 0, 0, 0)
+            fd = c.timerfd_create(CLOCK_MONOTONIC, 0)
             if fd >= 0:
                 ns = int(round(period_s * 1e9))
                 spec = _Itimerspec(_Timespec(0, ns), _Timespec(0, ns))
-                if libc.timerfd_settime(fd, 0, ctypes.byref(spec), None) == 0:
+                if c.timerfd_settime(fd, 0, ctypes.byref(spec), None) == 0:
                     self._fd = fd
                     self.kind = "timerfd"
                 else:

@@ -35,6 +35,7 @@ from hil.can.busload import matrix_load
 from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.can.recorder import Recorder
 from hil.nodes.clock import Pacer
+from hil.nodes.realtime import apply_rt, check_rt, release_rt
 from hil.sim.faults import window_ticks
 from hil.sim.signals import LOOP_COLUMNS
 
@@ -260,7 +261,7 @@ def _combine(n_faults, *parts) -> list[dict]:
     return out
 
 
-def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
+def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant, rt="off"):
     from hil.nodes.plant_node import PlantNode
     from hil.nodes.tcu_node import TcuNode
     from hil.sim.rig import build_plant_side, build_tcu_side
@@ -271,6 +272,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
     buses = [open_bus(vspec) for _ in range(3)]
     recorder = Recorder(buses[2], trace, matrix.messages["PLANT_Speeds"].frame_id, mode == "lockstep",
                         (matrix.messages["PLANT_Actuation"].frame_id,))
+    rt_got = None
     try:
         plant = PlantNode(matrix, buses[0], build_plant_side(scenario), n)
         if mode == "lockstep":
@@ -285,6 +287,7 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
             between = lambda: (gate.runs(plant.k) and (tcu.poll(0.0), tcu.own_tick()), recorder.drain())
         else:
             gate, between = None, lambda: (tcu.poll(0.0), tcu.own_tick(), recorder.drain())
+        rt_got = apply_rt("plant", rt, pin=False)  # one process: both nodes and the recorder, not pinned
         wall = _plant_loop(plant, n, mode, timing, 0.0, between=between)
         recorder.drain()
         plant_state = {"n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks, "rtt_s": plant.rtt_s}
@@ -292,10 +295,13 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant):
         hil = _hil_section(spec, mode, matrix, plant.counts(), tcu.counts(), plant_state, timing.summary(),
                            tcu.n_invalid_steps, n, recorder, plant.withheld() + tcu.withheld())
         hil["tcu_own_clock_steps"] = tcu.n_own_steps
+        hil["rt"] = {"mode": rt, "process": rt_got}
         injected = _combine(len(scenario.faults), plant.fault_results(), tcu.fault_results(),
                             gate.results() if gate else [])
         return sig, wall, hil, injected, tcu.overflows()
     finally:
+        if rt_got is not None and rt != "off":
+            release_rt()
         recorder.close()
         for b in buses:
             b.shutdown()
@@ -315,7 +321,7 @@ def _mapped(path, like):
     return mm.view(np.ndarray)
 
 
-def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_variant):
+def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_variant, rt="off"):
     _child_setup()
     from hil.nodes.inject import fault_table
     from hil.nodes.tcu_node import TcuNode
@@ -331,6 +337,7 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
                            own_process=True)
         tcu.log = _mapped(Path(workdir) / "tcu_log.npy", tcu.log)
         die_at = int(os.environ.get(DIE_AT_ENV, "-1"))  # fault injection: see DIE_AT_ENV
+        rt_got = apply_rt("tcu", rt)
         with _FrozenHeap():  # before `ready`: its collection is start-up, not the plant's first tick
             ready.set()
             own = TICK_S if mode == "realtime" else 0.0  # lock-step: the plant's frames are the clock
@@ -341,12 +348,12 @@ def _tcu_main(scenario, spec, dbc_path, n, workdir, ready, stop, mode, tcu_varia
         tcu.poll(0.0)
         (Path(workdir) / "tcu_counts.json").write_text(json.dumps({
             "counts": tcu.counts(), "invalid": tcu.n_invalid_steps, "steps": tcu.j, "own_steps": tcu.n_own_steps,
-            "overflows": tcu.overflows()}))
+            "overflows": tcu.overflows(), "rt": rt_got}))
     finally:
         bus.shutdown()
 
 
-def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode, tcu_gone=None):
+def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode, tcu_gone=None, rt="off"):
     _child_setup()
     from hil.nodes.inject import fault_table
     from hil.nodes.plant_node import PlantNode
@@ -364,6 +371,7 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode, tc
                              own_process=True)
         plant.sig = _mapped(w / "plant_sig.npy", plant.sig)
         plant.cmd_step = _mapped(w / "plant_cmd_step.npy", plant.cmd_step)
+        rt_got = apply_rt("plant", rt)
         ready.set()
         if not tcu_ready.wait(START_TIMEOUT_S):
             raise HilError("TCU node did not start")
@@ -372,7 +380,7 @@ def _plant_main(scenario, spec, dbc_path, n, workdir, ready, tcu_ready, mode, tc
         np.save(w / "plant_rtt.npy", plant.rtt_s)
         (w / "plant_state.json").write_text(json.dumps({
             "wall": wall, "n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks,
-            "counts": plant.counts(), "timing": timing.summary()}))
+            "counts": plant.counts(), "timing": timing.summary(), "rt": rt_got}))
     finally:
         bus.shutdown()
 
@@ -473,7 +481,7 @@ def _stop_timeout_s() -> float:
     return s
 
 
-def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
+def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant, rt="off"):
     import blocks.jit  # noqa: F401  settles the stale-cache check once, before two nodes race on it
 
     n = scenario.n_ticks
@@ -490,9 +498,9 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
     kills_tcu = any(f.kind == "kill" and f.target == ("tcu",) for f in scenario.faults)
     tcu_gone = ctx.Event() if kills_tcu and mode == "lockstep" else None
     tcu = ctx.Process(target=_tcu_main, name="tcu-node",
-                      args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode, tcu_variant))
+                      args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode, tcu_variant, rt))
     plant = ctx.Process(target=_plant_main, name="plant-node",
-                        args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode, tcu_gone))
+                        args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode, tcu_gone, rt))
     sup = _Supervised(scenario, n, {"tcu": tcu, "plant": plant}, tcu_gone)
     ticks = lambda: recorder.by_id.get(recorder.tick_frame_id, 0)
     try:
@@ -556,6 +564,7 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
         hil = _hil_section(spec, mode, matrix, state["counts"], tcu_state["counts"], plant_state, state["timing"],
                            tcu_state["invalid"], len(sig), recorder, withheld(ptab) + withheld(ttab))
         hil["tcu_own_clock_steps"] = int(tcu_state.get("own_steps", 0))
+        hil["rt"] = {"mode": rt, "plant": state.get("rt"), "tcu": tcu_state.get("rt")}
         injected = _combine(len(scenario.faults), table_results(ptab), table_results(ttab), sup.results())
         return sig, state["wall"], hil, injected, tcu_state["overflows"]
     finally:
@@ -576,13 +585,16 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant):
 
 
 def run_hil(scenario, spec: BusSpec, mode: str, trace=None, dbc_path=DEFAULT_DBC,
-            tcu_variant: str = "float64") -> HilResult:
+            tcu_variant: str = "float64", rt: str = "auto") -> HilResult:
     """Run `scenario` over `spec` in `mode`, with its [[faults]] injected and the TCU in the
-    number format `tcu_variant` (controller.variants); the trace (if a path) is written
-    whatever happens."""
+    number format `tcu_variant` (controller.variants) and the real-time measures `rt`
+    (hil.nodes.realtime: real-time runs only); the trace (if a path) is written whatever
+    happens."""
     if mode not in MODES:
         raise ValueError(f"--mode {mode!r}: use {' or '.join(MODES)}")
+    rt = rt if mode == "realtime" else "off"  # lock-step: the plant's frames are the clock
+    check_rt(rt)
     matrix = load_dbc(dbc_path)
     run = _run_two_processes if spec.cross_process else _run_in_process
-    sig, wall, hil, injected, overflows = run(scenario, spec, mode, matrix, trace, tcu_variant)
+    sig, wall, hil, injected, overflows = run(scenario, spec, mode, matrix, trace, tcu_variant, rt)
     return HilResult(scenario, sig, wall, hil, Path(trace) if trace else None, injected, overflows)

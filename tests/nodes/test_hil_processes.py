@@ -189,9 +189,39 @@ def test_a_real_time_two_process_run_over_udp_multicast_runs_to_its_end(tmp_path
     m = json.loads((out / "metrics.json").read_text())
     assert m["hil"]["processes"] == 2 and m["hil"]["mode"] == "realtime" and m["hil"]["ticks"] == 2500
     assert m["hil"]["tcu_own_clock_steps"] >= 0
+    # --rt auto, the default, as root on two cores: each node on its own core at SCHED_FIFO, memory locked
+    rt = m["hil"]["rt"]
+    assert rt["mode"] == "auto" and not rt["plant"]["refused"] and not rt["tcu"]["refused"]
+    assert (rt["plant"]["sched"], rt["plant"]["priority"], rt["tcu"]["sched"], rt["tcu"]["priority"]) == \
+        ("SCHED_FIFO", 80, "SCHED_FIFO", 79)
+    assert rt["plant"]["mlockall"] and rt["tcu"]["mlockall"]
+    if len(os.sched_getaffinity(0)) >= 2:
+        assert rt["plant"]["cpu"] != rt["tcu"]["cpu"] and None not in (rt["plant"]["cpu"], rt["tcu"]["cpu"])
     lock = json.loads((udp_run[0] / "metrics.json").read_text())
+    assert lock["hil"]["rt"]["mode"] == "off"  # lock-step: its clock is the plant's frames
     # the same shift, completed; its timing is the machine's (a shared machine's lateness shows
     # in the run's hil section, not here)
     assert [(s["from_gear"], s["to_gear"], s["outcome"]) for s in m["shifts"]] == \
         [(s["from_gear"], s["to_gear"], s["outcome"]) for s in lock["shifts"]] == [(2, 3, "completed")]
     assert len(list(can.LogReader(str(out / "trace.blf")))) > 2500 * 3
+
+
+NO_NICE = ["setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice"]
+
+
+@pytest.mark.skipif(shutil.which("setpriv") is None, reason="needs setpriv(1) to drop CAP_SYS_NICE")
+def test_real_time_measures_a_machine_refuses_are_reported_or_with_rt_on_a_one_line_error(tmp_path):
+    """Without CAP_SYS_NICE SCHED_FIFO is refused: `--rt auto` runs and says so in hil.rt,
+    `--rt on` fails before the run in one line and leaves no folder."""
+    r = _run(NO_NICE + AMT + ["run", "upshift-2-3", "--bus", f"udp_multicast:{GROUP}", "--mode", "realtime",
+                              "--rt", "on", "--out", str(tmp_path / "on")])
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines() == [r.stderr.strip()] and "--rt on: SCHED_FIFO refused" in r.stderr
+    assert not (tmp_path / "on").exists()
+    r = _run(NO_NICE + AMT + ["run", "upshift-2-3", "--bus", f"udp_multicast:{GROUP}", "--mode", "realtime",
+                              "--out", str(tmp_path / "auto")])
+    assert r.returncode == 0, r.stderr
+    rt = json.loads((tmp_path / "auto" / "metrics.json").read_text())["hil"]["rt"]
+    for node in ("plant", "tcu"):
+        assert rt[node]["sched"] == "SCHED_OTHER"
+        assert any(x.startswith("SCHED_FIFO priority") for x in rt[node]["refused"]), rt[node]
