@@ -51,6 +51,8 @@ DET_TCU_RATE_X_C = 1 << 28   # bearing position moves faster than the actuator c
 DET_TCU_RATIO = 1 << 29      # in gear, clutch speed is not ratio x wheel speed
 DET_TCU_LOCK = 1 << 30       # engaged with the clutch closed, engine and clutch speeds differ
 DET_TCU_GEAR = 1 << 31       # engaged, the gearbox reports another gear than the TCU's
+# the spare bit 7 of the second message's block (as DET_FOREIGN is the first's): the word is full above
+DET_TCU_FROZEN_W_C = 1 << 15  # the clutch speed reading frozen while the physics says the shaft moves
 TCU_OWN = (
     ("tcu.range", DET_TCU_RANGE, "a speed, the bearing position, the torque estimate, the pedal or a gear code non-finite or outside its physical range"),
     ("tcu.rate_w_e", DET_TCU_RATE_W_E, "engine speed changed between two steps by more than the engine can"),
@@ -60,6 +62,8 @@ TCU_OWN = (
     ("tcu.ratio", DET_TCU_RATIO, "in gear: clutch speed differs from gear ratio x final drive x wheel speed"),
     ("tcu.lock", DET_TCU_LOCK, "engaged with the clutch closed: engine speed differs from clutch speed"),
     ("tcu.gear", DET_TCU_GEAR, "engaged: the gearbox reports another gear than the TCU engaged"),
+    ("tcu.frozen_w_c", DET_TCU_FROZEN_W_C, "the clutch speed reading did not change by one bit while the wheels (in gear) "
+     "or the synchronizer's cone (synchronizing) moved the shaft"),
 )
 
 

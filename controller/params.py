@@ -193,6 +193,9 @@ TCU = ParamTable(
         P("w_lock_check_rad_s", 30.0, "rad/s", 1.0, 1000.0, "engaged with the clutch closed: |w_e - w_c| above this is implausible"),
         P("x_lock_margin_mm", 0.5, "mm", 0.0, 5.0, "the clutch counts as closed for the lock check with the bearing within this of x_full"),
         P("n_lock_debounce", 20, "ticks", 1, 10000, "ticks in a row beyond w_lock_check before the lock detector fires", dtype=I64),
+        P("n_frozen", 20, "ticks", 2, 1000, "a clutch speed reading unchanged (to the bit) this many ticks in a row is frozen if also ...", dtype=I64),
+        P("w_frozen_rad_s", 1.5, "rad/s", 0.1, 100.0, "... in gear: i_g i_d times the wheel speed reading moved this much since it last changed, or ..."),
+        P("T_frozen_nm", 5.0, "N m", 0.1, 200.0, "... synchronizing: the cone's torque request was at least this on each of those ticks (the shaft moves by more than a reading's step a tick)"),
     ],
     derived=[
         TICK_FIELD,

@@ -15,6 +15,16 @@ blocks.detectors (its bit is set in `dw["detectors"]` while it is active):
 - lock (tcu.lock): ENGAGED with the bearing within x_lock_margin_mm of x_full (the clutch
   closed), |w_e - w_c| above w_lock_check_rad_s for n_lock_debounce ticks in a row; bound:
   n_lock_debounce ticks.
+- frozen (tcu.frozen_w_c): a stuck or frozen clutch-speed reading, where the physics says the
+  shaft moves. A moving shaft changes a quantised reading (noise only makes it change more),
+  so the check asks for the reading unchanged to the bit for n_frozen ticks in a row and,
+  since its last change, (a) in gear: i_g i_d times the wheel speed reading moved by more
+  than w_frozen_rad_s (the ratio check's tolerance is wide, for wind-up: a stuck
+  reading takes it hundreds of ms to leave), or (b) synchronizing: the cone's torque request
+  at least T_frozen_nm on each of those ticks (T_frozen over J_c moves any shaft of the plant
+  table by more than a reading's step in fewer). Cruising at a steady speed, or in neutral with the cone off, a frozen reading is
+  not visible and is not claimed. Bound: n_frozen ticks in synchronization; in gear, the
+  time the wheels take to move w_frozen / (i_g i_d).
 
 Ranges (tcu.range) are controller.safe.inputs_plausible; the gear report (tcu.gear) is the
 TCU step's. Thresholds are parameters (controller.params) sized from the fault-free built-in
@@ -22,8 +32,9 @@ and robust-* scenarios, with their noise, lag and ratio errors (tests/controller
 Ticks with `inputs_valid == 0` are skipped: stale values prove nothing, and the next rate check
 spans the gap.
 """
-from blocks.codes import ENGAGED, N_GEARS
+from blocks.codes import ENGAGED, N_GEARS, SYNCHRONIZATION
 from blocks.detectors import (
+    DET_TCU_FROZEN_W_C,
     DET_TCU_LOCK,
     DET_TCU_RATE_W_C,
     DET_TCU_RATE_W_E,
@@ -40,6 +51,37 @@ def plausibility_reset(dw):
     dw["pl_age"] = 0
     dw["pl_ratio_n"] = 0
     dw["pl_lock_n"] = 0
+    dw["pl_frz_ww_rad_s"] = 0.0
+    dw["pl_frz_gear"] = -1
+    dw["pl_frz_n"] = 0
+    dw["pl_frz_sync_n"] = 0
+
+
+@njit_inline
+def _frozen_w_c(p, dw, w_c, prev_w_c, w_w, g, fresh):
+    """tcu.frozen_w_c's bit this tick (the module docstring): `prev_w_c` the last valid
+    reading, `fresh` whether there was one, `w_w` the wheel speed reading. Raw, not the
+    observer's: its lag moves on after the wheels stop (a car braking to rest, its shaft
+    reading 0). The ratio times the wheel reading's noise matters only with the clutch
+    reading's noise below its step: a noisier one never repeats n_frozen times."""
+    if not fresh or w_c != prev_w_c or dw["pl_frz_gear"] != g:
+        dw["pl_frz_gear"] = g
+        dw["pl_frz_n"] = 0
+        dw["pl_frz_sync_n"] = 0
+        return 0
+    dw["pl_frz_n"] += 1
+    if dw["pl_frz_n"] == 1:  # the wheels' reading when the clutch's stopped changing
+        dw["pl_frz_ww_rad_s"] = w_w
+    if dw["phase"] == SYNCHRONIZATION and dw["T_s_ref_nm"] >= p["T_frozen_nm"]:
+        dw["pl_frz_sync_n"] += 1
+    else:
+        dw["pl_frz_sync_n"] = 0
+    if dw["pl_frz_sync_n"] >= p["n_frozen"]:
+        return DET_TCU_FROZEN_W_C
+    if (dw["pl_frz_n"] >= p["n_frozen"] and 1 <= g <= N_GEARS
+            and abs(p["i_g"][g - 1] * p["i_d"] * (w_w - dw["pl_frz_ww_rad_s"])) > p["w_frozen_rad_s"]):
+        return DET_TCU_FROZEN_W_C
+    return 0
 
 
 @njit
@@ -60,6 +102,8 @@ def plausibility_step(p, dw, u):
     w_w = u["w_w_meas_rad_s"]
     x_c = u["x_c_meas_mm"]
     prev = dw["pl_prev"]
+    g = u["gear_meas"]
+    det |= _frozen_w_c(p, dw, w_c, prev[1], w_w, g, dw["pl_age"] > 0)
     if dw["pl_age"] > 0:
         span = lit(p["dt_s"], dw["pl_age"]) * p["dt_s"]  # ticks since the last sample, in s
         if _jump(w_e, prev[0], p["w_e_rate_max_rad_s2"], span):
@@ -76,7 +120,6 @@ def plausibility_step(p, dw, u):
     prev[3] = x_c
     dw["pl_age"] = 1
 
-    g = u["gear_meas"]
     if 1 <= g <= N_GEARS:
         w_expect = p["i_g"][g - 1] * p["i_d"] * w_w
         if abs(w_c - w_expect) > p["w_ratio_tol_rad_s"] + p["w_ratio_tol_rel"] * abs(w_expect):

@@ -87,6 +87,10 @@ FORMATS = {
     'dw.pedal_last': (0.0, 2.0, 'int32', 29, 'measured x2'),
     'dw.phase': (0.0, 5.0, 'int', 0, 'integer, measured'),
     'dw.pl_age': (1.0, 1.0, 'int', 0, 'integer, measured'),
+    'dw.pl_frz_gear': (0.0, 5.0, 'int', 0, 'integer, measured'),
+    'dw.pl_frz_n': (0.0, 200.0, 'int', 0, 'integer, measured'),
+    'dw.pl_frz_sync_n': (0.0, 1.0, 'int', 0, 'integer, measured'),
+    'dw.pl_frz_ww_rad_s': (-3.6184806002382404, 180.98797987893897, 'int32', 23, 'measured x2'),
     'dw.pl_lock_n': (0.0, 0.0, 'int', 0, 'integer, measured'),
     'dw.pl_prev': (-32.6, 1385.84, 'int32', 20, 'measured x2'),
     'dw.pl_ratio_n': (0.0, 0.0, 'int', 0, 'integer, measured'),
@@ -312,6 +316,8 @@ FORMATS = {
     'p.w_ratio_tol_rel': (0.0, 1.0, 'int32', 30, 'parameter table'),
     'p.w_lock_check_rad_s': (1.0, 1000.0, 'int32', 21, 'parameter table'),
     'p.x_lock_margin_mm': (0.0, 5.0, 'int32', 28, 'parameter table'),
+    'p.w_frozen_rad_s': (0.1, 100.0, 'int32', 24, 'parameter table'),
+    'p.T_frozen_nm': (0.1, 200.0, 'int32', 23, 'parameter table'),
 }
 
 

@@ -124,8 +124,10 @@ TCU_DW = np.dtype([
     # input faults and SAFE
     ("bad_count", I), ("good_count", I), ("safe_mode", I), ("k_safe", I), ("pedal_last", F),
     ("fault_latched", I), ("detectors", I),
-    # plausibility (controller.plausibility): last valid speeds and bearing, ticks since, debounces
+    # plausibility (controller.plausibility): last valid speeds and bearing, ticks since, debounces,
+    # and the frozen clutch-speed check's wheel speed and gear at the reading's last change
     ("pl_prev", F, (4,)), ("pl_age", I), ("pl_ratio_n", I), ("pl_lock_n", I),
+    ("pl_frz_ww_rad_s", F), ("pl_frz_gear", I), ("pl_frz_n", I), ("pl_frz_sync_n", I),
 ])
 
 

@@ -17,8 +17,10 @@ from hil.can.framecodec import RATE_BURST
 # the message each TCU detector's inputs arrive in (the bound adds one of its cycles)
 _SIGNAL_MESSAGE = {"tcu.range": "PLANT_Speeds", "tcu.rate_w_e": "PLANT_Speeds", "tcu.rate_w_c": "PLANT_Speeds",
                    "tcu.rate_w_w": "PLANT_Speeds", "tcu.rate_x_c": "PLANT_Actuation", "tcu.ratio": "PLANT_Speeds",
-                   "tcu.lock": "PLANT_Speeds", "tcu.gear": "PLANT_Actuation"}
-_DEBOUNCE = {"tcu.ratio": "n_ratio_debounce", "tcu.lock": "n_lock_debounce"}
+                   "tcu.lock": "PLANT_Speeds", "tcu.gear": "PLANT_Actuation", "tcu.frozen_w_c": "PLANT_Speeds"}
+# tcu.frozen_w_c: n_frozen ticks once the physics moves the shaft (synchronizing; in gear, once
+# the wheels have moved w_frozen_rad_s through the ratio: not a fixed time)
+_DEBOUNCE = {"tcu.ratio": "n_ratio_debounce", "tcu.lock": "n_lock_debounce", "tcu.frozen_w_c": "n_frozen"}
 
 
 def detect_bound_ms(matrix, tcu_p, name: str, kind: str | None = None) -> int:

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from blocks.codes import PHASE_NAMES, TICK_S
 from blocks.errors import InputError
 from controller.variants import DEFAULT_VARIANT, check_variant
 from hil.sim.faults import KINDS, NODES, SENSORS
@@ -35,7 +36,7 @@ from hil.sim.scenario import ScenarioError, load_scenario, with_faults
 
 RANDOM_KINDS = ("noise", "bitflip", "counter_random")
 TOP = ("name", "description", "base", "seeds", "window", "groups")
-GROUP = ("kinds", "targets", "probability", "params")
+GROUP = ("kinds", "targets", "probability", "params", "windows")
 
 
 class FaultCampaignError(InputError):
@@ -108,26 +109,30 @@ def load_fault_campaign(path: Path, label: str) -> FaultCampaign:
         params = g.get("params", {})
         if not isinstance(params, dict):
             fail(f"{where}.params must be a table of fault parameters")
+        # a group's own windows (the fault in each phase of a shift) instead of the campaign's
+        windows = g.get("windows", [window])
+        if (not isinstance(windows, list) or not windows
+                or not all(isinstance(w, dict) and "t_start" in w and not set(w) - {"t_start", "t_end"} for w in windows)):
+            fail(f"{where}.windows must be an array of tables with t_start (s) and optionally t_end (s)")
         for bi, b in enumerate(bases):
-            for kind in kinds:
-                for target in targets:
-                    cls = "sensor" if target in SENSORS else "node" if target in NODES else "signal" if "." in target else "frame"
-                    if cls not in KINDS[kind]:
-                        continue
-                    f = {"target": target, "kind": kind, **window}
-                    if "probability" in g:
-                        f["probability"] = g["probability"]
-                    f.update({k: v for k, v in params.items() if k in KINDS[kind][cls]})
-                    if kind == "pause" and "t_end" not in f:
-                        continue
-                    random = kind in RANDOM_KINDS or "probability" in f or f.get("jitter_ticks")
-                    for seed in (seeds if random else seeds[:1]):
-                        entry = {**f, "seed": seed}
-                        try:
-                            with_faults(b, [entry], f"{label}: {where} ({kind} on {target})")
-                        except ScenarioError as e:
-                            fail(str(e)[len(label) + 2:])
-                        variants.append((bi, entry))
+            for kind, target, win in ((k, t, w) for k in kinds for t in targets for w in windows):
+                cls = "sensor" if target in SENSORS else "node" if target in NODES else "signal" if "." in target else "frame"
+                if cls not in KINDS[kind]:
+                    continue
+                f = {"target": target, "kind": kind, **win}
+                if "probability" in g:
+                    f["probability"] = g["probability"]
+                f.update({k: v for k, v in params.items() if k in KINDS[kind][cls]})
+                if kind == "pause" and "t_end" not in f:
+                    continue
+                random = kind in RANDOM_KINDS or "probability" in f or f.get("jitter_ticks")
+                for seed in (seeds if random else seeds[:1]):
+                    entry = {**f, "seed": seed}
+                    try:
+                        with_faults(b, [entry], f"{label}: {where} ({kind} on {target})")
+                    except ScenarioError as e:
+                        fail(str(e)[len(label) + 2:])
+                    variants.append((bi, entry))
     if not variants:
         fail("no kind of any group applies to any of its targets")
     return FaultCampaign(name.strip(), str(doc.get("description", "")).strip(), str(Path(path).resolve()),
@@ -149,8 +154,11 @@ def _run_one(args):
     rep = fault_report(sc, r.signals, r.injected, load_dbc(), build_tcu_side(sc).tcu_p)
     e = rep["faults"][0]
     m = compute_metrics(r.signals)
+    k0 = int(round(entry["t_start"] / TICK_S))
+    phase = PHASE_NAMES[int(r.signals["phase"][min(k0, len(r.signals) - 1)])].lower()
     return {
         "variant": i, "base": base.name, "kind": entry["kind"], "target": entry["target"], "seed": entry["seed"],
+        "t_start_s": float(entry["t_start"]), "phase": phase,
         "injected": e["injected"], "seen": e["seen"], "detected": e["detected"], "t_detect_s": e["t_detect_s"],
         "bound_s": e["bound_s"], "outcome": e["outcome"],
         "detectors": json.dumps([[d["name"], d["after_s"]] for d in e["detectors"]]),
@@ -171,10 +179,16 @@ def _stats(x) -> dict:
 
 def coverage(rows) -> dict:
     """Per kind: runs, detected, outcomes, time to detect; per kind and detector: the runs in
-    which it fired and its time after the first injection (s)."""
+    which it fired and its time after the first injection (s); per kind and the TCU's phase at
+    the fault's start: runs, detected and the time to detect (s)."""
     kinds: dict = {}
     matrix: dict = {}
+    phases: dict = {}
     for r in rows:
+        ph = phases.setdefault(r["kind"], {}).setdefault(r["phase"], {"runs": 0, "detected": 0, "_t": []})
+        ph["runs"] += 1
+        ph["detected"] += bool(r["detected"])
+        ph["_t"].append(r["t_detect_s"])
         k = kinds.setdefault(r["kind"], {"runs": 0, "injected": 0, "detected": 0, "outcomes": {}, "_t": []})
         k["runs"] += 1
         k["injected"] += r["injected"] > 0
@@ -185,8 +199,12 @@ def coverage(rows) -> dict:
             matrix.setdefault(r["kind"], {}).setdefault(name, []).append(after)
     for k in kinds.values():
         k["t_detect_s"] = _stats(k.pop("_t"))
+    for d in phases.values():
+        for ph in d.values():
+            ph["t_detect_s"] = _stats(ph.pop("_t"))
     return {"kinds": kinds,
-            "matrix": {kind: {det: _stats(ts) for det, ts in sorted(d.items())} for kind, d in sorted(matrix.items())}}
+            "matrix": {kind: {det: _stats(ts) for det, ts in sorted(d.items())} for kind, d in sorted(matrix.items())},
+            "by_phase": {kind: dict(sorted(d.items())) for kind, d in sorted(phases.items())}}
 
 
 def run_fault_campaign(fc: FaultCampaign, out, jobs: int | None = None, force: bool = False,
@@ -247,5 +265,12 @@ def format_coverage(summary: dict) -> str:
     for kind, d in summary["matrix"].items():
         for det, t in d.items():
             lines.append(f"{kind:<15} {det:<26} {t['n']:>4}  " + "/".join(f"{t[q] * 1e3:.0f}" for q in ("min", "p50", "p95", "max")))
+    lines.append("")
+    lines.append(f"{'kind':<15} {'phase at the start':<26} {'runs':>4} {'detected':>8}  t_detect ms min/p50/p95/max")
+    for kind, d in summary["by_phase"].items():
+        for phase, ph in d.items():
+            t = ph["t_detect_s"]
+            ts = "-" if not t["n"] else "/".join(f"{t[q] * 1e3:.0f}" for q in ("min", "p50", "p95", "max"))
+            lines.append(f"{kind:<15} {phase:<26} {ph['runs']:>4} {ph['detected']:>8}  {ts}")
     lines.append(f"runs with an undetected hazard: {summary['hazard_runs']}; with a false alarm: {summary['false_alarm_runs']}")
     return "\n".join(lines)

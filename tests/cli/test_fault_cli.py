@@ -89,6 +89,42 @@ def test_sweep_of_a_fault_campaign_writes_the_coverage_matrix(tmp_path, tcu):
     assert cell["n"] == 1 and cell["min"] == cell["max"] == 0.0
     assert s["hazard_runs"] == 0 and s["false_alarm_runs"] == 0
     assert "PLANT_Speeds.crc" in r.stdout and "ran 3 fault variants" in r.stdout
+    assert [x["phase"] for x in rows] == ["synchronization"] * 3
+    assert s["by_phase"]["bitflip"]["synchronization"]["runs"] == 2
+
+
+STUCK = """
+name = "stuck-clutch-speed"
+base = ["upshift-2-3"]
+[window]
+t_start = 0.7
+[[groups]]
+kinds = ["stuck"]
+targets = ["w_c"]
+windows = [{ t_start = 0.6, t_end = 1.1 }, { t_start = 0.72, t_end = 1.2 }, { t_start = 0.9, t_end = 1.4 },
+           { t_start = 1.2, t_end = 1.7 }]
+"""
+
+
+def test_a_stuck_clutch_speed_sensor_is_detected_in_every_phase_it_sticks_in(tmp_path):
+    """Issue 27: a stuck clutch-speed reading, found within 100 ms (by tcu.frozen_w_c) where the
+    shaft moves: the torque fade (gear still in; it becomes visible as the synchronizer pulls
+    the shaft), the synchronization, the slipping-closing (the car accelerating in the new
+    gear) and engaged after the shift; the summary has the time by kind and phase."""
+    path = tmp_path / "stuck.toml"
+    path.write_text(STUCK)
+    r = run("sweep", str(path), "--out", str(tmp_path / "o"), "--jobs", "1")
+    assert r.returncode == 0, r.stderr
+    rows = pq.read_table(tmp_path / "o" / "results.parquet").to_pylist()
+    assert [x["phase"] for x in rows] == ["slipping_opening", "synchronization", "slipping_closing", "engaged"]
+    # late in the synchronization the cone's torque is coming down and the gear goes in first:
+    # the ratio check's 50 ticks, against the new gear, are as quick there
+    assert [x["first_detector"] for x in rows] == ["tcu.frozen_w_c", "tcu.ratio", "tcu.frozen_w_c", "tcu.frozen_w_c"]
+    assert all(x["t_detect_s"] <= 0.1 for x in rows), [x["t_detect_s"] for x in rows]
+    assert all(x["false_alarms"] == 0 and not x["hazards"] for x in rows)
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert set(s["by_phase"]["stuck"]) == {"slipping_opening", "synchronization", "slipping_closing", "engaged"}
+    assert "phase at the start" in r.stdout
 
 
 def test_a_fixed_point_fault_campaign_refuses_a_calibration_its_formats_cannot_hold_before_running(tmp_path):

@@ -15,6 +15,8 @@ variant exceeds even that are listed in KNOWN_OVER with what they measured (docs
 section 10). The fixed-point TCU must also never saturate (zero overflows in every run)."""
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -73,14 +75,16 @@ def _perturbed_run(sc, how, variant):
         return run_rig(build_rig(sc, round_params=variant)).signals
     rig = build_rig(sc)
     p = rig.tcu.tcu_p
-    rng = np.random.default_rng(how)
     for n in _floats(p):
+        # each parameter's signs from (seed, its name): a parameter added to the table leaves
+        # every other one's draw as it was
+        rng = np.random.default_rng([how, zlib.crc32(n.encode())])
         v = np.asarray(p[n])
         p[n] = v * (1.0 + REL_LSB[variant] * rng.choice([-1.0, 1.0], size=v.shape))
     return run_rig(rig).signals
 
 
-PERTURBATIONS = (None, 1, 2)
+PERTURBATIONS = (None, 1, 2, 3, 4)
 
 
 def _floor(ref, sc, variant) -> dict:
@@ -157,7 +161,7 @@ def test_the_fixed_point_tcu_never_saturates_in_the_sample(results):
 
 def test_some_runs_are_ill_conditioned_for_any_arithmetic(results):
     """The float64 reference itself, with parameters perturbed by 6e-8, breaks the bounds there
-    (measured: 9 of the 36 runs, robust-downshift and eight envelope samples; each moves its
+    (measured: 8 of the 36 runs, robust-downshift and seven envelope samples; each moves its
     lock-up)."""
     floor_broken = {n for n, r in results.items() if r["floor"]["float32"]["broken"]}
     assert {"robust-downshift", "envelope-5", "envelope-7", "envelope-16"} <= floor_broken
@@ -223,12 +227,12 @@ def test_the_rigs_sensor_quantization_is_what_turns_roundings_into_ticks(results
     0.002 rad/s of slip, and two closed loops that differ at all meet such a sample somewhere
     (docs/controller.md 10.3, the launch). Read 100 times finer, the same runs miss far less
     often, and so does float64 with its parameters perturbed at float32's resolution (the floor:
-    any of its three perturbed runs): what is left of a format's misses is its arithmetic and
+    any of its five perturbed runs): what is left of a format's misses is its arithmetic and
     the thresholds, not the rig's sensors."""
     def broken(res, who):
         return {n for n, r in res.items() if (r["floor"]["float32"] if who == "floor" else r[who])["broken"]}
 
-    # the floor: 9 runs on the CAN resolutions, 3 on fine sensors (measured)
+    # the floor: 8 runs on the CAN resolutions, 4 on fine sensors (measured, five perturbations)
     coarse, fine = broken(results, "floor"), broken(fine_results, "floor")
     assert len(fine) <= len(coarse) // 2, (sorted(coarse), sorted(fine))
     # the variants, at most these on fine sensors: float32 4 -> 2, both of them runs the floor

@@ -117,7 +117,9 @@ def test_a_real_time_two_process_run_over_vcan_runs_to_its_end(tmp_path):
     from hil.sim.scenario import load_scenario
 
     trace = tmp_path / "rt.asc"
-    result = run_hil(load_scenario("upshift-2-3"), parse_bus("socketcan:vcan0"), "realtime", trace=trace)
+    # --rt off: the emulated CPUs cannot keep 1 kHz, and nodes at SCHED_FIFO that never get to
+    # wait starve the supervisor (measured: 940 s for this run with --rt auto, docs/hil.md)
+    result = run_hil(load_scenario("upshift-2-3"), parse_bus("socketcan:vcan0"), "realtime", trace=trace, rt="off")
     h = result.hil
     assert h["processes"] == 2 and h["mode"] == "realtime" and h["ticks"] == 2500
     assert len(result.signals) == 2500 and h["tcu_own_clock_steps"] >= 0
