@@ -90,7 +90,7 @@ FORMATS = {
     'dw.pl_frz_gear': (0.0, 5.0, 'int', 0, 'integer, measured'),
     'dw.pl_frz_n': (0.0, 200.0, 'int', 0, 'integer, measured'),
     'dw.pl_frz_sync_n': (0.0, 1.0, 'int', 0, 'integer, measured'),
-    'dw.pl_frz_ww_rad_s': (-3.6184806002382404, 180.98797987893897, 'int32', 23, 'measured x2'),
+    'dw.pl_frz_ww_rad_s': (-5.22, 181.22, 'int32', 23, 'measured x2'),
     'dw.pl_lock_n': (0.0, 0.0, 'int', 0, 'integer, measured'),
     'dw.pl_prev': (-32.6, 1385.84, 'int32', 20, 'measured x2'),
     'dw.pl_ratio_n': (0.0, 0.0, 'int', 0, 'integer, measured'),
