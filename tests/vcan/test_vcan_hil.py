@@ -117,11 +117,11 @@ def test_a_real_time_two_process_run_over_vcan_runs_to_its_end(tmp_path):
     from hil.sim.scenario import load_scenario
 
     trace = tmp_path / "rt.asc"
-    # --rt off: the emulated CPUs cannot keep 1 kHz, and nodes at SCHED_FIFO that never get to
-    # wait starve the supervisor (measured: 940 s for this run with --rt auto, docs/hil.md)
-    result = run_hil(load_scenario("upshift-2-3"), parse_bus("socketcan:vcan0"), "realtime", trace=trace, rt="off")
+    result = run_hil(load_scenario("upshift-2-3"), parse_bus("socketcan:vcan0"), "realtime", trace=trace)
     h = result.hil
     assert h["processes"] == 2 and h["mode"] == "realtime" and h["ticks"] == 2500
+    # --rt auto, the default: root in the guest, two vCPUs, so each node on its own at SCHED_FIFO
+    assert (h["rt"]["plant"]["sched"], h["rt"]["tcu"]["sched"]) == ("SCHED_FIFO", "SCHED_FIFO")
     assert len(result.signals) == 2500 and h["tcu_own_clock_steps"] >= 0
     frames = list(can.LogReader(str(trace)))
     speeds = load_dbc(DEFAULT_DBC).messages["PLANT_Speeds"].frame_id
