@@ -9,8 +9,9 @@ clock. metrics.json's `hil.rt` says what each node got, either way.
 - Scheduling: `os.sched_setscheduler(0, SCHED_FIFO, priority)`, the plant at PRIORITY["plant"]
   and the TCU one below (a node preempted by the other waits for what it needs anyway), the
   supervisor and its trace recorder left at SCHED_OTHER: they run when both nodes wait.
-  FIFO at these priorities is safe here because both nodes block between ticks (the plant on
-  its timerfd, the TCU on its socket): neither spins.
+  FIFO at these priorities is safe while both nodes keep their deadlines: they block between
+  ticks (the plant on its timerfd, the TCU on its socket). A node that is always late never
+  blocks and keeps its core (docs/hil.md: use `--rt off` on a machine that cannot keep 1 kHz).
 - Cores: with two or more CPUs, the plant on the first allowed one and the TCU on the second
   (`os.sched_setaffinity`): neither node's tick waits for the other to be descheduled. One
   process (the virtual bus) is not pinned.
