@@ -69,7 +69,7 @@ def _learn_bias(p, dw, T, d):
     tells them apart. With too little spread in T only the offset moves. The five sums are
     weighted means (weights (1 - f) f^j, j ticks back, over the k ticks learnt so far): n =
     1 - f^k, then the means of T, T^2, d and T d. One division per tick while open (the fit's
-    determinant): a fixed-point port divides without a divide (controller.fixedpoint.q_div)."""
+    determinant): a fixed-point port divides without a divide (blocks.fixedpoint.q_div)."""
     acc = dw["bias_acc"]
     f = p["bias_forget"]
     # weighted means, not sums: each stays within what it averages whatever tau_bias (a sum

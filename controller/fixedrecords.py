@@ -89,7 +89,7 @@ def guard_bits(dtype) -> dict:
     """{float state of `dtype`: GUARD} for the states that accumulate their increments
     (GUARDED, and the table's INTEGRATORS and FILTERS, the bias fit's five means among them:
     controller.qtype.fixed_dtype guards a scalar, or an array with a format per element)."""
-    from controller.fixedpoint import GUARD
+    from blocks.fixedpoint import GUARD
     from controller.qformats import FILTERS, INTEGRATORS
 
     names = set(GUARDED) | set(INTEGRATORS) | set(FILTERS)
@@ -133,7 +133,7 @@ def to_fixed_records(p64, dw, u, y, where: str = ""):
 def check_fits(p64, p_dtype, where: str = "") -> None:
     """ParamError if a float parameter of `p64` is beyond its fixed-point format's range (its
     rounded raw outside int32: a value within half an LSB of 2^m rounds out too)."""
-    from controller.fixedpoint import INT32_MAX, INT32_MIN
+    from blocks.fixedpoint import INT32_MAX, INT32_MIN
     from controller.qtype import q_floats, qfields_of
 
     for name, (m, f, _, elems) in qfields_of(p_dtype).items():
@@ -166,7 +166,7 @@ def check_fits_all(p64s, where: str, label) -> None:
 
 
 def _check_value(name: str, v: float, m: int, f: int, where: str) -> None:
-    from controller.fixedpoint import INT32_MAX, INT32_MIN, to_q
+    from blocks.fixedpoint import INT32_MAX, INT32_MIN, to_q
     from controller.params import ParamError
 
     if not (np.isfinite(v) and INT32_MIN <= to_q(v, f) <= INT32_MAX):

@@ -13,10 +13,29 @@ the literal itself; for float32 records a float32 constant (LLVM folds the conve
 arithmetic is left in the float32 step.
 
 Plain Python (NUMBA_DISABLE_JIT=1): `lit` returns `value` in the numpy type of `x`.
+
+The fixed-point TCU's types (controller.qtype) exist only once a fixed-point variant has
+imported that module; these overloads never import it, so a float run compiles and runs
+without the fixed-point machinery (its numba rewrite and its typeof for numpy void) loaded.
 """
+import sys
+
 import numpy as np
 from numba import types
 from numba.extending import overload
+
+
+def loaded_qtype():
+    """controller.qtype if a fixed-point TCU has loaded it, else None: until then no value,
+    record or dtype is fixed-point (they are all made by that module)."""
+    return sys.modules.get("controller.qtype")
+
+
+def q_fields(dtype) -> dict:
+    """controller.qtype.qfields_of(dtype) for a fixed-point dtype; {} for any other, without
+    loading the fixed-point machinery."""
+    q = loaded_qtype()
+    return q.qfields_of(dtype) if q is not None else {}
 
 
 def lit(like, value):
@@ -28,11 +47,10 @@ def lit(like, value):
 
 @overload(lit, inline="always")
 def _lit_typed(like, value):
-    from controller.qtype import FloatConstType, QType, q_constant  # the fixed-point prototype's
-
-    if isinstance(like, QType):
-        return q_constant(like, value)
-    if isinstance(value, FloatConstType):  # a literal, handed over by qtype's rewrite
+    q = loaded_qtype()
+    if q is not None and isinstance(like, q.QType):
+        return q.q_constant(like, value)
+    if q is not None and isinstance(value, q.FloatConstType):  # a literal, handed over by qtype's rewrite
         v = value.value
         if isinstance(like, types.Float) and like.bitwidth == 32:
             return lambda like, value: np.float32(v)
@@ -52,10 +70,9 @@ def bound(x, int_bits):
 
 @overload(bound, inline="always", prefer_literal=True)
 def _bound_typed(x, int_bits):
-    from controller.qtype import QType, q_bound  # the fixed-point prototype's bounds
-
-    if isinstance(x, QType):
-        return q_bound(x, int_bits)
+    q = loaded_qtype()
+    if q is not None and isinstance(x, q.QType):
+        return q.q_bound(x, int_bits)
     return lambda x, int_bits: x
 
 
@@ -71,10 +88,9 @@ def within(x, a, b):
 
 @overload(within, inline="always")
 def _within_typed(x, a, b):
-    from controller.qtype import QType, q_within  # the fixed-point prototype's bounds
-
-    if isinstance(x, QType):
-        return q_within(x, a, b)
+    q = loaded_qtype()
+    if q is not None and isinstance(x, q.QType):
+        return q.q_within(x, a, b)
     return lambda x, a, b: x
 
 
@@ -87,10 +103,9 @@ def as_float(x):
 
 @overload(as_float, inline="always")
 def _as_float_typed(x):
-    from controller.qtype import QType, q_as_float  # the fixed-point variant's
-
-    if isinstance(x, QType):
-        return q_as_float(x)
+    q = loaded_qtype()
+    if q is not None and isinstance(x, q.QType):
+        return q.q_as_float(x)
     return lambda x: np.float64(x)
 
 
@@ -105,8 +120,8 @@ def nested_record(r):
 def _nested_record_typed(r):
     from numba.np.numpy_support import as_struct_dtype
 
-    from controller.qtype import q_record, qfields_of  # the fixed-point variant's
-
-    if isinstance(r, types.Record) and qfields_of(as_struct_dtype(r)):
+    q = loaded_qtype()
+    if q is not None and isinstance(r, types.Record) and q.qfields_of(as_struct_dtype(r)):
+        q_record = q.q_record
         return lambda r: q_record(r)
     return lambda r: r

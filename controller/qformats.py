@@ -10,7 +10,7 @@ tests/runs/test_ranges.py re-measures and checks this table; docs/controller.md 
 beside the formats the records store (controller.fixedrecords.signal_table).
 """
 
-GUARD = 8  # extra fraction bits of the integrator and filter states (controller.fixedpoint)
+GUARD = 8  # extra fraction bits of the integrator and filter states (blocks.fixedpoint)
 INTEGRATORS = ('i3', 'i_land_nm', 'a_e_dist_rad_s2', 'a_c_dist_rad_s2', 'a_w_obs_rad_s2')
 FILTERS = ('w_e_obs_rad_s', 'w_c_obs_rad_s', 'w_w_obs_rad_s', 'x_c_lp_mm', 'slip_lock_rad_s', 'bias_acc')
 

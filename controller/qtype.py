@@ -52,10 +52,8 @@ rounds, saturates and counts in the field's one slot as a scalar field's store d
 """
 from __future__ import annotations
 
-import functools
 import math
 import operator
-import re
 
 import numba
 import numpy as np
@@ -66,7 +64,6 @@ from numba.core import ir as nir
 from numba.core.errors import ConstantInferenceError, NumbaTypeError
 from numba.core.imputils import lower_constant
 from numba.core.rewrites import Rewrite, register_rewrite
-from numba.core.typeconv import Conversion
 from numba.core.typing.typeof import _typeof_numpy_scalar
 from numba.extending import (
     box,
@@ -82,45 +79,20 @@ from numba.extending import (
 from numba.np import numpy_support
 from numba.np.arrayobj import record_getattr, record_setattr
 
+from blocks.fixedpoint import INT32_MAX, INT32_MIN, q_clamp, q_div, q_sqrt, round_shift, sat32, sat_range, to_q
 from blocks.jit import njit
-from controller.fixedpoint import INT32_MAX, INT32_MIN, q_clamp, q_div, q_sqrt, round_shift, sat32, sat_range, to_q
+# the types themselves are inert and live apart (controller.qtypes: numba's cache index
+# unpickles them in float runs too); this module registers what makes them work
+from controller.qtypes import (OVERFLOW_FIELD, WIDTH, FloatConstType, QArray, QDiv, QRecord, QType, QVec, _QElements,  # noqa: F401
+                               joined, narrow31, qfields_of)
 
-WIDTH = 62  # magnitude bits an intermediate may use: int64 less its sign bit and one spare
 # a sum's integer bits stop growing here: a loop accumulator (`acc += x[j]`) otherwise widens on
 # every pass and numba's type inference, which iterates to a fixpoint, never ends (measured:
 # kiss_learn's loop hangs the compiler). Past 2^M_CAP the type no longer proves the range.
 M_CAP = 40
-OVERFLOW_FIELD = "q_overflow"
-_TITLE = re.compile(r"^(\w+) (Q-?\d+\.-?\d+(?:\|Q-?\d+\.-?\d+)*)$")
-_FORMAT = re.compile(r"Q(-?\d+)\.(-?\d+)")
 
 
-# -- the types --------------------------------------------------------------------------------
-
-class QType(types.Type):
-    """A fixed-point value Qm.f: int64 raw, |value| < 2^m, f fraction bits."""
-
-    def __init__(self, m: int, f: int):
-        self.m, self.f = int(m), int(f)
-        super().__init__(name=f"Q{self.m}.{self.f}{self._suffix}")
-
-    _suffix = ""
-
-    def unify(self, typingctx, other):
-        if isinstance(other, QType):
-            return joined(self, other)
-        return None
-
-    def can_convert_to(self, typingctx, other):
-        if isinstance(other, QType):
-            return Conversion.unsafe  # a store or a merge may round
-        return None
-
-    def can_convert_from(self, typingctx, other):
-        if isinstance(other, (types.Integer, types.Float)):
-            return Conversion.unsafe  # `r["x"] = 0.0`: a constant into a Q field
-        return None
-
+# -- the types' models ------------------------------------------------------------------------
 
 @register_model(QType)
 class _QModel(models.PrimitiveModel):
@@ -128,41 +100,10 @@ class _QModel(models.PrimitiveModel):
         super().__init__(dmm, fe_type, ir.IntType(64))
 
 
-class QDiv(types.Type):
-    """A quotient a / b not yet divided: its format is the one it meets (a store's, the
-    variable's it merges with at a branch, the other operand's), so that `q_div` divides once,
-    into that format. A quotient's range is not in its operands' types (|b| may be one LSB)."""
-
-    def __init__(self, a: QType, b: QType):
-        self.a, self.b = QType(a.m, a.f), QType(b.m, b.f)
-        super().__init__(name=f"QDiv({self.a}/{self.b})")
-
-    def unify(self, typingctx, other):
-        if isinstance(other, QType):
-            return narrow31(other)
-        return None
-
-    def can_convert_to(self, typingctx, other):
-        if isinstance(other, QType):
-            return Conversion.unsafe
-        return None
-
-
 @register_model(QDiv)
 class _QDivModel(models.StructModel):
     def __init__(self, dmm, fe_type):
         super().__init__(dmm, fe_type, [("n", types.int64), ("d", types.int64)])
-
-
-def narrow31(q: QType) -> QType:
-    """q with at most 31 significant bits (a quotient from q_div is an int32)."""
-    return QType(q.m, min(q.f, 31 - q.m))
-
-
-def joined(a: QType, b: QType) -> QType:
-    """The format that holds both: the wider integer part, the finer fraction (within WIDTH)."""
-    m = max(a.m, b.m)
-    return QType(m, min(max(a.f, b.f), WIDTH - m))
 
 
 def _operand(t):
@@ -464,12 +405,6 @@ class FloatConst:
         self.value = float(value)
 
 
-class FloatConstType(types.Dummy):
-    def __init__(self, value: float):
-        self.value = float(value)
-        super().__init__(f"lit_const({self.value!r})")
-
-
 register_model(FloatConstType)(models.OpaqueModel)
 
 
@@ -671,57 +606,8 @@ def _box_q(typ, val, c):
 
 # -- records ----------------------------------------------------------------------------------
 
-class QRecord(types.Record):
-    """A record whose titled int32 fields are Q raws (formats from the titles)."""
-
-    def __init__(self, fields, size, aligned, qfields):
-        self.qfields = dict(qfields)  # name -> (m, f, overflow slot, element formats or None)
-        super().__init__(fields, size, aligned)
-        self.plain = types.Record(fields, size, aligned)  # the same memory as numba types it: int32s
-        self.name = self.name.replace("Record(", "QRecord(", 1)
-
-    @classmethod
-    def from_dtype(cls, dtype: np.dtype):
-        rec = numpy_support.from_struct_dtype(dtype)
-        fields = [(k, {"type": fd.type, "offset": fd.offset, "title": fd.title}) for k, fd in rec.fields.items()]
-        return cls(fields, rec.size, rec.aligned, qfields_of(dtype))
-
-    def typeof(self, key):
-        q = self.qfields.get(key)
-        if q is None:
-            return super().typeof(key)
-        t = super().typeof(key)
-        if isinstance(t, types.NestedArray):
-            ovf = super().typeof(OVERFLOW_FIELD)
-            if q[3] is not None:
-                return QVec(q[3], t, ovf, q[2])
-            return QArray(QType(q[0], q[1]), t, ovf, q[2])
-        return QType(q[0], q[1])
-
 
 register_model(QRecord)(models.RecordModel)
-
-
-def qfields_of(dtype: np.dtype) -> dict:
-    """{field: (m, f, overflow slot, element formats)} of a fixed-point dtype: one slot of
-    `q_overflow` per Q field (an array's elements share theirs); element formats a tuple of
-    (m, f) for an array whose elements have formats of their own (a title "bias_acc
-    Q9.22|Q16.15|..."), else None (m, f: the first's). Read only: cached per dtype, because
-    numba's typeof asks it for every record argument of every call from Python."""
-    return _qfields_of(dtype)
-
-
-@functools.lru_cache(maxsize=256)
-def _qfields_of(dtype: np.dtype) -> dict:
-    out, slot = {}, 0
-    for name in dtype.names:
-        title = dtype.fields[name][2] if len(dtype.fields[name]) == 3 else None
-        hit = _TITLE.match(title) if title else None
-        if hit and hit.group(1) == name:
-            fmts = tuple((int(a), int(b)) for a, b in _FORMAT.findall(hit.group(2)))
-            out[name] = (*fmts[0], slot, fmts if len(fmts) > 1 else None)
-            slot += 1
-    return out
 
 
 @typeof_impl.register(np.void)
@@ -739,34 +625,6 @@ def _wide(typ, attr) -> bool:
     """Whether a scalar Q field of record type `typ` is stored in an int64 (`fixed_dtype`'s
     guarded states) rather than an int32."""
     return types.Record.typeof(typ, attr).bitwidth == 64
-
-
-class _QElements(types.Type):
-    """A nested array field of Q elements: the int32 (or int64) array in the record and the record's
-    `q_overflow`, so that a store into an element saturates and counts in the field's slot as
-    a store into a scalar field does."""
-
-    def __init__(self, name, data: types.NestedArray, ovf: types.NestedArray, slot: int):
-        self.data, self.ovf, self.slot = data, ovf, int(slot)
-        super().__init__(name=f"{name}@{slot}{data.shape}")
-
-
-class QArray(_QElements):
-    """A nested array whose elements share one format: `a[i]` / `a[i, j]` a QType."""
-
-    def __init__(self, q: QType, data, ovf, slot):
-        self.q = q
-        super().__init__(f"QArray({q})", data, ovf, slot)
-
-
-class QVec(_QElements):
-    """A 1-d nested array whose elements have formats of their own (the bias fit's five means: a
-    count, a torque sum, a sum of squares ...), indexed by a constant (each element read in
-    its format), or set by a run-time int (a ladder over the elements)."""
-
-    def __init__(self, elems, data, ovf, slot):
-        self.elems = tuple((int(m), int(f)) for m, f in elems)
-        super().__init__("QVec(" + ",".join(f"Q{m}.{f}" for m, f in self.elems) + ")", data, ovf, slot)
 
 
 @register_model(QArray)

@@ -91,8 +91,10 @@ def test_a_module_imports_only_its_own_layer_and_the_layers_below(module):
     assert bad == [], f"{module} ({mine}) imports from a layer above it or a sibling: {', '.join(bad)}"
 
 
-def test_no_import_cycles_at_import_time():
-    graph = {m: _imports(p, top_level_only=True) - {m} for m, p in MODULES.items()}
+def test_no_import_cycles():
+    # function-local imports count: a cycle through them is still two modules that cannot be
+    # understood (or moved) one without the other
+    graph = {m: _imports(p, top_level_only=False) - {m} for m, p in MODULES.items()}
     # a package's __init__ being imported by its submodules is how Python works: drop parents
     for m, deps in graph.items():
         graph[m] = {d for d in deps if not m.startswith(d + ".")}

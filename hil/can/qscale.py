@@ -15,7 +15,7 @@ the way in, less an int32 Q raw's 31 on the way out; with the offset term and th
 half LSB the sum must stay below 2^63, else the DBC is refused), or is exact (a factor times 2^f that is
 an integer, 1/factor times 2^-f an integer). Its rounding then moves a result by less than
 2^-15 of one LSB for a 16-bit signal, so the conversion is round to nearest (ties toward +inf,
-controller.fixedpoint.round_shift) of the exact value but for a value that close to a tie, and
+blocks.fixedpoint.round_shift) of the exact value but for a value that close to a tie, and
 a decimal factor (a denominator of 2s and 5s) never comes that close without being one
 (tests/can/test_qscale.py checks every raw).
 """
@@ -27,7 +27,7 @@ from fractions import Fraction
 import numpy as np
 
 from blocks.jit import njit
-from controller.fixedpoint import round_shift
+from blocks.fixedpoint import round_shift
 from hil.can.codec import CodecError
 from hil.can.framecodec import MAX_SIGNALS
 

@@ -38,8 +38,7 @@ from blocks.detectors import (
     E2E_TIMEOUT,
 )
 from blocks.jit import njit
-from controller.precision import as_float, nested_record
-from controller.qtype import qfields_of
+from controller.precision import as_float, nested_record, q_fields
 from controller.status import (
     FLT_GEAR_MISMATCH,
     FLT_INPUT_IMPLAUSIBLE,
@@ -224,7 +223,7 @@ def tcu_node_state(matrix, side):
     s = st[0]
     s["node"]["last_target"] = -1
     s["node"]["tx_period"][:] = period
-    s["tx"]["from_raws"] = int(bool(qfields_of(side.tcu_y.dtype)))
+    s["tx"]["from_raws"] = int(bool(q_fields(side.tcu_y.dtype)))
     return st
 
 
@@ -232,7 +231,7 @@ def _q_port(matrix, name, dtype):
     """Port `name`'s Q scaling for TCU records of `dtype`: each bound field's fraction bits
     (None for a float record's fields and for integer fields, which must be DBC signals of
     factor 1 and offset 0: their raw is their value)."""
-    q = qfields_of(dtype)
+    q = q_fields(dtype)
     where = f"{matrix.path}: message {name}: "
     sigs = _signal_order(name)
     tab = frame_table(matrix, name, sigs)

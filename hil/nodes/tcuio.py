@@ -19,7 +19,7 @@ from __future__ import annotations
 from numba import types
 from numba.extending import overload
 
-from controller.qtype import QType, q_of_raw, q_raw
+from controller.precision import loaded_qtype
 from hil.can.qscale import q_from_raw, raw_from_q
 
 
@@ -35,7 +35,9 @@ def send(tx, sc, i, x):
 
 @overload(received, inline="always")
 def _received_typed(like, rx, sc, i):
-    if isinstance(like, QType):
+    q = loaded_qtype()  # a float TCU's node never loads the fixed-point machinery
+    if q is not None and isinstance(like, q.QType):
+        q_of_raw = q.q_of_raw
         return lambda like, rx, sc, i: q_of_raw(like, q_from_raw(sc, i, rx["raws"][i]))
     if isinstance(like, types.Integer):
         return lambda like, rx, sc, i: rx["raws"][i]
@@ -44,7 +46,10 @@ def _received_typed(like, rx, sc, i):
 
 @overload(send, inline="always")
 def _send_typed(tx, sc, i, x):
-    if isinstance(x, QType):
+    q = loaded_qtype()
+    if q is not None and isinstance(x, q.QType):
+        q_raw = q.q_raw
+
         def impl(tx, sc, i, x):
             tx["raws"][i] = raw_from_q(sc, i, q_raw(x))
         return impl

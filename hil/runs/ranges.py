@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from controller.fixedpoint import GUARD
+from blocks.fixedpoint import GUARD
 from controller.fixedrecords import BIAS_SUMS, MARGIN, int_bits
 from controller.params import TCU
 from controller.tcu import TCU_DW, TCU_U, TCU_Y
@@ -316,7 +316,7 @@ tests/runs/test_ranges.py re-measures and checks this table; docs/controller.md 
 beside the formats the records store (controller.fixedrecords.signal_table).
 """
 
-GUARD = {GUARD}  # extra fraction bits of the integrator and filter states (controller.fixedpoint)
+GUARD = {GUARD}  # extra fraction bits of the integrator and filter states (blocks.fixedpoint)
 INTEGRATORS = {INTEGRATORS!r}
 FILTERS = {FILTERS!r}
 

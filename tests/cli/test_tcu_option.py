@@ -62,3 +62,43 @@ def test_a_dbc_the_fixed_point_node_cannot_take_is_refused_in_one_line_before_th
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip().count("\n") == 0 and "scaled.dbc: message PLANT_Actuation: signal GearEngaged" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+FLOAT_RUNS_PROBE = """
+import sys
+import numpy as np
+from numba import njit
+from hil.cli.main import main
+from controller.precision import as_float, bound, lit, within
+
+for argv in ({runs}):
+    assert main(list(argv)) == 0, argv
+
+# the overloads type afresh here (no cache): a float TCU's compile must not load qtype either
+@njit(cache=False)
+def probe(x):
+    y = within(bound(lit(x, 0.5) * x, 4), x, lit(x, 2.0))
+    return as_float(y)
+
+for t in (np.float64, np.float32):
+    assert probe(t(1.5)) == 0.75
+print(sorted(m for m in sys.modules if m == "controller.qtype"))
+"""
+
+
+def test_float_runs_never_load_the_fixed_point_machinery(tmp_path):
+    # controller.qtype registers a numba rewrite and a typeof for numpy void when imported: a
+    # float64 or float32 run, in-process or on the rig's nodes, must not pay for or risk it
+    runs = [("sim", "upshift-2-3", "--out", str(tmp_path / "a")),
+            ("sim", "upshift-2-3", "--tcu", "float32", "--out", str(tmp_path / "b")),
+            ("run", "upshift-2-3", "--bus", "virtual", "--no-trace", "--out", str(tmp_path / "c"))]
+    r = subprocess.run([sys.executable, "-c", FLOAT_RUNS_PROBE.format(runs=", ".join(map(repr, runs)) + ",")],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip().splitlines()[-1] == "[]"
+    # and the probe sees the machinery when it is there: a fixed-point run loads it
+    r = subprocess.run([sys.executable, "-c", FLOAT_RUNS_PROBE.format(
+        runs=repr(("sim", "upshift-2-3", "--tcu", "fixed", "--out", str(tmp_path / "d"))) + ",")],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip().splitlines()[-1] == "['controller.qtype']"

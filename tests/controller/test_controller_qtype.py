@@ -17,7 +17,7 @@ import pytest
 from numba.core.errors import TypingError
 
 from controller import qtype as qt
-from controller.fixedpoint import GUARD, INT32_MAX, INT32_MIN
+from blocks.fixedpoint import GUARD, INT32_MAX, INT32_MIN
 from controller.fixedrecords import fixed_dtypes
 from controller.laws import engine_speed_law, governed_torque_nm
 from controller.precision import bound, lit

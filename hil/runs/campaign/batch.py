@@ -22,7 +22,6 @@ from blocks.jit import njit
 from blocks.params import cast_record
 from controller.fixedrecords import fixed_dtypes, overflow_totals
 from controller.precision import nested_record
-from controller.qtype import to_fixed
 from controller.tcu import TCU_DW, TCU_U, TCU_Y, tcu_init, tcu_reset
 from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_rounding, round_parameters, variant_dtypes
 from hil.runs.metrics import MAX_REQUESTS, REQUEST_DTYPE, RUN_DTYPE, SHIFT_DTYPE, floor_kernel, metrics_kernel
@@ -104,6 +103,8 @@ def tcu_records_of(batch, tcu_variant: str = DEFAULT_VARIANT, round_params: str 
         return recs
     recs = (tp, np.zeros(m, TCU_DW), np.zeros(m, TCU_U), np.zeros(m, TCU_Y))
     _reset_tcus(recs[0], recs[1], recs[3], batch.gear0)
+    from controller.qtype import to_fixed  # the fixed-point machinery, for a fixed-point sweep only
+
     return tuple(to_fixed(r, dt) for r, dt in zip(recs, fixed_dtypes(tp)))
 
 

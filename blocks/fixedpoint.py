@@ -10,7 +10,7 @@ store into an int32 field goes through `sat32`, which clamps instead of truncati
 Rounding: to nearest, ties toward +infinity (TI IQmath's convention: add half an LSB, then an
 arithmetic shift right, which floors on negative numbers too). numba's `>>` on a signed int is
 arithmetic (floor), as Python's is, so the jitted helpers and the Python-integer oracles of
-`tests/controller/test_controller_fixedpoint.py` agree bit for bit.
+`tests/blocks/test_fixedpoint.py` agree bit for bit.
 
 Integrators and filter states keep `GUARD` extra fraction bits (Infineon's fixed-point PI):
 without them an increment below half an LSB rounds to nothing, and a low-pass or integrator

@@ -10,7 +10,7 @@ from math import floor
 import numpy as np
 import pytest
 
-from controller import fixedpoint as fx
+from blocks import fixedpoint as fx
 
 MODES = ["jit", "python"]
 
@@ -124,7 +124,7 @@ def test_q_div_and_q_sqrt_compile_to_code_without_a_divide_instruction(tmp_path)
     code = textwrap.dedent("""
         import json
         import numba
-        from controller import fixedpoint as fx
+        from blocks import fixedpoint as fx
 
         @numba.njit  # not blocks.jit's: a function of a -c script has no file to cache into
         def plain(n, d):
