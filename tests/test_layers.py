@@ -91,6 +91,14 @@ def test_a_module_imports_only_its_own_layer_and_the_layers_below(module):
     assert bad == [], f"{module} ({mine}) imports from a layer above it or a sibling: {', '.join(bad)}"
 
 
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if m.startswith("hil.can")))
+def test_the_can_layer_knows_neither_the_controller_nor_the_plant(module):
+    # the bus layer is shared by both nodes and by tools that never run a TCU: what it needs of
+    # the number formats (blocks.fixedpoint) lives below both
+    bad = sorted(i for i in _imports(MODULES[module], top_level_only=False) if i.split(".")[0] in ("controller", "plant"))
+    assert bad == [], f"{module} imports {', '.join(bad)}"
+
+
 def test_no_import_cycles():
     # function-local imports count: a cycle through them is still two modules that cannot be
     # understood (or moved) one without the other
