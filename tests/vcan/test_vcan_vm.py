@@ -35,7 +35,7 @@ COLLECT_TIMEOUT_S = 300.0
 # host and a minute or more under emulation, and no vcan test needs their pytest integration
 # (@given still works without it; the `benchmark` fixture does not exist inside).
 INNER_PYTEST_ARGS = ("-p", "no:cacheprovider", "-p", "no:hypothesispytest", "-p", "no:benchmark",
-                     "--color=no", "-q", "-rfEs", "--durations=10")
+                     "--color=no", "-q", "-rfEs", "--durations=15")
 
 
 def parse_pytest_summary(text: str) -> dict[str, int] | None:
@@ -49,6 +49,11 @@ def parse_pytest_summary(text: str) -> dict[str, int] | None:
         if m:
             return {COUNT_WORDS.get(word, word): int(n) for n, word in re.findall(r"(\d+) ([a-z]+)", m.group(1))}
     return None
+
+
+def slowest(text: str) -> list[str]:
+    """The guest's `--durations` lines ("12.34s call tests/...")."""
+    return [line.strip() for line in text.splitlines() if re.match(r"\s*\d+\.\d+s (call|setup|teardown) ", line)]
 
 
 def collect_vcan_tests(paths=("tests",)) -> dict:
@@ -103,6 +108,8 @@ def test_every_vcan_test_passes_inside_the_vm(tmp_path, capsys):
     with capsys.disabled():        # one line in the CI log, pass or fail
         print(f"\n[vcan VM] boot {boot}, total {res.total_s:.0f} s, exit {res.returncode}, inside: {counts}, "
               f"vcan tests collected on the host: {n_vcan}")
+        for line in slowest(res.stdout):  # where the VM's minutes go, in every CI log
+            print(f"[vcan VM] {line}")
     print(report)
     assert not res.timed_out, report
     assert res.ran, report
@@ -127,6 +134,13 @@ def test_runner_kills_the_vm_at_its_timeout(tmp_path):
 
 
 # ---- the runner's parts, on the host ------------------------------------------------------------
+
+def test_the_guest_s_slowest_tests_are_picked_from_its_output():
+    text = "x\n===== slowest 10 durations =====\n185.20s call     tests/vcan/test_vcan_hil.py::test_rt\n" \
+           "12.01s setup    tests/vcan/test_vcan_hil.py::test_a\n(3 durations < 0.005s hidden)\n2 passed in 200.1s\n"
+    assert slowest(text) == ["185.20s call     tests/vcan/test_vcan_hil.py::test_rt",
+                             "12.01s setup    tests/vcan/test_vcan_hil.py::test_a"]
+
 
 @pytest.mark.parametrize("text, counts", [
     ("===== 5 passed, 1 warning in 3.21s =====", {"passed": 5, "warnings": 1}),
