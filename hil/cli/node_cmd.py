@@ -232,7 +232,7 @@ def cmd_node(args) -> int:
         s["tcu_overflows"] = overflows
     print(summary_line(s), flush=True)
     if log is not None:
-        tmp = log.with_name(f".{log.name}.partial")
-        tmp.write_text(json.dumps(s, indent=2) + "\n")
-        os.replace(tmp, log)  # whole or not at all
+        from hil.runs.outputs import write_whole
+
+        write_whole(log, lambda tmp: tmp.write_text(json.dumps(s, indent=2) + "\n"))
     return 0

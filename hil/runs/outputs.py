@@ -22,6 +22,7 @@ import math
 import os
 import shutil
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -63,13 +64,7 @@ class RunFolder:
     def __init__(self, out_dir: str | Path, force: bool = False):
         self.out = check_out_dir(out_dir, force)
         self.force = force
-        parent = self.out.resolve().parent
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-            self.stage = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.", suffix=".partial", dir=parent))
-        except OSError as e:
-            raise OutputError(f"{self.out}: cannot create ({e.strerror})") from None
-        apply_umask(self.stage)
+        self.stage = stage_beside(self.out)
         self.done = False
 
     def staged(self, path: str | Path) -> Path | None:
@@ -119,7 +114,7 @@ class RunFolder:
                 (self.stage / "scenario.toml").write_text(scenario_toml)
             if plotter is None or not plotter.wait():
                 plot.plot_run(signals, self.stage / "plot.png", title)
-            _move_into_place(self.stage, self.out, self.force)
+            move_into_place(self.stage, self.out, lambda: check_out_dir(self.out, self.force))
         except OSError as e:
             self.discard()
             raise OutputError(f"{self.out}: cannot write the run's files ({e.strerror or e})") from None
@@ -140,7 +135,7 @@ class RunFolder:
             return None
         try:
             _write_json(self.stage / INCOMPLETE, {"reason": reason, **(details or {})})
-            _move_into_place(self.stage, self.out, self.force)
+            move_into_place(self.stage, self.out, lambda: check_out_dir(self.out, self.force))
         except (OSError, OutputError):
             shutil.rmtree(self.stage, ignore_errors=True)
             return None
@@ -184,30 +179,80 @@ def realtime_factor(duration_s: float, sim_wall_s: float | None) -> float | None
     return float(duration_s / sim_wall_s)
 
 
-def apply_umask(folder: Path) -> None:
-    # mkdtemp makes the folder private (0700); the run's folder should look like one mkdir made
+# -- whole files and staged folders: every command that writes one ---------------------------
+
+def write_whole(path: Path, write) -> None:
+    """`write(tmp)` writes the file into a temporary beside `path` (`.NAME.XXXX.partial`), which
+    is then renamed onto it: a reader (or a process that dies part-way) sees the old file or the
+    new one, never half of one."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json_whole(path: Path, doc: dict) -> None:
+    """`doc` as indented JSON (no NaN: a strict reader must load it), whole (`write_whole`)."""
+    write_whole(path, lambda tmp: tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n"))
+
+
+
+def stage_beside(out: Path) -> Path:
+    """A new empty folder beside `out` (`.NAME.XXXX.partial`), with the mode mkdir would give
+    it (mkdtemp's is 0700), where a folder's files are written before it is moved into place."""
+    parent = out.resolve().parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=parent))
+    except OSError as e:
+        raise OutputError(f"{out}: cannot create ({e.strerror})") from None
     mask = os.umask(0)
     os.umask(mask)
-    os.chmod(folder, 0o777 & ~mask)
+    os.chmod(stage, 0o777 & ~mask)
+    return stage
 
 
-def _move_into_place(tmp: Path, out: Path, force: bool) -> None:
-    """Rename `tmp` to `out`; a previous run there is replaced only after the rename is sure."""
+def move_into_place(stage: Path, out: Path, recheck=None) -> None:
+    """Rename `stage` to `out`; a folder already at `out` is replaced only after `recheck()`
+    (the caller's check that it may be: it may have filled up since the command started) and
+    only once the rename is sure: it is moved aside first and back if the rename fails."""
     try:
-        os.rename(tmp, out)  # atomic; also replaces an empty folder
+        os.rename(stage, out)  # atomic; also replaces an empty folder
         return
     except OSError:
         if not out.is_dir():
             raise
-    check_out_dir(out, force)  # the folder may have filled up while the run was going
-    old = tmp.with_suffix(".old")
+    if recheck is not None:
+        recheck()
+    old = stage.with_suffix(".old")
     os.rename(out, old)
     try:
-        os.rename(tmp, out)
+        os.rename(stage, out)
     except BaseException:
         os.rename(old, out)
         raise
     shutil.rmtree(old, ignore_errors=True)
+
+
+@contextmanager
+def staged_folder(out: Path, what: str, recheck=None):
+    """`with staged_folder(out, "replay.json") as stage:` write the folder's files into `stage`;
+    at the block's end it is moved into place whole (`move_into_place`); on any error or Ctrl-C
+    it is removed, and `out` is as it was. An OSError becomes an OutputError naming `out` and
+    `what` was being written."""
+    stage = stage_beside(out)
+    try:
+        yield stage
+        move_into_place(stage, out, recheck)
+    except OSError as e:
+        raise OutputError(f"{out}: cannot write {what} ({e.strerror or e})") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def format_table(metrics: dict) -> str:

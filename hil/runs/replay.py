@@ -32,9 +32,6 @@ from __future__ import annotations
 import collections
 import json
 import math
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,7 +41,7 @@ from blocks.codes import N_GEARS
 from blocks.errors import InputError
 from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.nodes.ports import TCU_TX
-from hil.runs.outputs import OutputError, check_out_dir
+from hil.runs.outputs import OutputError, check_out_dir, staged_folder
 from hil.sim.scenario import Scenario, load_scenario
 
 REPORT = "replay.json"
@@ -379,47 +376,13 @@ def write_report(out_dir: str | Path, report: dict, force: bool = False, also=No
     """Write `DIR/replay.json` atomically: into a folder staged beside DIR, then renamed.
     `also(stage)`, if given, writes the report's other files into the staged folder."""
     out = check_report_dir(out_dir, force)
-    parent = out.resolve().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=parent))
-    except OSError as e:
-        raise OutputError(f"{out}: cannot create ({e.strerror})") from None
-    try:
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(stage, 0o777 & ~mask)  # as mkdir would make it, not mkdtemp's 0700
+    with staged_folder(out, REPORT) as stage:
         with open(stage / REPORT, "w") as f:
             json.dump(report, f, indent=2, allow_nan=False)
             f.write("\n")
         if also is not None:
             also(stage)
-        _into_place(stage, out)
-    except OSError as e:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise OutputError(f"{out}: cannot write {REPORT} ({e.strerror or e})") from None
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
     return out / REPORT
-
-
-def _into_place(stage: Path, out: Path) -> None:
-    try:
-        os.rename(stage, out)  # atomic; also replaces an empty folder
-        return
-    except OSError:
-        if not out.is_dir():
-            raise
-    old = stage.with_suffix(".old")  # a previous replay (checked): moved aside until the new one is in
-    os.rename(out, old)
-    try:
-        os.rename(stage, out)
-    except BaseException:
-        os.rename(old, out)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
-
 
 
 def write_replay_mf4(folder: Path, result: ReplayResult, dbc=None) -> None:

@@ -313,3 +313,26 @@ def test_sim_end_to_end_on_the_fig10_upshift(tmp_path):
     t = m["timing"]
     assert t["sim_wall_s"] > 0 and t["realtime_factor"] == pytest.approx(2.5 / t["sim_wall_s"])
     assert (out / "plot.png").stat().st_size > 10_000
+
+
+def test_a_staged_folder_lands_whole_or_not_at_all(tmp_path):
+    # hil.runs.outputs.staged_folder: the one way a command writes a folder besides a run's
+    from hil.runs.outputs import OutputError, staged_folder
+
+    out = tmp_path / "rep"
+    with staged_folder(out, "a.json") as stage:
+        (stage / "a.json").write_text("1")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"] and (out / "a.json").read_text() == "1"
+    with pytest.raises(KeyboardInterrupt):  # interrupted: the previous folder stays, no stage is left
+        with staged_folder(out, "a.json") as stage:
+            (stage / "a.json").write_text("2")
+            raise KeyboardInterrupt
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"] and (out / "a.json").read_text() == "1"
+    with staged_folder(out, "a.json", recheck=lambda: None) as stage:  # replaced once the new one is whole
+        (stage / "a.json").write_text("3")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"] and (out / "a.json").read_text() == "3"
+    with pytest.raises(OutputError, match="rep: cannot write a.json"):
+        with staged_folder(out, "a.json") as stage:
+            (stage / "a.json").write_text("4")
+            raise PermissionError(13, "Permission denied")
+    assert (out / "a.json").read_text() == "3" and sorted(p.name for p in tmp_path.iterdir()) == ["rep"]

@@ -34,9 +34,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -441,27 +438,12 @@ def write_report(out: str | Path, report: dict, cols: dict, force: bool = False)
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from hil.runs.outputs import apply_umask
+    from hil.runs.outputs import staged_folder
 
     out = check_out(out, force).absolute()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    old = stage.with_suffix(".old")
-    try:
+    with staged_folder(out, f"{REPORT} and {ROWS}") as stage:
         (stage / REPORT).write_text(json.dumps(_finite(report), indent=2, allow_nan=False) + "\n")
         pq.write_table(pa.table({k: pa.array(v) for k, v in cols.items()}), stage / ROWS)
-        apply_umask(stage)
-        if out.is_dir():
-            os.rename(out, old)
-        try:
-            os.rename(stage, out)
-        except BaseException:
-            if old.is_dir() and not out.exists():
-                os.rename(old, out)
-            raise
-        shutil.rmtree(old, ignore_errors=True)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
     return out
 
 

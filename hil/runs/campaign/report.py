@@ -15,13 +15,13 @@ written as a resolved scenario and run in-process (`amt-hil sim`), into
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from controller.variants import DEFAULT_VARIANT
 from hil.runs.campaign.spec import SHIFT_METRICS
+from hil.runs.outputs import write_json_whole
 
 UNITS = {
     "duration_s": "s",
@@ -287,8 +287,5 @@ def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAUL
         s["worst"].setdefault(ty, {})[metric] = e
     s["plots"] = plots
     s["timing"] = {"wall_s": outcome.wall_s, "variants_per_s": outcome.variants_per_s}
-    path = out / "summary.json"
-    tmp = path.with_name(".summary.json.partial")
-    tmp.write_text(json.dumps(s, indent=2, allow_nan=False) + "\n")
-    tmp.replace(path)
+    write_json_whole(out / "summary.json", s)
     return s

@@ -19,10 +19,8 @@ finished chunk; `--resume` runs only the missing ones.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +36,7 @@ from hil.runs.campaign.design import design_columns, noise_seeds
 from hil.runs.campaign.engines import check_engine, default_jobs, run_engine
 from hil.runs.campaign.variants import Template, VariantBatch
 from hil.runs.campaign.worker import Chunk, TcuChoice, plan_chunks
+from hil.runs.outputs import write_json_whole, write_whole
 from hil.runs.provenance import code_version
 
 MANIFEST = "manifest.json"
@@ -85,12 +84,6 @@ def _manifest(campaign, chunk_size: int, n_chunks: int, tcu_variant: str = DEFAU
     }
 
 
-def _write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}")
-    tmp.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-
-
 def prepare_out(out: Path, manifest: dict, resume: bool, force: bool) -> None:
     """Make `out` ready: new, or resumed (same manifest), or replaced (`force`, a sweep's only)."""
     if out.exists() and not out.is_dir():
@@ -117,7 +110,7 @@ def prepare_out(out: Path, manifest: dict, resume: bool, force: bool) -> None:
     elif resume:
         raise SweepError(f"--resume: {out} does not exist or is empty: nothing to resume")
     (out / CHUNK_DIR).mkdir(parents=True, exist_ok=True)
-    _write_json(have, manifest)
+    write_json_whole(have, manifest)
 
 
 def check_design(campaign, columns: dict, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> None:
@@ -146,15 +139,7 @@ def check_design(campaign, columns: dict, tcu_variant: str = DEFAULT_VARIANT, ro
 def _write_chunk(out: Path, chunk: Chunk, table) -> None:
     import pyarrow.parquet as pq
 
-    path = out / CHUNK_DIR / f"{chunk.name}.parquet"
-    fd, tmp = tempfile.mkstemp(prefix=f".{chunk.name}.", suffix=".partial", dir=path.parent)
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_whole(out / CHUNK_DIR / f"{chunk.name}.parquet", lambda tmp: pq.write_table(table, tmp))
 
 
 def _done_chunks(out: Path, chunks: list[Chunk]) -> set[Chunk]:
@@ -238,9 +223,7 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
     bar.close()
     wall = time.perf_counter() - t0
     table = collect(out, campaign, chunks)
-    tmp = out / f".{RESULTS}.partial"
-    pq.write_table(table, tmp)
-    os.replace(tmp, out / RESULTS)
+    write_whole(out / RESULTS, lambda tmp: pq.write_table(table, tmp))
     ran = sum(c.stop - c.start for c in todo)
     outcome = SweepOutcome(out, len(chunks), n_run, wall, ran / wall if ran and wall > 0 else None, table, done_at)
     if reports:
@@ -250,5 +233,5 @@ def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None
         write_reports(campaign, out, table, outcome, tcu_variant, round_params, jobs=min(jobs, default_jobs()))
     manifest = json.loads((out / MANIFEST).read_text())
     manifest.update(complete=True, engine=engine, jobs=jobs, wall_s=round(wall, 3))
-    _write_json(out / MANIFEST, manifest)
+    write_json_whole(out / MANIFEST, manifest)
     return outcome
