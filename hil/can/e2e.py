@@ -29,7 +29,9 @@ DBC attributes (message level), read by :func:`e2e_config`:
   ``E2EMaxErrorStateValid``, ``E2EMinOkStateInvalid``, ``E2EMaxErrorStateInvalid`` INT: the
   thresholds of the message's E2E state machine (hil.can.e2esm, which checks them)
 
-The receiver (:class:`E2EReceiver`) classifies every frame as in AUTOSAR (status values are
+The nodes run the compiled sender and receiver (hil.can.framecodec), built from the same
+E2EConfig and CRC tables; :class:`E2ESender` and :class:`E2EReceiver` here are their plain
+Python model (scripts, and the tests' oracle). The receiver classifies every frame as in AUTOSAR (status values are
 those of E2E_P02CheckStatusType where they exist) and counts every kind of error; it never
 raises. Times are integer ticks in ms, passed in by the caller (no clock here).
 """
@@ -281,7 +283,11 @@ class _E2EFrame:
 
 
 class E2ESender(_E2EFrame):
-    """Alive counter of one sent message; :meth:`protect` fills counter and CRC of a frame."""
+    """Alive counter of one sent message; :meth:`protect` fills counter and CRC of a frame.
+
+    Not the nodes' path: they run the compiled sender (hil.can.framecodec.tx_frame). This one
+    is its model in plain Python, for scripts that build protected frames and as the tests'
+    oracle (tests/can/test_codec.py: byte for byte, counters included; both against cantools)."""
 
     __slots__ = ("counter", "n_sent")
 
@@ -313,6 +319,11 @@ class E2ESender(_E2EFrame):
 
 class E2EReceiver(_E2EFrame):
     """Check state of one received message: counter history, timeout and error counts.
+
+    Not the nodes' path: they run the compiled receiver (hil.can.framecodec.rx_check, rx_poll).
+    This one is its model in plain Python, the oracle of its state machine in the tests (every
+    status and count compared on random frame sequences, tests/can/test_codec.py), and what a
+    script uses to check a recorded trace's frames.
 
     ``check(data, tick_ms)`` classifies a frame (:class:`E2EStatus`); ``poll(tick_ms)`` says
     whether the input is timed out (no usable frame for more than E2ETimeoutTime ms).
