@@ -23,11 +23,10 @@ import pytest
 
 from blocks.jit import JIT_OPTIONS
 from controller.tcu import TCU_U, make_tcu_params, new_tcu_records, tcu_reset, tcu_step
-from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_rig, run_ticks, sensors_to_tcu, tcu_to_plant
+from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_rig, run_ticks
 from hil.sim.rig import build_rig
 from hil.sim.scenario import builtin_names, load_scenario
-from plant.driver import driver_step
-from plant.plant import plant_step
+from tests.helpers import python_closed_loop
 
 N_TICKS = 1400
 GROUP = f"controller: {N_TICKS} TCU ticks (upshift-2-3 inputs replayed)"
@@ -35,21 +34,12 @@ P = make_tcu_params()
 
 
 def _record_inputs(n):
-    rig = build_rig(load_scenario("upshift-2-3"))
-    ps, ts = rig.plant, rig.tcu
     us = np.zeros(n, TCU_U)
-    for k in range(n):
-        if k > 0:
-            driver_step(ps.drv_p, ps.drv_dw, ps.drv_y)
-        if k % DRIVER_PERIOD_TICKS == 0:
-            ts.tcu_u["pedal"] = ps.drv_y["pedal"]
-            ts.tcu_u["gear_request"] = ps.drv_y["gear_request"]
-        sensors_to_tcu(ps.plant_y, ts.tcu_u)
-        ts.tcu_u["inputs_valid"] = 1
-        us[k] = ts.tcu_u
-        tcu_step(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y)
-        tcu_to_plant(ts.tcu_y, ps.plant_u)
-        plant_step(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y)
+
+    def record(k, u):
+        us[k] = u
+
+    python_closed_loop("upshift-2-3", n, inputs=record)
     return us
 
 

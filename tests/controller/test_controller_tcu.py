@@ -299,27 +299,14 @@ def test_outputs_are_finite_and_within_limits_for_any_finite_inputs(start_gear, 
 
 def _closed_loop_inputs(n_ticks=1400):
     """TCU inputs of the upshift-2-3 scenario (real plant, jitted), recorded tick by tick."""
-    from hil.sim.cosim import DRIVER_PERIOD_TICKS, sensors_to_tcu, tcu_to_plant
-    from hil.sim.rig import build_rig
-    from hil.sim.scenario import load_scenario
-    from plant.driver import driver_step
-    from plant.plant import plant_step
+    from tests.helpers import python_closed_loop
 
-    rig = build_rig(load_scenario("upshift-2-3"))
-    ps, ts = rig.plant, rig.tcu
     us = np.zeros(n_ticks, TCU_U)
-    for k in range(n_ticks):
-        if k > 0:
-            driver_step(ps.drv_p, ps.drv_dw, ps.drv_y)
-        if k % DRIVER_PERIOD_TICKS == 0:
-            ts.tcu_u["pedal"] = ps.drv_y["pedal"]
-            ts.tcu_u["gear_request"] = ps.drv_y["gear_request"]
-        sensors_to_tcu(ps.plant_y, ts.tcu_u)
-        ts.tcu_u["inputs_valid"] = 1
-        us[k] = ts.tcu_u
-        tcu_step(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y)
-        tcu_to_plant(ts.tcu_y, ps.plant_u)
-        plant_step(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y)
+
+    def record(k, u):
+        us[k] = u
+
+    python_closed_loop("upshift-2-3", n_ticks, inputs=record)
     return us
 
 

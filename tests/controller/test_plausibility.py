@@ -13,12 +13,9 @@ from blocks.detectors import (
     DET_TCU_RATE_X_C,
     DET_TCU_RATIO,
 )
-from controller.tcu import tcu_step
-from hil.sim.cosim import DRIVER_PERIOD_TICKS, sensors_to_tcu, tcu_to_plant
 from hil.sim.rig import build_rig
 from hil.sim.scenario import load_scenario
-from plant.driver import driver_step
-from plant.plant import plant_step
+from tests.helpers import python_closed_loop
 
 K0 = 2000  # 2.0 s into upshift-2-3: engaged in 3rd, clutch closed (lock-up at 1.73 s)
 
@@ -27,24 +24,18 @@ def _run(field, offset, k0=K0):
     """upshift-2-3 closed loop with `offset` added to the TCU's input `field` from tick k0 on;
     returns the TCU's detector word and phase per tick."""
     rig = build_rig(load_scenario("upshift-2-3"))
-    ps, ts = rig.plant, rig.tcu
     n = rig.n_ticks
     det, phase = np.zeros(n, np.int64), np.zeros(n, np.int64)
-    for k in range(n):
-        if k > 0:
-            driver_step(ps.drv_p, ps.drv_dw, ps.drv_y)
-        if k % DRIVER_PERIOD_TICKS == 0:
-            ts.tcu_u["pedal"] = ps.drv_y["pedal"]
-            ts.tcu_u["gear_request"] = ps.drv_y["gear_request"]
-        sensors_to_tcu(ps.plant_y, ts.tcu_u)
+
+    def offset_from_k0(k, u):
         if k >= k0:
-            ts.tcu_u[field] += offset
-        ts.tcu_u["inputs_valid"] = 1
-        tcu_step(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y)
+            u[field] += offset
+
+    def read(k, ps, ts):
         det[k], phase[k] = ts.tcu_y["detectors"], ts.tcu_y["phase"]
-        tcu_to_plant(ts.tcu_y, ps.plant_u)
-        plant_step(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y)
-    return det, phase, ts.tcu_p
+
+    python_closed_loop(rig, inputs=offset_from_k0, probe=read)
+    return det, phase, rig.tcu.tcu_p
 
 
 def _first(det, bit):

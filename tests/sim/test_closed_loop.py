@@ -14,14 +14,13 @@ from controller.status import (
     ST_SAFE,
     ST_SYNC_TIMEOUT,
 )
-from controller.tcu import make_tcu_params, tcu_step
+from controller.tcu import make_tcu_params
 from hil.runs.metrics import compute_metrics, scenario_metrics
-from hil.sim.cosim import DRIVER_PERIOD_TICKS, sensors_to_tcu, simulate, tcu_to_plant
+from hil.sim.cosim import simulate
 from hil.sim.rig import build_rig
 from hil.sim.scenario import Event, builtin_names, load_scenario
-from plant.driver import driver_step
 from plant.params import WEAR_CURVES
-from plant.plant import plant_step
+from tests.helpers import python_closed_loop
 
 P = make_tcu_params()
 W_E_MIN = P["w_e_min_rad_s"]
@@ -186,25 +185,21 @@ def test_a_wrong_kiss_estimate_converges_over_repeated_shifts(wear, kiss0):
 def _run_with_fault(sc, t_bad, t_good):
     """Closed loop in Python ticks with the TCU's inputs invalid over [t_bad, t_good)."""
     rig = build_rig(sc)
-    ps, ts = rig.plant, rig.tcu
     n = rig.n_ticks
     out = {k: np.zeros(n) for k in ("w_e", "x_c", "gear", "locked", "phase", "T_e_ref", "gear_cmd")}
-    for k in range(n):
-        if k > 0:
-            driver_step(ps.drv_p, ps.drv_dw, ps.drv_y)
-        if k % DRIVER_PERIOD_TICKS == 0:
-            ts.tcu_u["pedal"] = ps.drv_y["pedal"]
-            ts.tcu_u["gear_request"] = ps.drv_y["gear_request"]
-        sensors_to_tcu(ps.plant_y, ts.tcu_u)
-        ts.tcu_u["inputs_valid"] = 0 if t_bad <= k * 1e-3 < t_good else 1
-        tcu_step(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y)
-        tcu_to_plant(ts.tcu_y, ps.plant_u)
+
+    def invalid(k, u):
+        if t_bad <= k * 1e-3 < t_good:
+            u["inputs_valid"] = 0
+
+    def read(k, ps, ts):
         y = ps.plant_y
         for key, v in (("w_e", y["w_e_rad_s"]), ("x_c", y["x_c_mm"]), ("gear", y["gear"]),
                        ("locked", y["locked"]), ("phase", ts.tcu_y["phase"]),
                        ("T_e_ref", ts.tcu_y["T_e_ref_nm"]), ("gear_cmd", ts.tcu_y["gear_cmd"])):
             out[key][k] = v
-        plant_step(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y)
+
+    python_closed_loop(rig, inputs=invalid, probe=read)
     return out
 
 
