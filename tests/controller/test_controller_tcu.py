@@ -41,7 +41,6 @@ from controller.tcu import (
     tcu_reset,
     tcu_step,
 )
-from tests.fresh_compile import probe
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -348,20 +347,3 @@ def test_jitted_and_pure_python_steps_agree(tmp_path):
     assert {ENGAGED, SLIPPING_OPENING, SYNCHRONIZATION, GO_TO_SLIPPING, SLIPPING_CLOSING} <= phases
     for name in TCU_Y.names:
         np.testing.assert_allclose(ys_py[name], ys[name], rtol=1e-12, atol=1e-9, err_msg=name)
-
-
-@probe("""
-    from controller.tcu import make_tcu_params, new_tcu_records, tcu_reset, tcu_step
-    p = make_tcu_params()
-    dw, u, y = new_tcu_records()
-    tcu_reset(p, dw, y, 2)
-    tcu_step(p, dw, u, y)
-    (ir,) = tcu_step.inspect_llvm().values()
-    print(len(ir), ir.count("NRT_MemInfo_alloc"), ir.count("law_closing"))
-""")
-def test_compiled_step_allocates_nothing(fresh_compile):
-    """Compiled afresh (an empty cache: a cached load carries no IR), the LLVM IR of the step,
-    which includes every function it calls."""
-    n_chars, n_alloc, n_callee = (int(v) for v in fresh_compile.stdout.split())
-    assert n_chars > 50_000 and n_callee > 0  # the IR is really there, callees included
-    assert n_alloc == 0

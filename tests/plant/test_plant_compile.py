@@ -1,8 +1,7 @@
-"""The compiled plant: the same trajectories jitted and in pure Python (NUMBA_DISABLE_JIT=1),
-and a step that allocates nothing."""
+"""The compiled plant: the same trajectories jitted and in pure Python (NUMBA_DISABLE_JIT=1)
+(that its step allocates nothing: the one allocation probe, tests/nodes/test_node_compile.py)."""
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -13,7 +12,6 @@ import numpy as np
 import pytest
 
 from plant.plant import make_plant_params
-from tests.fresh_compile import probe
 from tests.plant.test_plant_support import ratio, simulate
 
 TESTS = Path(__file__).resolve().parent
@@ -80,47 +78,3 @@ def test_trajectory_is_the_same_jitted_and_with_numba_disabled(tmp_path, realist
             # the signal's own scale for values that pass through zero
             scale = max(1.0, float(np.max(np.abs(a))))
             np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * scale, err_msg=name)
-
-
-@probe("""
-    import json, numpy as np
-    from blocks.jit import njit
-    from plant.plant import make_plant_params
-    from plant.plant import new_plant_records, plant_reset, plant_step
-
-    def allocations(dispatcher):
-        # every compiled signature's LLVM IR, callees included (they are linked in)
-        return sum(ir.count("NRT_MemInfo_alloc") for ir in dispatcher.inspect_llvm().values())
-
-    @njit
-    def makes_an_array(n):
-        return np.zeros(n).sum()
-
-    @njit
-    def calls_a_function_that_makes_an_array(n):
-        return makes_an_array(n) + 1.0
-
-    p = make_plant_params()
-    dw, u, y = new_plant_records()
-    plant_reset(p, dw, y, 2, 300.0, 300.0, 300.0 / p["i_tot"][2], 9.0, 50.0)
-    plant_step(p, dw, u, y)
-    makes_an_array(3)
-    calls_a_function_that_makes_an_array(3)
-    print(json.dumps({
-        "plant_step": allocations(plant_step),
-        "plant_reset": allocations(plant_reset),
-        "zeros": allocations(makes_an_array),
-        "zeros_in_callee": allocations(calls_a_function_that_makes_an_array),
-        "ir_chars": sum(len(ir) for ir in plant_step.inspect_llvm().values()),
-    }))
-""")
-def test_compiled_step_allocates_nothing_and_the_scan_does_see_allocations(fresh_compile):
-    # numba cannot inspect code loaded from its cache: compiled afresh (tests/fresh_compile.py)
-    counts = json.loads(fresh_compile.stdout.strip().splitlines()[-1])
-    assert counts["ir_chars"] > 10_000  # real IR, not the placeholder of cached code
-    # the scan can fail: it finds np.zeros, also when it is inside a callee
-    assert counts["zeros"] > 0
-    assert counts["zeros_in_callee"] > 0
-    # the plant's step (and its reset) with all the functions they call: no allocation
-    assert counts["plant_step"] == 0
-    assert counts["plant_reset"] == 0
