@@ -39,15 +39,18 @@ def run(p, init, n, T_e=0.0, x_c=0.0):
 
 
 def pattern(j, k):
-    """The pitch error pattern as docs/plant.md section 4 defines it (a 32-bit integer hash of
-    sensor j and edge k, to [-1, 1])."""
-    x = (k * 40503 + j * 65599 + 12345) & 0xFFFFFFFF
-    x ^= x >> 16
-    x = (x * 0x7FEB352D) & 0xFFFFFFFF
-    x ^= x >> 15
-    x = (x * 0x2C1B3C6D) & 0xFFFFFFFF
-    x ^= x >> 16
-    return x * (2.0 / 4294967295.0) - 1.0
+    """The pitch error pattern as docs/plant.md section 4 defines it, computed independently of
+    plant.sensors: in numpy's uint32 arrays, whose products and sums wrap modulo 2^32 by
+    themselves (the docs' `& M32`), where the plant masks Python integers in int64. A mask or a
+    shift slipped in either shows as a difference."""
+    u32 = np.uint32
+    x = np.asarray(k, dtype=u32) * u32(40503) + np.asarray(j, dtype=u32) * u32(65599) + u32(12345)
+    x = x ^ (x >> u32(16))
+    x = x * u32(0x7FEB352D)
+    x = x ^ (x >> u32(15))
+    x = x * u32(0x2C1B3C6D)
+    x = x ^ (x >> u32(16))
+    return x.astype(np.float64) * (2.0 / 4294967295.0) - 1.0
 
 
 def edges(p, j, n_rev):
@@ -59,7 +62,7 @@ def edges(p, j, n_rev):
     for r in range(n_rev):
         for k in range(teeth - gap):
             nom.append(r * TWO_PI + k * pitch)
-            true.append(nom[-1] + p["tooth_pitch_error"] * pitch * pattern(j, k))
+            true.append(nom[-1] + p["tooth_pitch_error"] * pitch * float(pattern([j], [k])[0]))
     return np.array(true), np.array(nom), pitch
 
 
@@ -80,7 +83,7 @@ def expected_readings(t_edge, nom, t_ticks, t_before, nom_before, w_reset):
 
 def test_the_pitch_error_pattern_is_fixed_bounded_and_differs_per_wheel():
     u = np.array([[tooth_error_unit(j, k) for k in range(MAX_TEETH)] for j in range(3)])
-    ref = np.array([[pattern(j, k) for k in range(MAX_TEETH)] for j in range(3)])
+    ref = np.array([pattern(np.full(MAX_TEETH, j), np.arange(MAX_TEETH)) for j in range(3)])
     np.testing.assert_array_equal(u, ref)  # the docs' definition, bit for bit
     assert np.all(np.abs(u) <= 1.0)
     # roughly uniform on [-1, 1] (mean 0, std 1/sqrt(3) = 0.577) and different on each wheel
