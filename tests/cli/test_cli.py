@@ -139,6 +139,7 @@ def leftovers(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
 
 
+@pytest.mark.slow  # a new interpreter, numba and matplotlib loaded
 def test_sim_writes_signals_metrics_and_plot(fake, tmp_path, capsys):
     assert cli.main(["sim", "upshift-2-3", "--out", "runs/a"]) == 0
     out = tmp_path / "runs" / "a"
@@ -285,6 +286,7 @@ def test_python_dash_m_reports_subcommand_errors_as_one_line(tmp_path):
 # -- end to end: the real closed loop ---------------------------------------------------------------
 
 
+@pytest.mark.slow  # a new interpreter, numba and matplotlib loaded
 def test_sim_end_to_end_on_the_fig10_upshift(tmp_path):
     proc = amt_hil("sim", "upshift-2-3", "--out", "run", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr

@@ -7,6 +7,8 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: fault runs and a fault campaign's sweeps
+
 AMT = [sys.executable, "-m", "hil.cli"]
 
 

@@ -7,6 +7,8 @@ import sys
 import can
 import pytest
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: HIL runs through the command line, a new interpreter each
+
 AMT = [sys.executable, "-m", "hil.cli"]
 
 

@@ -21,6 +21,8 @@ from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.cli.main import main
 from hil.runs.replay import compare_frames, read_trace, split_trace
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: TCU node processes
+
 AMT = [sys.executable, "-m", "hil.cli"]
 SHORT = """name = "short-upshift"
 description = "upshift 2->3 requested at 0.1 s, cut at 0.4 s"

@@ -7,6 +7,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: a new interpreter per run
+
 AMT = [sys.executable, "-m", "hil.cli"]
 
 

@@ -25,8 +25,9 @@ GROUP = "239.74.163.2"
 NETNS_SETUP = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
 AMT = [sys.executable, "-m", "hil.cli"]
 
-pytestmark = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("unshare") is None,
-                                reason="needs root and unshare(1) to make a private network namespace")
+pytestmark = [pytest.mark.skipif(os.geteuid() != 0 or shutil.which("unshare") is None,
+                                 reason="needs root and unshare(1) to make a private network namespace"),
+              pytest.mark.slow]  # `make test-fast` leaves it out: node processes in network namespaces
 
 
 def _in_netns(args, **kw):

@@ -26,6 +26,8 @@ from hil.runs.metrics import scenario_metrics, shift_dict
 from hil.sim.cosim import run_rig, simulate
 from hil.sim.rig import build_rig
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: campaigns: sweeps on worker processes and Dask clusters
+
 AMT = [sys.executable, "-m", "hil.cli"]
 
 BASE_UP = '''name = "short-up"

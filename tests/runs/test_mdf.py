@@ -27,6 +27,8 @@ from hil.sim.scenario import load_scenario
 from hil.sim.signals import SIGNAL_FIELDS, read_csv
 from tests.cli.test_cli import amt_hil, assert_one_line_error
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: HIL runs and a campaign writing MDF4
+
 
 @pytest.fixture(scope="module")
 def upshifts_mf4(tmp_path_factory):

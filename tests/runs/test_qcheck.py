@@ -9,6 +9,9 @@ from hil.sim.cosim import run_rig
 from hil.sim.rig import build_rig
 
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: the fixed-point TCU stepped through every scenario
 
 
 def test_states_stored_in_their_q_formats_never_overflow():

@@ -13,6 +13,8 @@ from controller.params import TCU
 from controller.tcu import TCU_DW, TCU_U, TCU_Y
 from hil.runs import ranges
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: the Q-format instrumentation over the built-ins and envelope variants
+
 
 @pytest.fixture(scope="module")
 def measured():
