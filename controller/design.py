@@ -75,6 +75,7 @@ def _rates(p, dt):
         p["T_slope_step"][g] = p["T_rate_nm_s"][g] * dt * dt / p["t_T_smooth_s"]
         p["T_fade_slope_step"][g] = p["T_fade_rate_nm_s"][g] * dt * dt / p["t_T_smooth_s"]
         p["kc_accel"][g] = it * it / (p["J_w"] + p["J_c"] * it * it) if g > 0 else 0.0
+        p["phi_ratio_max_rad"][g] = it * it * p["T_ratio_wind_nm"] / p["k_tw"] if g > 0 else 0.0
         creep = p["T_rate_nm_s"][g] / p["k_lin_nm_mm"]
         p["x_creep_step_mm"][g] = creep * dt
 

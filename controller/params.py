@@ -190,6 +190,7 @@ TCU = ParamTable(
         P("w_ratio_tol_rad_s", 40.0, "rad/s", 1.0, 1000.0, "in gear: |w_c - i_g i_d w_w| allowed beyond w_ratio_tol_rel (driveline wind-up and sensor noise)"),
         P("w_ratio_tol_rel", 0.05, "-", 0.0, 1.0, "in gear: allowed |w_c - i_g i_d w_w| as a fraction of i_g i_d |w_w|"),
         P("n_ratio_debounce", 50, "ticks", 1, 10000, "ticks in a row beyond the ratio tolerance before the ratio detector fires", dtype=I64),
+        P("T_ratio_wind_nm", 350.0, "N m", 0.0, 5000.0, "clutch-side torque change whose halfshaft wind-up the ratio check allows: beyond its tolerance the clutch shaft may turn up to i^2 T_ratio_wind / k_tw ahead of or behind the wheels before it fires (ours: the envelope's hill launches unwind up to about 290 N m in 1st)"),
         P("w_lock_check_rad_s", 30.0, "rad/s", 1.0, 1000.0, "engaged with the clutch closed: |w_e - w_c| above this is implausible"),
         P("x_lock_margin_mm", 0.5, "mm", 0.0, 5.0, "the clutch counts as closed for the lock check with the bearing within this of x_full"),
         P("n_lock_debounce", 20, "ticks", 1, 10000, "ticks in a row beyond w_lock_check before the lock detector fires", dtype=I64),
@@ -206,6 +207,7 @@ TCU = ParamTable(
         ("T_fade_rate_nm_s", np.float64, (N_GEARS + 1,)),  # engine torque rate that gives j_max, clutch locked, the first mode's overshoot included
         ("T_fade_slope_step", np.float64, (N_GEARS + 1,)),
         ("kc_accel", np.float64, (N_GEARS + 1,)),          # clutch-shaft acceleration per N m of slipping clutch, i^2 / (J_w + J_c i^2)
+        ("phi_ratio_max_rad", np.float64, (N_GEARS + 1,)), # the ratio check's wind-up allowance per gear, clutch side: i^2 T_ratio_wind / k_tw
         ("x_creep_step_mm", np.float64, (N_GEARS + 1,)),   # the bearing's rise per tick as the plan's torque rises: T_rate / k_lin dt
         ("n_open_max", np.int64, ()),
         ("n_T_smooth", np.int64, ()),

@@ -10,8 +10,13 @@ blocks.detectors (its bit is set in `dw["detectors"]` while it is active):
   between them. No debounce: one jump is the fault; bound on time to detect: the first valid
   sample after the jump (1 tick).
 - ratio (tcu.ratio): with a gear reported engaged, |w_c - i_g i_d w_w| above
-  w_ratio_tol_rad_s + w_ratio_tol_rel i_g i_d |w_w| for n_ratio_debounce ticks in a row; bound:
-  n_ratio_debounce ticks after the residual leaves the tolerance.
+  w_ratio_tol_rad_s + w_ratio_tol_rel i_g i_d |w_w| for n_ratio_debounce ticks in a row, and
+  its integral over those ticks beyond what the halfshaft can wind: the residual is the twist
+  rate seen from the clutch (times i), so its integral is the twist angle's change, at most
+  i^2 T_ratio_wind / k_tw (phi_ratio_max_rad; a hill launch's lock-up unwinds 3-7 rad in
+  1st gear for 50-105 ms at 60-120 rad/s). A wrong reading runs past it: bound
+  max(n_ratio_debounce ticks, phi_ratio_max / its error) after the residual leaves the
+  tolerance (an 80 rad/s offset, measured in `upshifts`: 111 ms in 1st, 50 ms in 2nd and above).
 - lock (tcu.lock): ENGAGED with the bearing within x_lock_margin_mm of x_full (the clutch
   closed), |w_e - w_c| above w_lock_check_rad_s for n_lock_debounce ticks in a row; bound:
   n_lock_debounce ticks.
@@ -44,12 +49,14 @@ from blocks.detectors import (
 )
 from blocks.jit import njit, njit_inline
 from controller.precision import lit
+from controller.saturation import clamp
 
 
 @njit
 def plausibility_reset(dw):
     dw["pl_age"] = 0
     dw["pl_ratio_n"] = 0
+    dw["pl_ratio_phi_rad"] = 0.0
     dw["pl_lock_n"] = 0
     dw["pl_frz_ww_rad_s"] = 0.0
     dw["pl_frz_gear"] = -1
@@ -81,6 +88,30 @@ def _frozen_w_c(p, dw, w_c, prev_w_c, w_w, g, fresh):
     if (dw["pl_frz_n"] >= p["n_frozen"] and 1 <= g <= N_GEARS
             and abs(p["i_g"][g - 1] * p["i_d"] * (w_w - dw["pl_frz_ww_rad_s"])) > p["w_frozen_rad_s"]):
         return DET_TCU_FROZEN_W_C
+    return 0
+
+
+@njit_inline
+def _ratio(p, dw, w_c, w_w, g):
+    """tcu.ratio's bit this tick (the module docstring)."""
+    if 1 <= g <= N_GEARS:
+        w_expect = p["i_g"][g - 1] * p["i_d"] * w_w
+        r = w_c - w_expect
+        if abs(r) > p["w_ratio_tol_rad_s"] + p["w_ratio_tol_rel"] * abs(w_expect):
+            dw["pl_ratio_n"] += 1
+            # held within twice the allowance: past it the check fires anyway, and the state
+            # keeps a range (a persistent offset would grow it for ever)
+            cap = lit(r, 2.0) * p["phi_ratio_max_rad"][g]
+            dw["pl_ratio_phi_rad"] = clamp(dw["pl_ratio_phi_rad"] + r * p["dt_s"], -cap, cap)
+        else:
+            dw["pl_ratio_n"] = 0
+            dw["pl_ratio_phi_rad"] = lit(r, 0.0)
+    else:
+        dw["pl_ratio_n"] = 0
+        dw["pl_ratio_phi_rad"] = lit(w_c, 0.0)
+        return 0
+    if dw["pl_ratio_n"] >= p["n_ratio_debounce"] and abs(dw["pl_ratio_phi_rad"]) > p["phi_ratio_max_rad"][g]:
+        return DET_TCU_RATIO
     return 0
 
 
@@ -120,16 +151,7 @@ def plausibility_step(p, dw, u):
     prev[3] = x_c
     dw["pl_age"] = 1
 
-    if 1 <= g <= N_GEARS:
-        w_expect = p["i_g"][g - 1] * p["i_d"] * w_w
-        if abs(w_c - w_expect) > p["w_ratio_tol_rad_s"] + p["w_ratio_tol_rel"] * abs(w_expect):
-            dw["pl_ratio_n"] += 1
-        else:
-            dw["pl_ratio_n"] = 0
-    else:
-        dw["pl_ratio_n"] = 0
-    if dw["pl_ratio_n"] >= p["n_ratio_debounce"]:
-        det |= DET_TCU_RATIO
+    det |= _ratio(p, dw, w_c, w_w, g)
 
     closed = x_c >= p["x_full_mm"] - p["x_lock_margin_mm"]
     if dw["phase"] == ENGAGED and closed and abs(w_e - w_c) > p["w_lock_check_rad_s"]:

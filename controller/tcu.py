@@ -126,7 +126,7 @@ TCU_DW = np.dtype([
     ("fault_latched", I), ("detectors", I),
     # plausibility (controller.plausibility): last valid speeds and bearing, ticks since, debounces,
     # and the frozen clutch-speed check's wheel speed and gear at the reading's last change
-    ("pl_prev", F, (4,)), ("pl_age", I), ("pl_ratio_n", I), ("pl_lock_n", I),
+    ("pl_prev", F, (4,)), ("pl_age", I), ("pl_ratio_n", I), ("pl_ratio_phi_rad", F), ("pl_lock_n", I),
     ("pl_frz_ww_rad_s", F), ("pl_frz_gear", I), ("pl_frz_n", I), ("pl_frz_sync_n", I),
 ])
 
