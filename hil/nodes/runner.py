@@ -34,6 +34,7 @@ from hil.can.bus import BusSpec, enlarge_receive_buffer, open_bus
 from hil.can.busload import matrix_load
 from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.can.recorder import Recorder
+from hil.nodes import spawned
 from hil.nodes.clock import Pacer
 from hil.nodes.realtime import apply_rt, check_rt, release_rt
 from hil.sim.faults import window_ticks
@@ -497,10 +498,10 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant, rt="off
     tcu_ready, plant_ready, stop = ctx.Event(), ctx.Event(), ctx.Event()
     kills_tcu = any(f.kind == "kill" and f.target == ("tcu",) for f in scenario.faults)
     tcu_gone = ctx.Event() if kills_tcu and mode == "lockstep" else None
-    tcu = ctx.Process(target=_tcu_main, name="tcu-node",
-                      args=(scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode, tcu_variant, rt))
-    plant = ctx.Process(target=_plant_main, name="plant-node",
-                        args=(scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode, tcu_gone, rt))
+    tcu = ctx.Process(target=spawned.run, name="tcu-node",
+                      args=(_tcu_main, scenario, spec, matrix.path, n, workdir, tcu_ready, stop, mode, tcu_variant, rt))
+    plant = ctx.Process(target=spawned.run, name="plant-node",
+                        args=(_plant_main, scenario, spec, matrix.path, n, workdir, plant_ready, tcu_ready, mode, tcu_gone, rt))
     sup = _Supervised(scenario, n, {"tcu": tcu, "plant": plant}, tcu_gone)
     ticks = lambda: recorder.by_id.get(recorder.tick_frame_id, 0)
     try:

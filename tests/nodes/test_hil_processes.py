@@ -66,20 +66,22 @@ def test_two_process_lockstep_over_udp_multicast_matches_the_in_process_sim(udp_
         assert abs(a["duration_s"] - b["duration_s"]) <= 0.005
 
 
-def test_the_fixed_point_tcu_in_its_own_process_over_udp_multicast_is_the_virtual_bus_one(tmp_path):
-    """`--tcu fixed` reaches the TCU node's process; lock-step makes its run the in-process
-    virtual bus's, tick for tick, and its overflow count comes back from that process."""
+@pytest.mark.parametrize("variant", ["float32", "fixed"])
+def test_a_tcu_variant_in_its_own_process_over_udp_multicast_is_the_virtual_bus_one(tmp_path, variant):
+    """`--tcu float32|fixed` reaches the TCU node's process; lock-step makes its run the
+    in-process virtual bus's, tick for tick, and a fixed-point TCU's overflow count comes back
+    from that process. (Over SocketCAN, in the VM: the fixed-point one, tests/vcan.)"""
     from hil.can.bus import parse_bus
     from hil.nodes.runner import run_hil
 
     out = tmp_path / "fx"
-    r = _run(AMT + ["run", "upshift-2-3", "--bus", f"udp_multicast:{GROUP}", "--mode", "lockstep", "--tcu", "fixed",
+    r = _run(AMT + ["run", "upshift-2-3", "--bus", f"udp_multicast:{GROUP}", "--mode", "lockstep", "--tcu", variant,
                     "--out", str(out), "--no-trace"])
     assert r.returncode == 0, r.stderr
     m = json.loads((out / "metrics.json").read_text())
-    assert m["hil"]["processes"] == 2 and m["tcu_variant"] == "fixed"
-    assert m["tcu_overflows"] == {"total": 0, "by_signal": {}}
-    virt = run_hil(load_scenario("upshift-2-3"), parse_bus("virtual"), "lockstep", tcu_variant="fixed").signals
+    assert m["hil"]["processes"] == 2 and m["tcu_variant"] == variant
+    assert m.get("tcu_overflows") == ({"total": 0, "by_signal": {}} if variant == "fixed" else None)
+    virt = run_hil(load_scenario("upshift-2-3"), parse_bus("virtual"), "lockstep", tcu_variant=variant).signals
     hil = read_csv(out / "signals.csv")
     np.testing.assert_array_equal(hil["phase"], virt["phase"])
     np.testing.assert_allclose(hil["T_e_ref"], virt["T_e_ref"], rtol=0, atol=1e-9)  # signals.csv's digits

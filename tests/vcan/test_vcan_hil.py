@@ -108,21 +108,40 @@ def test_metrics_over_vcan_match_the_in_process_run(vcan_run):
     assert abs(hil["w_e_min_rad_s"] - sim["w_e_min_rad_s"]) < 1.0
 
 
+RT_SCENARIO = """name = "vcan-realtime"
+duration_s = 0.8
+[initial]
+gear = 2
+w_e = 380.0
+[clutch]
+wear = "b"
+[[events]]
+t = 0.0
+pedal = 0.5
+[[events]]
+t = 0.1
+shift_to = 3
+"""
+
+
 def test_a_real_time_two_process_run_over_vcan_runs_to_its_end(tmp_path):
     """Issue 27's regression on SocketCAN: a real-time run (the TCU on its own clock) ends with
     both nodes' results. In the emulated VM the plant cannot keep real time, so what is checked
-    is that the run ends whole, not its shift quality (that is the lock-step run's, above)."""
+    is that the run ends whole, not its shift quality (that is the lock-step run's, above), and
+    the run is short (0.8 s, a shift under way): under emulation 2500 real-time ticks took 204 s,
+    against 88 s for the lock-step run of the same scenario."""
     from hil.can.bus import parse_bus
     from hil.nodes.runner import run_hil
     from hil.sim.scenario import load_scenario
 
     trace = tmp_path / "rt.asc"
-    result = run_hil(load_scenario("upshift-2-3"), parse_bus("socketcan:vcan0"), "realtime", trace=trace)
+    (tmp_path / "rt.toml").write_text(RT_SCENARIO)
+    result = run_hil(load_scenario(tmp_path / "rt.toml"), parse_bus("socketcan:vcan0"), "realtime", trace=trace)
     h = result.hil
-    assert h["processes"] == 2 and h["mode"] == "realtime" and h["ticks"] == 2500
+    assert h["processes"] == 2 and h["mode"] == "realtime" and h["ticks"] == 800
     # --rt auto, the default: root in the guest, two vCPUs, so each node on its own at SCHED_FIFO
     assert (h["rt"]["plant"]["sched"], h["rt"]["tcu"]["sched"]) == ("SCHED_FIFO", "SCHED_FIFO")
-    assert len(result.signals) == 2500 and h["tcu_own_clock_steps"] >= 0
+    assert len(result.signals) == 800 and h["tcu_own_clock_steps"] >= 0
     frames = list(can.LogReader(str(trace)))
     speeds = load_dbc(DEFAULT_DBC).messages["PLANT_Speeds"].frame_id
-    assert sum(f.arbitration_id == speeds for f in frames) == 2500  # every tick's trigger, traced
+    assert sum(f.arbitration_id == speeds for f in frames) == 800  # every tick's trigger, traced

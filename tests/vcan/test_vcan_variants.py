@@ -1,11 +1,14 @@
-"""`--tcu float32` and `--tcu fixed` over SocketCAN vcan0 (TCU and PLANT nodes in two
-processes): the variant reaches the TCU node's process and runs there as it does on the
-in-process virtual bus (the fixed-point one reading and writing the DBC's raws)."""
+"""`--tcu fixed` over SocketCAN vcan0 (TCU and PLANT nodes in two processes): the variant
+reaches the TCU node's process and runs there as it does on the in-process virtual bus,
+reading and writing the DBC's raws. The fixed-point TCU is the variant whose frames take
+another path (raw integers); float32 crosses the process boundary as float64 does, which
+tests/nodes/test_hil_processes.py checks over udp_multicast (every two-process run costs a
+minute or two under emulation)."""
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.vcan
-VM_WARM = ["hil.nodes.steps:compile_all", "hil.nodes.steps:compile_float32", "hil.nodes.steps:compile_fixed"]
+VM_WARM = ["hil.nodes.steps:compile_all", "hil.nodes.steps:compile_fixed"]
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +21,7 @@ def reference():
     return run_hil(load_scenario("upshift-2-3"), parse_bus("virtual"), "lockstep")
 
 
-@pytest.mark.parametrize("variant", ["float32", "fixed"])
+@pytest.mark.parametrize("variant", ["fixed"])
 def test_a_tcu_variant_over_vcan_is_that_variant_on_the_virtual_bus(variant, reference):
     from hil.can.bus import parse_bus
     from hil.nodes.runner import run_hil
