@@ -183,10 +183,23 @@ def _merge(plant, tcu_log):
     return sig
 
 
-def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tcu_invalid, n, recorder, withheld=0):
-    """`withheld`: frames the senders counted that faults kept off the bus, minus those they added."""
+@dataclass(frozen=True)
+class _Tally:
+    """What the two nodes counted over a run, as metrics.json's `hil` section reports it."""
+
+    plant_counts: dict  # per message the PLANT node sent or received: its counts
+    tcu_counts: dict
+    plant: dict  # the plant node's n_late, n_safe_ticks and rtt_s (round trips, s)
+    timing: dict  # the plant's tick timing summary (_Timing.summary)
+    tcu_invalid: int  # TCU steps with invalid inputs
+    withheld: int = 0  # frames the senders counted that faults kept off the bus, minus those they added
+
+
+def _hil_section(spec, mode, matrix, n, recorder, tally: _Tally):
+    """metrics.json's `hil` section of a run of `n` ticks on `spec` in `mode`."""
+    plant, timing, withheld = tally.plant, tally.timing, tally.withheld
     counts = {}  # per message: the sender's count and the receiver's checks side by side
-    for side in (plant_counts, tcu_counts):
+    for side in (tally.plant_counts, tally.tcu_counts):
         for name, c in side.items():
             counts.setdefault(name, {}).update(c)
     rx = [v for v in counts.values() if "received" in v]
@@ -194,7 +207,7 @@ def _hil_section(spec, mode, matrix, plant_counts, tcu_counts, plant, timing, tc
     return {
         "bus": str(spec), "mode": mode, "processes": 2 if spec.cross_process else 1,
         "ticks": int(n), "late_replies": int(plant["n_late"]), "safe_ticks_plant": int(plant["n_safe_ticks"]),
-        "tcu_steps_with_invalid_inputs": int(tcu_invalid),
+        "tcu_steps_with_invalid_inputs": int(tally.tcu_invalid),
         **timing,
         "round_trip_ms": _percentiles_ms(plant["rtt_s"]),
         "frames": counts,
@@ -293,8 +306,8 @@ def _run_in_process(scenario, spec, mode, matrix, trace, tcu_variant, rt="off"):
         recorder.drain()
         plant_state = {"n_late": plant.n_late, "n_safe_ticks": plant.n_safe_ticks, "rtt_s": plant.rtt_s}
         sig = _merge(plant, tcu.log[: tcu.j])
-        hil = _hil_section(spec, mode, matrix, plant.counts(), tcu.counts(), plant_state, timing.summary(),
-                           tcu.n_invalid_steps, n, recorder, plant.withheld() + tcu.withheld())
+        hil = _hil_section(spec, mode, matrix, n, recorder, _Tally(plant.counts(), tcu.counts(), plant_state, timing.summary(),
+                                                                   tcu.n_invalid_steps, plant.withheld() + tcu.withheld()))
         hil["tcu_own_clock_steps"] = tcu.n_own_steps
         hil["rt"] = {"mode": rt, "process": rt_got}
         injected = _combine(len(scenario.faults), plant.fault_results(), tcu.fault_results(),
@@ -562,8 +575,9 @@ def _run_two_processes(scenario, spec, mode, matrix, trace, tcu_variant, rt="off
         from hil.nodes.inject import table_results, withheld
 
         ptab, ttab = np.load(w / "plant_faults.npy"), np.load(w / "tcu_faults.npy")
-        hil = _hil_section(spec, mode, matrix, state["counts"], tcu_state["counts"], plant_state, state["timing"],
-                           tcu_state["invalid"], len(sig), recorder, withheld(ptab) + withheld(ttab))
+        hil = _hil_section(spec, mode, matrix, len(sig), recorder, _Tally(state["counts"], tcu_state["counts"], plant_state,
+                                                                          state["timing"], tcu_state["invalid"],
+                                                                          withheld(ptab) + withheld(ttab)))
         hil["tcu_own_clock_steps"] = int(tcu_state.get("own_steps", 0))
         hil["rt"] = {"mode": rt, "plant": state.get("rt"), "tcu": tcu_state.get("rt")}
         injected = _combine(len(scenario.faults), table_results(ptab), table_results(ttab), sup.results())

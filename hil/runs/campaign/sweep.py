@@ -161,7 +161,7 @@ def collect(out: Path, campaign, chunks: list[Chunk]):
     return table.drop_columns(["_base_order"])
 
 
-def run_sweep(campaign, out: str | Path, engine: str = "local", jobs: int | None = None, scheduler: str | None = None,
+def run_sweep(campaign, out: str | Path, *, engine: str = "local", jobs: int | None = None, scheduler: str | None = None,
               resume: bool = False, force: bool = False, chunk_size: int = DEFAULT_CHUNK, progress: bool | None = None,
               reports: bool = True, tcu_variant: str = DEFAULT_VARIANT, round_params: str | None = None) -> SweepOutcome:
     """Run `campaign` into `out` (see the module docstring), the TCU in the number format
