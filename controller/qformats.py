@@ -94,7 +94,7 @@ FORMATS = {
     'dw.pl_lock_n': (0.0, 0.0, 'int', 0, 'integer, measured'),
     'dw.pl_prev': (-32.6, 1385.84, 'int32', 20, 'measured x2'),
     'dw.pl_ratio_n': (0.0, 0.0, 'int', 0, 'integer, measured'),
-    'dw.pl_ratio_phi_rad': (-16.626476665806447, 16.626476665806447, 'int32', 26, 'measured x2 + clamp +-p.phi_ratio_max_rad [-16.6265, 16.6265]'),
+    'dw.pl_ratio_phi_rad': (-16.626476665806447, 16.626476665806447, 'int32', 26, 'measured x2 + clamp +-2 p.phi_ratio_max_rad [-16.6265, 16.6265]'),
     'dw.req_last': (1.0, 7.0, 'int', 0, 'integer, measured'),
     'dw.retry': (0.0, 1.0, 'int', 0, 'integer, measured'),
     'dw.s_hold_now_rad_s': (0.0, 6.0, 'int32', 28, 'measured x2'),

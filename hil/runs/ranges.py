@@ -48,9 +48,12 @@ INTEGRATORS = ("i3", "i_land_nm", "a_e_dist_rad_s2", "a_c_dist_rad_s2", "a_w_obs
 # the PI integrators that controller.laws clamps, and the limit each is clamped to
 INTEGRATOR_CLAMPS = {"i3": "i3_lim", "i_land_nm": "T_c_band_nm"}
 FILTERS = ("w_e_obs_rad_s", "w_c_obs_rad_s", "w_w_obs_rad_s", "x_c_lp_mm", "slip_lock_rad_s", "bias_acc")
-# states the TCU clamps to +-a parameter (the bias fit's gain part, controller.estimator; the
-# ratio check's wind-up integral, to twice its allowance, whose measured range is already x2)
-STATE_CLAMPS = {"bias1": "bias_gain_max", "pl_ratio_phi_rad": "phi_ratio_max_rad"}
+# states the TCU clamps to +-a parameter (the bias fit's gain part, controller.estimator)
+STATE_CLAMPS = {"bias1": "bias_gain_max"}
+# the ratio check's wind-up integral, clamped to +-twice its allowance of the gear
+# (controller.plausibility), and that allowance, a derived parameter whose format holds twice
+# its measured range
+RATIO_CLAMP = ("pl_ratio_phi_rad", "phi_ratio_max_rad")
 # each loop's proportional gain (controller.laws: loop_info's P part is that gain times the error;
 # the clutch torque and synchronizer rows report a correction and nothing: controller.closing,
 # controller.synchro)
@@ -233,6 +236,9 @@ def propose(measured: dict) -> dict:
     for state, lim in (INTEGRATOR_CLAMPS | STATE_CLAMPS).items():
         top = out[f"p.{lim}"][1]
         _join(out, f"dw.{state}", -top, top, f"clamp +-p.{lim} [{-top:g}, {top:g}]")
+    state, lim = RATIO_CLAMP
+    top = out[f"p.{lim}"][1]
+    _join(out, f"dw.{state}", -top, top, f"clamp +-2 p.{lim} [{-top:g}, {top:g}]")
     # the lock detection's low-pass of the observed slip w_e_obs_rad_s - w_c_obs_rad_s (controller.phases)
     # stays within the slip's range, which the two speeds' ranges give (the observers' and,
     # wider where they are, the inputs'). It and bias1's clamp were inside the sample's x2 and

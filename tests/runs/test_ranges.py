@@ -93,6 +93,16 @@ def test_a_clamped_state_the_low_passed_slip_and_the_loop_telemetry_hold_their_d
         lo, hi = qformats.FORMATS[f"dw.{state}"][:2]
         top = qformats.FORMATS[f"p.{lim}"][1]
         assert lo <= -top and top <= hi and top == 1.0, state
+    # the ratio check's wind-up integral: clamped to twice the gear's allowance, which its
+    # format (twice the allowance's measured maximum) holds
+    from controller import plausibility
+
+    state, lim = ranges.RATIO_CLAMP
+    src = inspect.getsource(plausibility._ratio)
+    assert f'cap = lit(r, 2.0) * p["{lim}"][g]' in src and f'dw["{state}"] = clamp(dw["{state}"] + r * p["dt_s"], -cap, cap)' in src
+    lo, hi = qformats.FORMATS[f"dw.{state}"][:2]
+    top = qformats.FORMATS[f"p.{lim}"][1]
+    assert lo <= -top and top <= hi
     # the low-passed slip is the observers' (controller.phases): the slip their ranges and the
     # inputs' allow
     from controller import phases
