@@ -126,6 +126,17 @@ def test_no_import_cycles():
             visit(m)
 
 
+def test_the_architecture_picture_shows_the_layers_as_the_rule_has_them():
+    # docs/architecture.md's picture lists the layers top to bottom: LAYERS, reversed, with
+    # controller and plant side by side
+    doc = (ROOT / "docs" / "architecture.md").read_text()
+    block = doc.split("layers, top to bottom", 1)[1].split("```", 1)[0]
+    shown = [line.split()[0] for line in block.strip().splitlines()[1:]]
+    rule = [lay for lay in reversed(LAYERS) if lay not in ("controller", "plant")]
+    assert shown == ["hil.cli", "hil.runs", "hil.nodes", "hil.sim", "hil.can", "controller", "blocks"]
+    assert shown[:5] == rule[:5] and "controller | plant" in block and shown[-1] == rule[-1] == "blocks"
+
+
 def test_the_layer_rule_catches_an_upward_import(tmp_path):
     # the checker itself must fail on a violation: a can-layer module importing a node
     f = tmp_path / "bad.py"
