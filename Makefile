@@ -41,10 +41,10 @@ test: vm-host-packages $(STAMP)
 	$(PY) -m pytest -q
 
 # The developer's loop: no VM, no campaigns or node processes (`slow`), no benchmarks, no fresh
-# compiles for the IR tests; on a warm numba cache (a first `make test-fast` or `make test`
-# fills it). `make test` is the whole suite, and what CI runs.
+# compiles for the IR tests, a tenth of the property tests' examples; on a warm numba cache (a
+# first `make test-fast` or `make test` fills it). `make test` is the whole suite, and what CI runs.
 test-fast: $(STAMP)
-	AMT_SKIP_VM=1 $(PY) -m pytest -q -p no:benchmark -m "not slow and not vcan and not fresh_compile"
+	AMT_SKIP_VM=1 HYPOTHESIS_PROFILE=fast $(PY) -m pytest -q -p no:benchmark -m "not slow and not vcan and not fresh_compile"
 
 bench: $(STAMP)
 	$(PY) -m pytest bench -q --benchmark-only --benchmark-columns=min,median,mean,max,rounds

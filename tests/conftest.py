@@ -44,8 +44,10 @@ if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
 
 # property tests draw the same examples on every run and machine, so that a failure CI saw is
 # the one a developer reproduces (and CI is not failed by a draw no one changed anything for);
-# HYPOTHESIS_PROFILE=explore draws afresh each run
+# HYPOTHESIS_PROFILE=explore draws afresh each run; `make test-fast` draws a tenth as many
+# (HYPOTHESIS_PROFILE=fast: the codec's property tests scale with it, tests/can/test_codec.py)
 settings.register_profile("derandomized", derandomize=True, database=None)
+settings.register_profile("fast", derandomize=True, database=None, max_examples=10)
 settings.register_profile("explore")
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "derandomized"))
 

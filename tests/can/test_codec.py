@@ -27,6 +27,8 @@ from hil.can.framecodec import (
 )
 
 MATRIX = load_dbc()
+# twice the profile's default: 200 examples in `make test`, 20 in `make test-fast` (tests/conftest.py)
+EXAMPLES = 2 * settings.default.max_examples
 NAMES = sorted(MATRIX.messages)
 CODECS = {name: MATRIX.codec(name) for name in NAMES}
 
@@ -46,7 +48,7 @@ def cantools_frame(message, values: dict) -> bytes:
 
 
 @pytest.mark.parametrize("name", NAMES)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(data=st.data())
 def test_encode_equals_cantools_encode_for_random_values(name, data):
     codec = CODECS[name]
@@ -60,7 +62,7 @@ def test_encode_equals_cantools_encode_for_random_values(name, data):
 
 
 @pytest.mark.parametrize("name", NAMES)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(frame=st.binary(min_size=8, max_size=8))
 def test_decode_equals_cantools_decode_for_random_frames(name, frame):
     codec = CODECS[name]
@@ -78,7 +80,7 @@ def test_codec_covers_every_non_e2e_signal_in_dbc_order(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(data=st.data())
 def test_out_of_range_values_are_clamped_like_encoding_the_range_limit(name, data):
     codec = MessageCodec(MATRIX.messages[name].message)
@@ -167,7 +169,7 @@ def synthetic_db(tmp_path_factory):
     return cantools.database.load_file(str(path), strict=True)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(frame=st.binary(min_size=8, max_size=8), data=st.data())
 def test_big_endian_and_offset_signals_match_cantools(synthetic_db, frame, data):
     msg = synthetic_db.get_message_by_name("MIXED")
@@ -187,7 +189,7 @@ def test_value_table_codes_outside_the_range_are_not_clamped(synthetic_db):
     assert codec.counts() == {"MotGear.clamped": 1}
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(frame=st.binary(min_size=3, max_size=3))
 def test_frames_shorter_than_eight_bytes(synthetic_db, frame):
     msg = synthetic_db.get_message_by_name("SHORT")
@@ -248,7 +250,7 @@ def compiled_encode_raws(tab, raws):
 
 
 @pytest.mark.parametrize("name", NAMES)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(data=st.data())
 def test_compiled_encode_equals_cantools_for_random_values(name, data):
     codec = CODECS[name]
@@ -260,7 +262,7 @@ def test_compiled_encode_equals_cantools_for_random_values(name, data):
 
 
 @pytest.mark.parametrize("name", NAMES)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(frame=st.binary(min_size=8, max_size=8))
 def test_compiled_decode_equals_cantools_for_random_frames(name, frame):
     codec = CODECS[name]
@@ -269,7 +271,7 @@ def test_compiled_decode_equals_cantools_for_random_frames(name, frame):
 
 
 @pytest.mark.parametrize("name", NAMES)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(frame=st.binary(min_size=8, max_size=8))
 def test_compiled_decode_gives_the_raw_integers_cantools_gives_unscaled(name, frame):
     """The raws a fixed-point receiver reads (hil.nodes.tcuio): cantools' decode(scaling=False)."""
@@ -289,7 +291,7 @@ def _raw_range(layout):
 
 
 @pytest.mark.parametrize("name", NAMES)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=EXAMPLES, deadline=None)
 @given(data=st.data())
 def test_compiled_encode_of_raw_integers_equals_cantools_unscaled(name, data):
     """A fixed-point sender's raws, in range: the frame cantools encodes with scaling=False;

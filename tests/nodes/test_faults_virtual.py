@@ -14,6 +14,8 @@ from hil.nodes.inject import FaultSetupError
 from hil.nodes.runner import run_hil
 from tests.nodes.faultcase import faulted
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: HIL runs with faults on the virtual bus
+
 VIRTUAL = BusSpec("virtual", "amt-hil-faults")
 SHORT = {"duration_s = 2.5": "duration_s = 0.6"}  # 600 ticks, the shift request at 0.5 s
 MATRIX = load_dbc(DEFAULT_DBC)

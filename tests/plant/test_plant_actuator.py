@@ -86,6 +86,7 @@ def step(p, x0, x1, n=400):
 
 # --------------------------------------------------------------------- the model vs scipy
 
+@pytest.mark.slow  # scipy's Radau on a stiff model: `make test-fast` leaves it out
 @pytest.mark.parametrize("x0, x1", [(3.6, 4.6), (4.6, 3.6), (5.0, 5.5), (6.0, 7.0), (2.0, 1.5)])
 def test_the_electrohydraulic_model_matches_radau_of_eqs_8_to_11(x0, x1):
     # steps that keep the piston and the spool off their stops (solve_ivp knows no stops)

@@ -14,6 +14,8 @@ import pytest
 from plant.plant import make_plant_params
 from tests.plant.test_plant_support import ratio, simulate
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: the plant with NUMBA_DISABLE_JIT in a subprocess
+
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parents[1]
 

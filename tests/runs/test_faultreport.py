@@ -14,6 +14,8 @@ from hil.sim.scenario import load_scenario
 from hil.sim.signals import SIGNALS_DTYPE
 from tests.nodes.faultcase import fault_toml, faulted
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: fault runs judged by the report
+
 VIRTUAL = BusSpec("virtual", "amt-hil-report")
 MATRIX = load_dbc()
 SHORT = {"duration_s = 2.5": "duration_s = 1.2"}

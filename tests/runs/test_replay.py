@@ -15,6 +15,8 @@ from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.cli.main import main
 from hil.runs.replay import REPORT, compare_frames
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: HIL runs and their replays
+
 PLANT_FRAMES = {"PLANT_Speeds": 2500, "PLANT_Actuation": 2500, "DRIVER": 250}  # upshift-2-3: 2.5 s of 1 ms ticks
 
 

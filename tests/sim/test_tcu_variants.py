@@ -28,6 +28,8 @@ from hil.sim.cosim import run_rig
 from hil.sim.rig import build_rig
 from hil.sim.scenario import builtin_names, load_scenario
 
+pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: every TCU variant's closed loops over the built-ins
+
 BOUNDS = {"transition_ticks_max": PHASE_TICKS, "duration_rel": REL_TOL, "energy_rel": REL_TOL,
           "slip_accel_abs_rad_s2": SLIP_ACC_TOL, "jerk_rel": JERK_REL_TOL}
 N_CAMPAIGN = 18  # two variants of each of the envelope's nine bases
