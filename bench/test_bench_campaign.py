@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.runs.campaign.batch import run_batch
-from hil.runs.campaign.design import design_columns, noise_seeds
-from hil.runs.campaign.spec import load_campaign
-from hil.runs.campaign.sweep import run_sweep
-from hil.runs.campaign.variants import Template, VariantBatch, variant_scenario
-from hil.runs.campaign.worker import Chunk, run_chunk, run_one_by_one
+from hil.campaigns.batch import run_batch
+from hil.campaigns.design import design_columns, noise_seeds
+from hil.campaigns.spec import load_campaign
+from hil.campaigns.sweep import run_sweep
+from hil.campaigns.variants import Template, VariantBatch, variant_scenario
+from hil.campaigns.worker import Chunk, run_chunk, run_one_by_one
 from hil.runs.metrics import compute_metrics
 from hil.sim.cosim import run_rig
 from hil.sim.rig import build_rig
@@ -179,7 +179,7 @@ def test_per_variant_overhead_of_a_chunk(benchmark, campaign):
 @pytest.mark.parametrize("path", ["batch loop", "variant by variant"])
 def test_a_chunk_per_tcu_variant(benchmark, campaign, tcu, rounding, path):
     """`amt-hil sweep --tcu` (and `--round-params`): a chunk of 100 variants in-process, on the
-    batch loop (hil.runs.campaign.worker.run_chunk) and, as its baseline, variant by variant on
+    batch loop (hil.campaigns.worker.run_chunk) and, as its baseline, variant by variant on
     the rig (`run_one_by_one`, the reference path it equals bit for bit)."""
     m = 100
     cols = {k: v[:m] for k, v in design_columns(campaign).items()}
@@ -202,7 +202,7 @@ def test_the_reports(benchmark, tmp_path, jobs):
     the worst cases on two worker processes while this one draws the plots (write_reports)."""
     from types import SimpleNamespace
 
-    from hil.runs.campaign.report import write_reports
+    from hil.campaigns.report import write_reports
 
     env = load_campaign("envelope")
     sweep = tmp_path / "rows"

@@ -28,7 +28,7 @@ from blocks.jit import JIT_OPTIONS
 from controller.precision import nested_record
 from controller.tcu import tcu_reset, tcu_step
 from controller.variants import VARIANTS
-from hil.runs.ranges import run_logged
+from hil.formats.ranges import run_logged
 from hil.sim.rig import build_tcu_side
 from hil.sim.scenario import load_scenario
 

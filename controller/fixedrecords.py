@@ -3,11 +3,11 @@
 A fixed-point record is the float64 TCU record with every float field an int32 Q-format raw
 (an int64 with GUARD more fraction bits for a state that accumulates its increments:
 `guard_bits`), its format in the field's numpy title (controller.qtype.fixed_dtype). The
-fraction bits come from the generated table (controller.qformats, made by hil.runs.ranges with
+fraction bits come from the generated table (controller.qformats, made by hil.formats.ranges with
 the rule below):
 
 - a field the table has: its format (every parameter, the derived ones included: their
-  ranges are measured over the sample's parameter sets, hil.runs.ranges);
+  ranges are measured over the sample's parameter sets, hil.formats.ranges);
 - the bias fit's five weighted means (`bias_acc`, ranges 1 to 3e4 apart): one format per
   element, in an int64 with guard bits as the other filters' states;
 - a nested array (loop telemetry): the finest format that holds all its elements' entries.
@@ -18,7 +18,7 @@ table's range, a derived constant beyond the sample's) is refused when its recor
 (`to_fixed_records`), not saturated.
 
 The rule (`int_bits`, MARGIN, FRAC_MAX) is defined here, in the controller, so that both the
-generator (hil.runs.ranges) and the records use the one rule.
+generator (hil.formats.ranges) and the records use the one rule.
 """
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def fixed_fracs(dtype, prefixes) -> dict:
             out[name] = 31 - max(int_bits(max(abs(v[0]), abs(v[1]))) for v in wide)
         else:
             raise RuntimeError(f"controller/qformats.py has no format for {'/'.join(prefixes)}.{name}: "
-                           "regenerate it (python -m hil.runs.ranges --write)")
+                           "regenerate it (python -m hil.formats.ranges --write)")
     return out
 
 
@@ -76,7 +76,7 @@ def fixed_fracs(dtype, prefixes) -> dict:
 # rounding is the same every tick: stored at the int32 their range leaves, w_e_ref_rad_s
 # (Q11.20) drifts 0.16 LSB a tick along the -0.09 rad/s a tick of a go-to-slipping ramp, which
 # the engine speed loop turns into torque. Measured on the float64 TCU with its states stored on
-# their grids after every step (hil.runs.qcheck's rounding): w_e_ref_rad_s's alone moves
+# their grids after every step (hil.formats.qcheck's rounding): w_e_ref_rad_s's alone moves
 # robust-estimate's lock-up 2 ticks (slip acceleration 42 rad/s^2 off), robust-lag-noise's 6,
 # as the fixed-point step did; with GUARD more bits on the integrators, the filters and the
 # trackers' references all ten distinct built-ins meet issue 9's bounds. These states are int64
@@ -172,7 +172,7 @@ def _check_value(name: str, v: float, m: int, f: int, where: str) -> None:
     if not (np.isfinite(v) and INT32_MIN <= to_q(v, f) <= INT32_MAX):
         kind = "derived parameter" if name not in _table_params() else "parameter"
         raise ParamError(f"{where}tcu.{name} = {v:g}: the fixed-point TCU's {kind} holds |x| < 2^{m} "
-                         f"(controller/qformats.py, sized on the range sample: hil.runs.ranges); "
+                         f"(controller/qformats.py, sized on the range sample: hil.formats.ranges); "
                          "run it in float64 or float32, or widen the sample and regenerate the table")
 
 

@@ -14,7 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("blocks", "controller", "plant", "hil")
 
 # bottom up; a module of a layer may import its own layer and every layer listed before it
-LAYERS = ("blocks", "controller", "plant", "hil.can", "hil.sim", "hil.nodes", "hil.runs", "hil.cli")
+LAYERS = ("blocks", "controller", "plant", "hil.can", "hil.sim", "hil.nodes", "hil.runs", "hil.campaigns",
+          "hil.formats", "hil.cli")
 # controller and plant are siblings: neither may import the other
 SIBLINGS = {("controller", "plant"), ("plant", "controller")}
 
@@ -133,8 +134,9 @@ def test_the_architecture_picture_shows_the_layers_as_the_rule_has_them():
     block = doc.split("layers, top to bottom", 1)[1].split("```", 1)[0]
     shown = [line.split()[0] for line in block.strip().splitlines()[1:]]
     rule = [lay for lay in reversed(LAYERS) if lay not in ("controller", "plant")]
-    assert shown == ["hil.cli", "hil.runs", "hil.nodes", "hil.sim", "hil.can", "controller", "blocks"]
-    assert shown[:5] == rule[:5] and "controller | plant" in block and shown[-1] == rule[-1] == "blocks"
+    assert shown == ["hil.cli", "hil.formats", "hil.campaigns", "hil.runs", "hil.nodes", "hil.sim", "hil.can",
+                     "controller", "blocks"]
+    assert shown[:7] == rule[:7] and "controller | plant" in block and shown[-1] == rule[-1] == "blocks"
 
 
 def test_the_layer_rule_catches_an_upward_import(tmp_path):
@@ -154,3 +156,21 @@ def test_commands_that_only_read_files_do_not_load_numba_or_cantools(argv):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "HEAVY []" in r.stdout, r.stdout
+
+
+def _long_signatures(tree: ast.AST, limit: int) -> list[str]:
+    return [f"{n.name} ({len(n.args.posonlyargs) + len(n.args.args)})" for n in ast.walk(tree)
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and len(n.args.posonlyargs) + len(n.args.args) > limit]
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if m.startswith("hil.")))
+def test_no_function_in_hil_takes_more_than_ten_positional_arguments(module):
+    # a long positional list is where arguments get swapped: group them (named tuples of
+    # records where the function is compiled, dataclasses where it is Python)
+    path = MODULES[module]
+    assert _long_signatures(ast.parse(path.read_text(), str(path)), 10) == []
+
+
+def test_the_signature_rule_catches_a_long_one():
+    assert _long_signatures(ast.parse("def f(a, b, c, d, e, f, g, h, i, j, k): pass"), 10) == ["f (11)"]

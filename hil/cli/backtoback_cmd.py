@@ -1,5 +1,5 @@
 """`amt-hil backtoback REF VAR --out DIR`: a TCU variant's sweep against the float64 sweep of the
-same campaign, row by row on issue 9's bounds and as populations (hil.runs.campaign.backtoback)."""
+same campaign, row by row on issue 9's bounds and as populations (hil.formats.backtoback_sweeps)."""
 from __future__ import annotations
 
 from hil.cli.parser import add_out_args, print_written
@@ -24,7 +24,7 @@ def add_backtoback(sub) -> None:
 
 
 def cmd_backtoback(args) -> int:
-    from hil.runs.campaign.backtoback import REPORT, ROWS, check_out, compare_sweeps, format_report, write_report
+    from hil.formats.backtoback_sweeps import REPORT, ROWS, check_out, compare_sweeps, format_report, write_report
 
     check_out(args.out, args.force)
     report, rows = compare_sweeps(args.reference, args.variant, args.floor)

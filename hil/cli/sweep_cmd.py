@@ -14,16 +14,16 @@ def _fault_campaign_path(text: str):
     """The path of `text` (a built-in name or a file) if it is a fault campaign, else None."""
     from pathlib import Path
 
-    from hil.runs.campaign.spec import _campaign_dir, builtin_campaigns
-    from hil.runs.faultcampaign import is_fault_campaign
+    from hil.campaigns.spec import _campaign_dir, builtin_campaigns
+    from hil.campaigns.faultcampaign import is_fault_campaign
 
     path = _campaign_dir() / f"{text}.toml" if text in builtin_campaigns() else Path(text)
     return path if path.is_file() and is_fault_campaign(path) else None
 
 
 def cmd_campaigns(args) -> int:
-    from hil.runs.campaign.spec import builtin_campaigns, load_campaign
-    from hil.runs.faultcampaign import load_fault_campaign
+    from hil.campaigns.spec import builtin_campaigns, load_campaign
+    from hil.campaigns.faultcampaign import load_fault_campaign
 
     rows = []
     for n in builtin_campaigns():
@@ -71,9 +71,9 @@ def add_sweep(sub) -> None:
 
 
 def cmd_sweep(args) -> int:
-    from hil.runs.campaign.report import format_summary
-    from hil.runs.campaign.spec import load_campaign
-    from hil.runs.campaign.sweep import DEFAULT_CHUNK, run_sweep
+    from hil.campaigns.report import format_summary
+    from hil.campaigns.spec import load_campaign
+    from hil.campaigns.sweep import DEFAULT_CHUNK, run_sweep
 
     if args.resume and args.force:
         raise UsageError("--resume and --force: choose one")
@@ -95,8 +95,8 @@ def cmd_sweep(args) -> int:
 
 
 def _fault_sweep(args, path) -> int:
-    """A fault campaign (hil.runs.faultcampaign): HIL runs on the virtual bus, local cores."""
-    from hil.runs.faultcampaign import format_coverage, load_fault_campaign, run_fault_campaign
+    """A fault campaign (hil.campaigns.faultcampaign): HIL runs on the virtual bus, local cores."""
+    from hil.campaigns.faultcampaign import format_coverage, load_fault_campaign, run_fault_campaign
 
     for opt, given in (("--variants", args.variants), ("--seed", args.seed), ("--resume", args.resume),
                        ("--scheduler", args.scheduler), ("--chunk", args.chunk), ("--round-params", args.round_params)):
@@ -104,7 +104,7 @@ def _fault_sweep(args, path) -> int:
             raise UsageError(f"{opt}: a fault campaign takes its kinds, targets and seeds from its file (and runs whole)")
     if args.engine != "local":
         raise UsageError("--engine dask: a fault campaign runs HIL runs on this machine's cores (--engine local)")
-    from hil.runs.campaign.spec import builtin_campaigns
+    from hil.campaigns.spec import builtin_campaigns
 
     fc = load_fault_campaign(path, f"{args.campaign}.toml" if args.campaign in builtin_campaigns() else args.campaign)
     summary = run_fault_campaign(fc, args.out, jobs=args.jobs, force=args.force, tcu_variant=args.tcu)

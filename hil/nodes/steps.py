@@ -76,7 +76,7 @@ from hil.can.framecodec import (
 from hil.can.interface import INTERFACE
 from hil.can.qscale import q_scaling
 from hil.nodes.tcuio import received, send
-from hil.sim.cosim import DRIVER_PERIOD_TICKS, record_plant, run_ticks
+from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_records, record_plant, run_ticks
 from hil.sim.rig import build_rig
 from hil.sim.scenario import load_scenario
 from hil.sim.signals import SIGNALS_DTYPE
@@ -591,8 +591,7 @@ def compile_all(scenario_name: str = "upshift-2-3", tcu_variant: str = "float64"
     rig = build_rig(load_scenario(scenario_name), tcu_variant=tcu_variant)
     ps, ts = rig.plant, rig.tcu
     sig = np.zeros(20, SIGNALS_DTYPE)
-    run_ticks(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
-              ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y, sig, 0, 10, DRIVER_PERIOD_TICKS)
+    run_ticks(*loop_records(rig), sig, 0, 10, DRIVER_PERIOD_TICKS)
     matrix = load_dbc()
     pst = plant_node_state(matrix, ps, 20)
     plant_node_begin(pst)

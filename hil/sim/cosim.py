@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -41,6 +42,27 @@ class SimResult:
     def realtime_factor(self) -> float:
         """Simulated time over wall time (> 1: faster than real time)."""
         return (len(self.signals) * TICK_S) / self.sim_wall_s if self.sim_wall_s > 0 else float("inf")
+
+
+class PlantRecords(NamedTuple):
+    """The plant's and the driver's records of one closed loop (hil.sim.rig.PlantSide's), as
+    one argument of the compiled loop: a named tuple costs nothing there (its fields are the
+    records themselves, unpacked at compile time)."""
+    p: np.void  # PLANT_P
+    dw: np.void  # PLANT_DW
+    u: np.void  # PLANT_U
+    y: np.void  # PLANT_Y
+    drv_p: np.void  # DRIVER_P
+    drv_dw: np.void  # DRIVER_DW
+    drv_y: np.void  # DRIVER_Y
+
+
+class TcuRecords(NamedTuple):
+    """The TCU's records of one closed loop (hil.sim.rig.TcuSide's), in its number format."""
+    p: np.void  # TCU_P
+    dw: np.void  # TCU_DW
+    u: np.void  # TCU_U
+    y: np.void  # TCU_Y
 
 
 @njit
@@ -120,8 +142,11 @@ def record_tcu(row, ty, status):
 
 
 @njit
-def run_ticks(pp, pdw, pu, py, dp, ddw, dy, tp, tdw, tu, ty, sig, k0, n, driver_period):
-    """Run ticks k0 .. k0+n-1 of the closed loop, filling sig[k]."""
+def run_ticks(plant, tcu, sig, k0, n, driver_period):
+    """Run ticks k0 .. k0+n-1 of the closed loop of `plant` (PlantRecords) and `tcu`
+    (TcuRecords), filling sig[k]."""
+    pp, pdw, pu, py, dp, ddw, dy = plant
+    tp, tdw, tu, ty = tcu
     for k in range(k0, k0 + n):
         if k > 0:
             driver_step(dp, ddw, dy)
@@ -138,16 +163,21 @@ def run_ticks(pp, pdw, pu, py, dp, ddw, dy, tp, tdw, tu, ty, sig, k0, n, driver_
         plant_step(pp, pdw, pu, py)
 
 
+def loop_records(rig: Rig) -> tuple[PlantRecords, TcuRecords]:
+    """`run_ticks`' records of `rig` (views of the rig's own: a run steps the rig)."""
+    ps, ts = rig.plant, rig.tcu
+    return (PlantRecords(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y),
+            TcuRecords(ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y))
+
+
 def loop_args(rig: Rig) -> tuple:
-    """`run_ticks`' records for `rig` and a fresh signal buffer (the last element)."""
+    """(plant, tcu, signals): `run_ticks`' records for `rig` and a fresh signal buffer."""
     sig = np.zeros(rig.n_ticks, SIGNALS_DTYPE)
     # touch every page of the signals before the timing, as a real-time program pre-faults its
     # memory: np.zeros maps them lazily, and the kernel's first-touch faults inside the loop
     # were 100-130 ns a tick of an 11 s run (4 MB of signals), more than the plant's tick
     sig.view(np.uint8).fill(0)
-    ps, ts = rig.plant, rig.tcu
-    return (ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
-            ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y, sig)
+    return (*loop_records(rig), sig)
 
 
 def run_rig(rig: Rig) -> SimResult:

@@ -524,9 +524,9 @@ def test_fixed_point_tcu_step_replays_an_upshift_like_float64():
 def closed_loop(name):
     """Scenario `name` closed loop with the fixed-point TCU against the float64 plant (the rig's
     loop, `amt-hil sim --tcu fixed`), back to back with the float64 TCU
-    (hil.runs.backtoback.compare), and the overflow count."""
+    (hil.formats.backtoback.compare), and the overflow count."""
     from controller.fixedrecords import overflow_counts
-    from hil.runs.backtoback import compare
+    from hil.formats.backtoback import compare
     from hil.sim.cosim import run_rig, simulate
     from hil.sim.rig import build_rig
     from hil.sim.scenario import load_scenario
@@ -541,7 +541,7 @@ def closed_loop(name):
 
 def test_fixed_point_tcu_closes_the_loop_like_float64():
     """upshift-2-3 closed loop, the fixed-point tcu_step against the float64 plant, back to back
-    with the float64 TCU on issue 9's bounds (hil.runs.backtoback): transitions within one
+    with the float64 TCU on issue 9's bounds (hil.formats.backtoback): transitions within one
     tick, duration and energy within 1 %, lock-up slip acceleration within 1 rad/s^2, jerk
     peak within 2 %; and no overflow in any signal."""
     res, overflows = closed_loop("upshift-2-3")

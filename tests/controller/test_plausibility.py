@@ -65,9 +65,9 @@ def test_a_jump_beyond_the_physical_rate_is_named_on_its_first_sample(field, off
 
 def _envelope_variant(variant, base="launch"):
     """Variant `variant` of the envelope campaign on `base`, as `amt-hil sweep envelope` runs it."""
-    from hil.runs.campaign.design import design_columns, noise_seeds
-    from hil.runs.campaign.spec import load_campaign
-    from hil.runs.campaign.variants import variant_scenario
+    from hil.campaigns.design import design_columns, noise_seeds
+    from hil.campaigns.spec import load_campaign
+    from hil.campaigns.variants import variant_scenario
 
     c = load_campaign("envelope")
     b = [x.name for x in c.bases].index(base)

@@ -1,7 +1,7 @@
 """The fixed-point TCU behind its CAN node (issue 9: `amt-hil run --tcu fixed`): it reads the
 sensor frames' raw integers into its Q-format inputs and writes its Q outputs as the command
 frames' raw integers, in integers (hil.nodes.tcuio, hil.can.qscale), and closes the loop over
-the bus like the float64 TCU does (hil.runs.backtoback's bounds)."""
+the bus like the float64 TCU does (hil.formats.backtoback's bounds)."""
 from __future__ import annotations
 
 import time
@@ -18,7 +18,7 @@ from hil.nodes.plant_node import PlantNode
 from hil.nodes.runner import run_hil
 from hil.nodes.steps import BINDINGS, TCU_RX, TCU_TX, _signal_order
 from hil.nodes.tcu_node import TcuNode
-from hil.runs.backtoback import compare
+from hil.formats.backtoback import compare
 from hil.sim.rig import build_plant_side, build_tcu_side
 from hil.sim.scenario import load_scenario
 

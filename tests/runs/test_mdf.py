@@ -180,8 +180,8 @@ def test_a_killed_run_leaves_every_recorded_frame_readable_and_convertible(tmp_p
 
 
 def test_a_campaign_writes_signals_mf4_into_its_worst_cases_when_asked(tmp_path):
-    from hil.runs.campaign.spec import CampaignError, load_campaign
-    from hil.runs.campaign.sweep import run_sweep
+    from hil.campaigns.spec import CampaignError, load_campaign
+    from hil.campaigns.sweep import run_sweep
 
     text = ('name = "small"\nbase = ["upshift-2-3"]\n[design]\nmethod = "full-factorial"\n'
             '[[factors]]\nkey = "plant.noise_w_rad_s"\nlevels = [0.0, 0.1]\n[report]\nmf4 = true\n')

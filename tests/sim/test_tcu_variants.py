@@ -1,6 +1,6 @@
 """The float32 and the fixed-point TCU against the float64 reference, closed loop on the float64
 plant, in every built-in scenario and over a sample of the envelope campaign (issue 9's bounds,
-hil.runs.backtoback).
+hil.formats.backtoback).
 
 Some of these closed loops are ill-conditioned: a sensor-noise-driven lock-up detection or a
 launch decision on a threshold turns a perturbation of 1e-7 into whole ticks. That is measured
@@ -20,10 +20,10 @@ import zlib
 import numpy as np
 import pytest
 
-from hil.runs.backtoback import JERK_REL_TOL, PHASE_TICKS, REL_TOL, SLIP_ACC_TOL, compare
-from hil.runs.campaign.design import design_columns, noise_seeds
-from hil.runs.campaign.spec import load_campaign
-from hil.runs.campaign.variants import variant_scenario
+from hil.formats.backtoback import JERK_REL_TOL, PHASE_TICKS, REL_TOL, SLIP_ACC_TOL, compare
+from hil.campaigns.design import design_columns, noise_seeds
+from hil.campaigns.spec import load_campaign
+from hil.campaigns.variants import variant_scenario
 from hil.sim.cosim import run_rig
 from hil.sim.rig import build_rig
 from hil.sim.scenario import builtin_names, load_scenario
@@ -286,7 +286,7 @@ def test_the_bias_fits_means_hold_their_formats_for_any_memory(tmp_path, tau_bia
     tau_bias / dt, past the 512 its format (sized on the sample's 0.3 s) held: this drive
     saturated it 600 times in fixed point at 2 s. Measured means at 0.005 s track each sample,
     and a downshift's blip took them past the sample's range (238 stores). As weighted means
-    bounded by what they average (controller.estimator, hil.runs.ranges): zero overflows at
+    bounded by what they average (controller.estimator, hil.formats.ranges): zero overflows at
     either end, and the same shifts as float64."""
     from controller.fixedrecords import overflow_counts
     from hil.runs.metrics import compute_metrics
@@ -326,7 +326,7 @@ def test_open_loop_replay_float32_outputs_within_their_range_resolution():
     5.3e-3, the bearing in upshifts; mostly below 1e-3) wherever the phase
     decisions coincide tick for tick (a decision a tick apart is a different command for a
     while, and open loop nothing pulls it back: OPEN_LOOP_APART)."""
-    from hil.runs.backtoback import REPLAY_OUTPUTS, replay_open_loop
+    from hil.formats.backtoback import REPLAY_OUTPUTS, replay_open_loop
 
     for name in builtin_names():
         r = replay_open_loop(load_scenario(name), "float32")

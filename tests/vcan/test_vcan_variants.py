@@ -25,7 +25,7 @@ def reference():
 def test_a_tcu_variant_over_vcan_is_that_variant_on_the_virtual_bus(variant, reference):
     from hil.can.bus import parse_bus
     from hil.nodes.runner import run_hil
-    from hil.runs.backtoback import compare
+    from hil.formats.backtoback import compare
     from hil.runs.metrics import compute_metrics
     from hil.sim.scenario import load_scenario
 

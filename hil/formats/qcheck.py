@@ -17,7 +17,7 @@ import numpy as np
 from blocks.jit import njit
 from controller.qformats import FORMATS
 from controller.tcu import TCU_DW
-from hil.runs.ranges import BIAS_SUMS, LOOP_COLS, LOOP_ROWS
+from hil.formats.ranges import BIAS_SUMS, LOOP_COLS, LOOP_ROWS
 
 
 def _word_formats():
@@ -72,20 +72,18 @@ def quantize_words(w, idx, scale, qmin, qmax, sig, overflows):
 def run_quantized(scenario):
     """(signals, {signal: overflows}) of `scenario`'s closed loop with the TCU's states stored in
     their Q formats after every step."""
-    from hil.sim.cosim import DRIVER_PERIOD_TICKS, run_ticks
+    from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_ticks
     from hil.sim.rig import build_rig
-    from hil.sim.signals import SIGNALS_DTYPE
 
     tabs, names = _word_formats()
     rig = build_rig(scenario)
-    ps, ts = rig.plant, rig.tcu
+    ts = rig.tcu
     base = ts.tcu_dw.base
     assert base is not None and base.dtype == TCU_DW and base.shape == (1,)
     words = base.view(np.float64)
     overflows = np.zeros(len(names), np.int64)
-    sig = np.zeros(rig.n_ticks, SIGNALS_DTYPE)
-    args = (ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y, ps.drv_p, ps.drv_dw, ps.drv_y,
-            ts.tcu_p, ts.tcu_dw, ts.tcu_u, ts.tcu_y, sig)
+    args = loop_args(rig)
+    sig = args[-1]
     quantize_words(words, *tabs, overflows)
     for k in range(rig.n_ticks):
         run_ticks(*args, k, 1, DRIVER_PERIOD_TICKS)

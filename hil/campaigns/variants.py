@@ -1,4 +1,4 @@
-"""A campaign's variants two ways, which must agree bit for bit (tests/runs/test_campaign.py):
+"""A campaign's variants two ways, which must agree bit for bit (tests/campaigns/test_campaign.py):
 
 - `variant_scenario(campaign, b, values, seed)`: the variant as a `Scenario`, the reference.
   `hil.sim.rig.build_rig` turns it into records, `hil.sim.resolved` writes it as the TOML
@@ -6,7 +6,7 @@
 - `VariantBatch`: the records of many variants of one base at once, for the compiled loop:
   the base's records built once (`build_rig`, validated), repeated, then each factor written
   into its column of the parameter arrays, as `build_rig` would have written it. The derived
-  constants and the resets are left to the loop (hil.runs.campaign.batch), which calls the
+  constants and the resets are left to the loop (hil.campaigns.batch), which calls the
   blocks' own init and reset functions per variant. Setting up a variant therefore costs a few
   array writes, not a parameter table's validation (~1.6 ms a variant; the run itself takes
   about as long), which a campaign does once for all its variants, vectorised (`check`).

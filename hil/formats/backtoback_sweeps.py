@@ -7,7 +7,7 @@ seed, variants, bases and code (their manifests say so; the chunking may differ,
 not depend on it). Rows are joined on (variant, base, shift).
 
 Row by row, each shift against the reference's, with the bounds of a single run's comparison
-(hil.runs.backtoback.compare): the same kind, gears and outcome (else nothing more is
+(hil.formats.backtoback.compare): the same kind, gears and outcome (else nothing more is
 compared); each of the shift's phase boundaries within PHASE_TICKS ticks, from the rows' phase
 times (a results table holds no ticks: the request, then the end of each of the four phases;
 `compare` takes every phase change of the run), and the first boundary beyond it named (the
@@ -40,8 +40,8 @@ import numpy as np
 
 from blocks.codes import TICK_S
 from blocks.errors import InputError
-from hil.runs.backtoback import JERK_REL_TOL, PHASE_TICKS, REL_TOL, SLIP_ACC_TOL
-from hil.runs.campaign.sweep import MANIFEST, RESULTS
+from hil.formats.backtoback import JERK_REL_TOL, PHASE_TICKS, REL_TOL, SLIP_ACC_TOL
+from hil.campaigns.sweep import MANIFEST, RESULTS
 from hil.runs.metrics import PHASE_FIELDS
 
 REPORT, ROWS = "backtoback.json", "rows.parquet"
@@ -155,7 +155,7 @@ def _row_diffs(a: dict, b: dict) -> tuple[dict, list[str], str]:
     """The differences of shift b from reference shift a, the bounds it breaks, and the first of
     its phase boundaries more than PHASE_TICKS ticks apart ("" if none): the boundaries are
     cumulative, so the later ones move with it, and this is where the two runs' decisions part.
-    As in hil.runs.backtoback.compare: a shift of another kind, gears or outcome is that and
+    As in hil.formats.backtoback.compare: a shift of another kind, gears or outcome is that and
     nothing more (inf differences), and a metric the reference does not have (NaN: a shift to
     neutral has no lock-up) is no difference."""
     broken = [f"{c} {b[c]!r}, reference {a[c]!r}" for c in SAME_COLUMNS if a[c] != b[c]]
@@ -239,7 +239,7 @@ def compare_sweeps(ref_dir, var_dir, floor_dir=None) -> tuple[dict, dict]:
     conditioning beside it (`_floor`)."""
     from collections import Counter
 
-    from hil.runs.campaign.report import overflows_of
+    from hil.campaigns.report import overflows_of
 
     ref_m, ref_t = load_sweep(ref_dir)
     var_m, var_t = load_sweep(var_dir)
@@ -460,7 +460,7 @@ def _finite(x):
 
 def format_report(r: dict) -> str:
     """The report as the terminal's lines."""
-    from hil.runs.campaign.report import tcu_label
+    from hil.campaigns.report import tcu_label
 
     ref, var = (tcu_label(r[k]["tcu_variant"], r[k].get("param_rounding")) for k in ("reference", "variant"))
     lines = [f"{var} against {ref}: campaign '{r['campaign']}', {r['variants']} variants x {len(r['bases'])} base(s)",

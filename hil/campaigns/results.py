@@ -40,7 +40,7 @@ def shift_kind(from_gear, to_gear) -> np.ndarray:
 
 def chunk_table(campaign, b: int, start: int, columns: dict, seeds: np.ndarray, result) -> pa.Table:
     """The rows of variants start.. of base b (`columns`: their factor values; `result`: a
-    hil.runs.campaign.batch.BatchResult)."""
+    hil.campaigns.batch.BatchResult)."""
     run = result.run
     m = len(run)
     n_shifts = np.minimum(run["n_shifts"], result.shifts.shape[1])

@@ -10,9 +10,9 @@ cache at the same time.
 Every number format of the TCU (`tcu_variant`), and the float64 one with its parameters
 rounded (`round_params`: a conditioning floor, docs/campaigns.md), runs in that loop: the
 chunk's TCU records are made in that format for all its variants at once
-(hil.runs.campaign.batch.tcu_records_of). `run_one_by_one` is the reference it must equal bit
+(hil.campaigns.batch.tcu_records_of). `run_one_by_one` is the reference it must equal bit
 for bit: each variant as `variant_scenario`, `build_rig(..., tcu_variant)`, `run_rig`, the same
-metrics kernel (tests/runs/test_campaign.py). Measured: bench/RESULTS.md.
+metrics kernel (tests/campaigns/test_campaign.py). Measured: bench/RESULTS.md.
 """
 from __future__ import annotations
 
@@ -21,9 +21,9 @@ from typing import NamedTuple
 import numpy as np
 
 from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES
-from hil.runs.campaign.batch import BATCH_MAX_SHIFTS, BatchResult, run_batch
-from hil.runs.campaign.results import chunk_table
-from hil.runs.campaign.variants import Template, VariantBatch, variant_scenario
+from hil.campaigns.batch import BATCH_MAX_SHIFTS, BatchResult, run_batch
+from hil.campaigns.results import chunk_table
+from hil.campaigns.variants import Template, VariantBatch, variant_scenario
 
 _templates: dict[tuple[str, int], Template] = {}
 

@@ -153,7 +153,7 @@ class Campaign:
 
 def _campaign_dir() -> Path:
     # hil/campaigns/*.toml: shipped with the package as data
-    return Path(__file__).resolve().parents[2] / "campaigns"
+    return Path(__file__).resolve().parent
 
 
 def builtin_campaigns() -> list[str]:

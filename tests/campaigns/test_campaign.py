@@ -17,11 +17,11 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from hil.runs.campaign.batch import run_batch
-from hil.runs.campaign.design import design_columns, noise_seeds
-from hil.runs.campaign.spec import CampaignError, builtin_campaigns, load_campaign
-from hil.runs.campaign.sweep import SweepError, run_sweep
-from hil.runs.campaign.variants import Template, VariantBatch, variant_scenario
+from hil.campaigns.batch import run_batch
+from hil.campaigns.design import design_columns, noise_seeds
+from hil.campaigns.spec import CampaignError, builtin_campaigns, load_campaign
+from hil.campaigns.sweep import SweepError, run_sweep
+from hil.campaigns.variants import Template, VariantBatch, variant_scenario
 from hil.runs.metrics import scenario_metrics, shift_dict
 from hil.sim.cosim import run_rig, simulate
 from hil.sim.rig import build_rig
@@ -440,8 +440,8 @@ def test_a_worker_that_dies_fails_the_sweep_instead_of_waiting_for_ever(tmp_path
     # a script without the `if __name__ == "__main__":` guard: every spawned worker dies while
     # it starts; the sweep must say so and stop, not hang (multiprocessing.Pool would)
     script = tmp_path / "noguard.py"
-    script.write_text("from hil.runs.campaign.spec import load_campaign\n"
-                      "from hil.runs.campaign.sweep import run_sweep\n"
+    script.write_text("from hil.campaigns.spec import load_campaign\n"
+                      "from hil.campaigns.sweep import run_sweep\n"
                       f"run_sweep(load_campaign('wear-kiss'), {str(tmp_path / 'o')!r}, jobs=2, progress=False, reports=False)\n")
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
     assert r.returncode != 0
@@ -464,7 +464,7 @@ def test_the_batch_loop_equals_the_rig_variant_by_variant_bit_for_bit_in_every_n
     """A chunk runs in one compiled loop whatever the TCU's number format; its records are
     made for all the chunk's variants at once. Variant by variant on the rig (`build_rig`,
     `run_rig`: what `amt-hil sim` runs) the metrics and overflow counts are the same, bit for bit."""
-    from hil.runs.campaign.worker import Chunk, run_one_by_one
+    from hil.campaigns.worker import Chunk, run_one_by_one
 
     c = load_campaign(campaign_file)
     part = {k: v[:4] for k, v in design_columns(c).items()}
@@ -493,7 +493,7 @@ def test_a_fixed_point_sweep_on_a_dask_localcluster_is_the_local_one(campaign_fi
 # sensors beyond the envelope's: speed noise at the plant table's maximum (10 rad/s standard
 # deviation). The wheel-acceleration observer's state, sized on the sample's ranges, then
 # leaves its format on this seed's draws (its tail: 2 of 40 seeds saturate) (the bias fit's states cannot: their formats hold
-# design bounds, hil.runs.ranges._bias_means; the whole envelope saturates nothing)
+# design bounds, hil.formats.ranges._bias_means; the whole envelope saturates nothing)
 SATURATING = '''name = "sensor-noise"
 base = ["upshift-2-3"]
 [design]
@@ -508,8 +508,8 @@ levels = [0.0, 10.0]
 def test_a_real_saturation_is_counted_alike_by_the_batch_loop_and_the_rig(tmp_path):
     """Not counters written in: a closed loop whose fixed-point TCU saturates a state. The
     batch loop and the rig count the same stores, variant by variant, and the sweep reports them."""
-    from hil.runs.campaign.report import overflows_of
-    from hil.runs.campaign.worker import Chunk, run_one_by_one
+    from hil.campaigns.report import overflows_of
+    from hil.campaigns.worker import Chunk, run_one_by_one
 
     (tmp_path / "c.toml").write_text(SATURATING)
     c = load_campaign(tmp_path / "c.toml")
@@ -537,7 +537,7 @@ def test_worst_cases_written_on_worker_processes_are_the_ones_written_in_turn(ca
     worst/, written one after the other (jobs = 1): the same entries, signals and scenarios."""
     from types import SimpleNamespace
 
-    from hil.runs.campaign.report import write_reports
+    from hil.campaigns.report import write_reports
 
     out, t = reference
     s = write_reports(load_campaign(campaign_file), tmp_path, t, SimpleNamespace(wall_s=1.0, variants_per_s=None), jobs=2)
@@ -558,7 +558,7 @@ def test_worst_cases_written_on_worker_processes_are_the_ones_written_in_turn(ca
 
 def test_a_chunks_overflow_totals_are_each_tcus_overflow_count(campaign_file):
     from controller.fixedrecords import overflow_counts, overflow_totals
-    from hil.runs.campaign.batch import tcu_records_of
+    from hil.campaigns.batch import tcu_records_of
 
     c = load_campaign(campaign_file)
     part = {k: v[:5] for k, v in design_columns(c).items()}
@@ -647,8 +647,8 @@ def test_a_calibration_the_fixed_point_formats_cannot_hold_is_refused_before_any
 
 
 def test_a_float32_chunk_reports_no_overflow_counts(campaign_file):
-    from hil.runs.campaign.report import summary
-    from hil.runs.campaign.worker import Chunk, run_chunk
+    from hil.campaigns.report import summary
+    from hil.campaigns.worker import Chunk, run_chunk
 
     c = load_campaign(campaign_file)
     part = {k: v[:2] for k, v in design_columns(c).items()}
@@ -659,7 +659,7 @@ def test_a_float32_chunk_reports_no_overflow_counts(campaign_file):
 
 
 def test_resume_refuses_another_tcu(campaign_file, tmp_path):
-    from hil.runs.campaign.sweep import _manifest, prepare_out
+    from hil.campaigns.sweep import _manifest, prepare_out
 
     c = load_campaign(campaign_file)
     out = tmp_path / "r"
@@ -693,7 +693,7 @@ def _edited_copy(src, dst, edit_rows=None, edit_manifest=None):
 
 
 def test_backtoback_of_a_sweep_against_itself_is_equivalent_everywhere(reference):
-    from hil.runs.campaign.backtoback import compare_sweeps
+    from hil.formats.backtoback_sweeps import compare_sweeps
 
     out, t = reference
     r, rows = compare_sweeps(out, out)
@@ -719,7 +719,7 @@ def test_backtoback_finds_exactly_the_rows_edited_beyond_a_bound(reference, tmp_
     ticks late with the lock-up where it was; 0.5 % on a fifth duration (within the bound). The
     report names the four, and only them, with the numbers put in, and the boundary where each
     moved shift first parts from the reference."""
-    from hil.runs.campaign.backtoback import compare_sweeps
+    from hil.formats.backtoback_sweeps import compare_sweeps
 
     out, t = reference
 
@@ -755,7 +755,7 @@ def test_backtoback_finds_exactly_the_rows_edited_beyond_a_bound(reference, tmp_
 def test_backtoback_counts_a_lost_shift_and_another_outcome_and_keeps_them_out_of_the_populations(reference, tmp_path):
     """Variant 0 on short-up loses its shift (its row becomes a run without any, shift -1);
     variant 1 on short-up's shift is aborted instead of completed."""
-    from hil.runs.campaign.backtoback import compare_sweeps
+    from hil.formats.backtoback_sweeps import compare_sweeps
 
     out, t = reference
     lost, other = _row_of(t.to_pydict(), 0, "short-up"), _row_of(t.to_pydict(), 1, "short-up")
@@ -790,7 +790,7 @@ def test_the_population_statistics_are_the_paired_t_and_two_sample_ks_tests():
     differences too."""
     from scipy import stats
 
-    from hil.runs.campaign.backtoback import _paired
+    from hil.formats.backtoback_sweeps import _paired
 
     rng = np.random.default_rng(3)
     x = rng.uniform(1.0, 2.0, 40)
@@ -947,7 +947,7 @@ def test_a_floor_sweep_is_the_float64_tcu_with_its_parameters_rounded_through_fl
 
 
 def test_mcnemar_of_the_paired_misses_is_the_binomial_tail_of_the_discordant_pairs():
-    from hil.runs.campaign.backtoback import _two_by_two
+    from hil.formats.backtoback_sweeps import _two_by_two
 
     v = np.array([True, True, True, False, False])
     f = np.array([False, False, True, True, False])
@@ -962,7 +962,7 @@ def test_mcnemar_of_the_paired_misses_is_the_binomial_tail_of_the_discordant_pai
 def test_backtoback_with_a_floor_counts_the_floors_misses_beside_the_variants(reference, fixed_sweep, floor_sweep, tmp_path):
     from scipy import stats
 
-    from hil.runs.campaign.backtoback import BOUNDS, compare_sweeps
+    from hil.formats.backtoback_sweeps import BOUNDS, compare_sweeps
 
     out, ref = reference
     fixed, floor = fixed_sweep[0], floor_sweep[0]
@@ -1002,7 +1002,7 @@ def test_backtoback_with_a_floor_counts_the_floors_misses_beside_the_variants(re
 
 def test_backtoback_marks_a_floor_run_with_another_number_of_shifts_as_it_marks_the_variants(reference, fixed_sweep,
                                                                                              floor_sweep, tmp_path):
-    from hil.runs.campaign.backtoback import compare_sweeps
+    from hil.formats.backtoback_sweeps import compare_sweeps
 
     out, _ = reference
 

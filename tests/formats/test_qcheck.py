@@ -1,10 +1,10 @@
 """The Q formats' ranges hold the TCU's states through whole closed-loop runs: with every float
-state stored in its format after every step (hil.runs.qcheck), no store saturates, in every
+state stored in its format after every step (hil.formats.qcheck), no store saturates, in every
 built-in scenario and the envelope sample the formats were measured on, and the runs take the
 same phase sequence as float64."""
-from hil.runs.backtoback import compare
-from hil.runs.qcheck import quantize_words, run_quantized
-from hil.runs.ranges import sample_scenarios
+from hil.formats.backtoback import compare
+from hil.formats.qcheck import quantize_words, run_quantized
+from hil.formats.ranges import sample_scenarios
 from hil.sim.cosim import run_rig
 from hil.sim.rig import build_rig
 

@@ -11,7 +11,7 @@ import pytest
 from controller import qformats
 from controller.params import TCU
 from controller.tcu import TCU_DW, TCU_U, TCU_Y
-from hil.runs import ranges
+from hil.formats import ranges
 
 pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: the Q-format instrumentation over the built-ins and envelope variants
 

@@ -3,7 +3,7 @@
 Both take the same tasks (chunk, its factor values, its seeds) and yield (chunk, rows) as
 chunks finish, in any order; the caller writes each chunk's rows as it arrives, so an
 interrupted sweep keeps every finished chunk. Neither engine lets a worker take work before it
-has loaded the compiled code (`hil.runs.campaign.worker.warm_up`), and the caller has compiled
+has loaded the compiled code (`hil.campaigns.worker.warm_up`), and the caller has compiled
 it once before any worker starts: workers only read numba's cache, never write it together.
 
 - `local`: a `concurrent.futures.ProcessPoolExecutor` of spawned processes (`--jobs N`, default the core count).
@@ -25,7 +25,7 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 
 from blocks.errors import InputError
-from hil.runs.campaign.worker import TcuChoice, run_chunk, warm_up
+from hil.campaigns.worker import TcuChoice, run_chunk, warm_up
 
 ENGINES = ("local", "dask")
 DASK_HINT = "pip install -e '.[cluster]' (or: pip install 'dask[distributed]')"

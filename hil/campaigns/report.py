@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from controller.variants import DEFAULT_VARIANT
-from hil.runs.campaign.spec import SHIFT_METRICS
+from hil.campaigns.spec import SHIFT_METRICS
 from hil.runs.outputs import write_json_whole
 
 UNITS = {
@@ -184,7 +184,7 @@ def write_worst_case(campaign, out: Path, case: tuple, tcu_variant: str = DEFAUL
     """One worst case (`worst_cases`) rerun as an `amt-hil sim` run folder,
     worst/<type>/<metric>/; returns its entry of summary.json's `worst`. Picklable arguments:
     `write_reports` runs it in worker processes."""
-    from hil.runs.campaign.variants import variant_scenario
+    from hil.campaigns.variants import variant_scenario
     from hil.runs.outputs import RunFolder
     from hil.runs.provenance import run_record
     from hil.sim.cosim import run_rig
@@ -273,7 +273,7 @@ def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAUL
     s = summary(campaign, table, tcu_variant, round_params)
     cases = worst_cases(table)
     if jobs > 1 and len(cases) > 1:
-        from hil.runs.campaign.engines import run_pool
+        from hil.campaigns.engines import run_pool
 
         with run_pool(min(jobs, len(cases))) as pool:
             futures = [pool.submit(write_worst_case, campaign, out, c, tcu_variant, round_params) for c in cases]

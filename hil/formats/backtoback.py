@@ -96,7 +96,7 @@ def replay_open_loop(scenario, variant: str) -> dict:
     from controller.qformats import FORMATS
     from controller.tcu import tcu_reset, tcu_step
     from controller.variants import make_variant_records
-    from hil.runs.ranges import run_logged
+    from hil.formats.ranges import run_logged
     from hil.sim.rig import tcu_overrides_of
 
     _, us, _, ys = run_logged(scenario)

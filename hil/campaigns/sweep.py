@@ -31,11 +31,11 @@ from blocks.errors import InputError
 from blocks.params import ParamError
 from controller.fixedrecords import check_fits_all
 from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_rounding, check_variant
-from hil.runs.campaign.batch import tcu_params_of
-from hil.runs.campaign.design import design_columns, noise_seeds
-from hil.runs.campaign.engines import check_engine, default_jobs, run_engine
-from hil.runs.campaign.variants import Template, VariantBatch
-from hil.runs.campaign.worker import Chunk, TcuChoice, plan_chunks
+from hil.campaigns.batch import tcu_params_of
+from hil.campaigns.design import design_columns, noise_seeds
+from hil.campaigns.engines import check_engine, default_jobs, run_engine
+from hil.campaigns.variants import Template, VariantBatch
+from hil.campaigns.worker import Chunk, TcuChoice, plan_chunks
 from hil.runs.outputs import write_json_whole, write_whole
 from hil.runs.provenance import code_version
 
@@ -192,7 +192,7 @@ def run_sweep(campaign, out: str | Path, *, engine: str = "local", jobs: int | N
 
     first = {k: v[:1] for k, v in columns.items()}
     seed0 = noise_seeds(campaign.seed, 0, 1)
-    from hil.runs.campaign.worker import warm_up
+    from hil.campaigns.worker import warm_up
 
     warm_up(campaign, first, seed0, tcu_variant, round_params)  # compile here, once, before any worker reads the cache
 
@@ -227,7 +227,7 @@ def run_sweep(campaign, out: str | Path, *, engine: str = "local", jobs: int | N
     ran = sum(c.stop - c.start for c in todo)
     outcome = SweepOutcome(out, len(chunks), n_run, wall, ran / wall if ran and wall > 0 else None, table, done_at)
     if reports:
-        from hil.runs.campaign.report import write_reports
+        from hil.campaigns.report import write_reports
 
         # the worst cases on this machine's processes whatever the engine: they write into DIR
         write_reports(campaign, out, table, outcome, tcu_variant, round_params, jobs=min(jobs, default_jobs()))
