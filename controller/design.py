@@ -55,8 +55,14 @@ def mode_overshoot(p, it):
         y = z + c / w2 * v if w2 > 0.0 else 1.0
         acc += y - hist[k % n_win]
         hist[k % n_win] = y
-        if k >= n_win and acc / n_win > peak:
-            peak = acc / n_win
+        if k >= n_win:
+            if acc / n_win > peak:
+                peak = acc / n_win
+            elif acc / n_win < peak:
+                # past the first maximum: a damped second-order response's later maxima are
+                # lower (its oscillation decays), so this one is the peak; stopping here
+                # makes init 10x cheaper (a campaign inits every variant's TCU)
+                break
         a = w2 * (1.0 - z) - c * v
         v += h * a
         z += h * v

@@ -59,36 +59,52 @@ SLIP_MARGIN_RAD_S = 0.02
 W_SYNC_MARGIN_RAD_S = 0.02
 
 
+N_CLUTCH_AUG = N_ROWS + 5  # the states and the clutch-shaft basis' generators: 1, t, t^2 (a chain), E1, E2
+N_CAR_AUG = N_ROWS + 3  # the states and the car basis' generators: 1, t, t^2
+
+
 @njit
-def _basis_column(A, h, row, inv_J, kind, rate, out):
-    """The response of the N_ROWS states over h seconds from zero to the unit basis function
-    `kind` (0: 1, 1: t, 2: t^2, 3: exp(-rate t)) as a torque on state `row`, scaled by inv_J,
-    into out[0]; Phi = exp(A h) into out[1:] (its rows)."""
+def _augmented(A, row, inv_J, chain_only, rate, M):
+    """The driveline `A` with the generators of a basis appended, feeding state `row` scaled
+    by inv_J, into M: the chain z, z+1, z+2 (dz/dt = z+1, d(z+1)/dt = 2 (z+2)), whose torque
+    from z+k started at 1 is t^k, then unless `chain_only` E1 = exp(-rate t) and
+    E2 = exp(-2 rate t). The response of the states over h to basis function k is column
+    N_ROWS + k of exp(M h) (the generators are decoupled: each column excites its own)."""
     m = N_ROWS
-    n = m + (kind + 1 if kind < 3 else 1)
-    M = np.zeros((n, n))
-    X = np.zeros((n, n))
-    for a in range(m):
-        for c in range(m):
-            M[a, c] = A[a, c]
-    # the generator chain: y0 = 1, y1 = t, y2 = t^2 (dy1 = y0, dy2 = 2 y1); or y0 = exp(-rate t)
-    last = n - 1
-    if kind == 1:
-        M[m + 1, m] = 1.0
-    elif kind == 2:
-        M[m + 1, m] = 1.0
-        M[m + 2, m + 1] = 2.0
-    elif kind == 3:
-        M[m, m] = -rate
-    M[row, last] = inv_J
+    M[:, :] = 0.0
+    M[:m, :m] = A
+    M[row, m] = inv_J
+    M[m, m + 1] = 1.0
+    M[m + 1, m + 2] = 2.0
+    if not chain_only:
+        M[row, m + 3] = inv_J
+        M[m + 3, m + 3] = -rate
+        M[row, m + 4] = inv_J
+        M[m + 4, m + 4] = -2.0 * rate
+
+
+@njit
+def _store(p, g, step, Xc, Xw):
+    """Step `step`'s matrices of gear g from exp(M h) of the clutch's and the car's augmented M."""
+    for a in range(N_ROWS):
+        for j in range(N_CB):
+            p["xs_gc"][g, step, j, a] = Xc[a, N_ROWS + j]
+        for j in range(N_WB):
+            p["xs_gw"][g, step, j, a] = Xw[a, N_ROWS + j]
+        for c in range(3):
+            p["xs_phi"][g, step, a, c] = Xw[a, c]
+
+
+@njit
+def _square(X, W):
+    """X @ X into W."""
+    n = X.shape[0]
     for a in range(n):
         for c in range(n):
-            M[a, c] *= h
-    expm_into(M, n, X)
-    for a in range(m):
-        out[0, a] = X[a, m]
-        for c in range(m):
-            out[1 + a, c] = X[a, c]
+            acc = 0.0
+            for k in range(n):
+                acc += X[a, k] * X[k, c]
+            W[a, c] = acc
 
 
 @njit
@@ -107,34 +123,40 @@ def step_length_s(p, step):
 @njit
 def exact_slip_init(p, n_gears):
     """The matrices of the unlocked tick for every gear (0 = neutral) and step (N_STEPS), the
-    engine's integrals and the bearing's decays (init only)."""
+    engine's integrals and the bearing's decays (init only). Two exponentials per gear and
+    step (the clutch's basis, the car's), the tick's as the square of the half tick's (exact:
+    exp(M h) = exp(M h / 2)^2)."""
     J_c = p["J_c"]
     J_v = p["J_v"]
     r1 = p["inv_tau_x"]
-    col = np.zeros((N_ROWS + 1, N_ROWS))
     A = np.zeros((N_ROWS, N_ROWS))
+    Mc = np.zeros((N_CLUTCH_AUG, N_CLUTCH_AUG))  # the augmented matrix, its exponential, scratch
+    Xc = np.zeros_like(Mc)
+    Wc = np.zeros_like(Mc)
+    Mw = np.zeros((N_CAR_AUG, N_CAR_AUG))
+    Xw = np.zeros_like(Mw)
+    Ww = np.zeros_like(Mw)
+    for g in range(n_gears + 1):
+        A[:, :] = 0.0
+        A[3, 0] = 1.0  # the angles the clutch shaft and the wheels turn
+        A[4, 1] = 1.0
+        if g > 0:
+            driveline_matrix(p, g, J_c, A)
+        for step in (1, 2, 3):
+            hh = step_length_s(p, step)
+            _augmented(A, 0, 1.0 / J_c, False, r1, Mc)
+            _augmented(A, 1, 1.0 / J_v, True, 0.0, Mw)
+            Mc *= hh
+            Mw *= hh
+            expm_into(Mc, N_CLUTCH_AUG, Xc)
+            expm_into(Mw, N_CAR_AUG, Xw)
+            _store(p, g, step, Xc, Xw)
+            if step == 1:  # the whole tick: twice the half
+                _square(Xc, Wc)
+                _square(Xw, Ww)
+                _store(p, g, 0, Wc, Ww)
     for step in range(N_STEPS):
         hh = step_length_s(p, step)
-        for g in range(n_gears + 1):
-            for a in range(N_ROWS):
-                for c in range(N_ROWS):
-                    A[a, c] = 0.0
-            A[3, 0] = 1.0  # the angles the clutch shaft and the wheels turn
-            A[4, 1] = 1.0
-            if g > 0:
-                driveline_matrix(p, g, J_c, A)
-            for j in range(N_CB):
-                kind = j if j < 3 else 3
-                rate = r1 if j == 3 else 2.0 * r1
-                _basis_column(A, hh, 0, 1.0 / J_c, kind, rate, col)
-                for a in range(N_ROWS):
-                    p["xs_gc"][g, step, j, a] = col[0, a]
-            for j in range(N_WB):
-                _basis_column(A, hh, 1, 1.0 / J_v, j, 0.0, col)
-                for a in range(N_ROWS):
-                    p["xs_gw"][g, step, j, a] = col[0, a]
-                    for c in range(3):
-                        p["xs_phi"][g, step, a, c] = col[1 + a, c]
         # the engine: integrals over hh of 1, t, t^2, E1, E2 and the lag exp(-lambda t) of
         # either path, divided by J_e
         inv_Je = 1.0 / p["J_e"]

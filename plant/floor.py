@@ -45,17 +45,39 @@ def torque_rate_nm_s(pp, i, j_inv, j_m_s3):
 @njit
 def _upshift_inertia_s(pp, i2, s0, w_w0, j_m_s3):
     """Inertia phase plus landing (s) from slip s0 (rad/s), car at w_w0 (rad/s), new ratio i2:
-    bisection on the time t1 at which the landing starts."""
+    the time t1 at which the landing starts, where the slip left at its end crosses zero, by
+    regula falsi with the Illinois step in a doubling bracket (the slip left is smooth and
+    falls with t1: about 10 short integrations where bisection over 0..5 s took 26)."""
     if s0 <= 0.0:
         return T_LAND_S
     lo = 0.0
-    hi = 5.0
-    for _ in range(26):  # 5 s / 2^26: 0.1 us
-        t1 = 0.5 * (lo + hi)
-        if _slip_left(pp, i2, s0, w_w0, j_m_s3, t1) > 0.0:
-            lo = t1
+    f_lo = _slip_left(pp, i2, s0, w_w0, j_m_s3, lo)
+    if f_lo <= 0.0:
+        return T_LAND_S
+    hi = 0.125  # the bracket, doubled up to 5 s: every integration is as short as it can be
+    f_hi = _slip_left(pp, i2, s0, w_w0, j_m_s3, hi)
+    while f_hi > 0.0:
+        if hi >= 5.0:
+            return hi + T_LAND_S
+        lo, f_lo = hi, f_hi
+        hi = min(2.0 * hi, 5.0)
+        f_hi = _slip_left(pp, i2, s0, w_w0, j_m_s3, hi)
+    side = 0
+    for _ in range(60):
+        t1 = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        f = _slip_left(pp, i2, s0, w_w0, j_m_s3, t1)
+        if f > 0.0:
+            lo, f_lo = t1, f
+            if side == 1:
+                f_hi *= 0.5
+            side = 1
         else:
-            hi = t1
+            hi, f_hi = t1, f
+            if side == -1:
+                f_lo *= 0.5
+            side = -1
+        if hi - lo < 1e-7 or f == 0.0:
+            break
     return hi + T_LAND_S
 
 

@@ -82,6 +82,27 @@ def test_make_tcu_params_rejects_bad_values_with_where():
         make_tcu_params({"w_e_shift_min_rad_s": 90.0})
 
 
+@pytest.mark.parametrize("damping", [0.05, 0.3, 1.0, 4.0, 30.0])
+def test_the_mode_overshoot_is_the_peak_over_the_whole_response_at_any_damping(damping):
+    # mode_overshoot stops at the first maximum of the windowed response: the peak of the
+    # whole 2 s (scipy's step response) at a halfshaft damping from a lightly damped mode to
+    # an overdamped one, in every gear
+    from scipy import signal
+
+    from controller.design import mode_overshoot
+
+    p = make_tcu_params()
+    p["beta_tw"] *= damping
+    for g in range(1, 6):
+        i = p["i_tot"][g]
+        j1 = (p["J_e"] + p["J_c"]) * i * i
+        j_red = j1 * p["J_w"] / (j1 + p["J_w"])
+        t = np.arange(0, 2.0, 1e-4)
+        _, y = signal.step(([p["beta_tw"], p["k_tw"]], [j_red, p["beta_tw"], p["k_tw"]]), T=t)
+        win = np.convolve(y, np.ones(100) / 100, mode="valid")
+        assert mode_overshoot(p, i) == pytest.approx(max(win.max() - 1.0, 0.0), abs=2e-3)
+
+
 def test_the_jerk_sized_rates_give_the_programs_jerk_through_each_gears_inertia():
     """A torque T at the gearbox input moves the car at r_w i T / J: J_w + J_c i^2 while the
     clutch slips, J_w + (J_e + J_c) i^2 while it is locked, whose ramps are also slowed by the

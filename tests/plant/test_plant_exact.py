@@ -9,6 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from plant.exact import expm_into
+from plant.params import N_GEARS
 from plant.plant import make_plant_params
 from tests.plant.test_plant_support import (
     ST_CLUTCH_LOCKED,
@@ -61,6 +62,41 @@ def test_the_matrix_exponential_matches_the_eigendecomposition():
         lam, V = np.linalg.eig(A)
         ref = (V @ np.diag(np.exp(lam)) @ np.linalg.inv(V)).real
         np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+
+
+def test_the_unlocked_ticks_matrices_are_the_integrals_of_their_torques():
+    # plant.exact_slip's matrices against their definition, by quadrature: s(h) = Phi s(0) +
+    # int_0^h exp(A (h - u)) b f(u) du for a unit torque f in (1, t, t^2, E1, E2) on the clutch
+    # shaft (b = e_wc / J_c) and (1, t, t^2) on the car (b = e_ww / J_v); A written here from the
+    # equations of the module's docstring, per gear (0 = neutral: no halfshaft) and step length
+    from scipy.integrate import quad_vec
+    from scipy.linalg import expm
+
+    from plant.exact_slip import N_STEPS, step_length_s
+
+    p = make_plant_params({})
+    r1 = p["inv_tau_x"]
+    clutch_basis = (lambda u: 1.0, lambda u: u, lambda u: u * u, lambda u: np.exp(-r1 * u), lambda u: np.exp(-2 * r1 * u))
+    for g in range(N_GEARS + 1):
+        A = np.zeros((5, 5))  # w_c, w_w, theta, and the angles phi_c, phi_w
+        A[3, 0] = A[4, 1] = 1.0
+        if g > 0:
+            i, k, b = ratio(p, g), p["k_tw"], p["beta_tw"]
+            # T_sh = k theta + b (w_c / i - w_w): J_c dw_c = -T_sh / i, J_v dw_w = T_sh
+            A[0] = np.array([-b / i, b, -k, 0, 0]) / (i * p["J_c"])
+            A[1] = np.array([b / i, -b, k, 0, 0]) / p["J_v"]
+            A[2, :2] = 1.0 / i, -1.0
+        for step in range(N_STEPS):
+            h = step_length_s(p, step)
+            np.testing.assert_allclose(p["xs_phi"][g, step], expm(A * h)[:, :3], rtol=1e-12, atol=1e-14)
+            for row, inv_j, basis, got in ((0, 1 / p["J_c"], clutch_basis, p["xs_gc"][g, step]),
+                                           (1, 1 / p["J_v"], clutch_basis[:3], p["xs_gw"][g, step])):
+                e = np.zeros(5)
+                e[row] = inv_j
+                for j, f in enumerate(basis):
+                    ref = quad_vec(lambda u: expm(A * (h - u)) @ e * f(u), 0.0, h, epsabs=0, epsrel=1e-13)[0]
+                    np.testing.assert_allclose(got[j], ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max(),
+                                               err_msg=f"gear {g} step {step} row {row} basis {j}")
 
 
 @pytest.mark.parametrize("gear", [1, 2, 3, 4, 5])
