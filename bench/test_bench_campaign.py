@@ -222,6 +222,44 @@ def test_the_reports(benchmark, tmp_path, jobs):
     benchmark.extra_info.update(RESULTS[f"the envelope's reports, jobs {jobs}"])
 
 
+@pytest.mark.benchmark(group="campaign: amt-hil sweep envelope --variants 256 --jobs 2, end to end")
+def test_the_envelope_end_to_end(benchmark, tmp_path):
+    """The command as a user runs it, in a new process (imports, design, workers, simulations,
+    results.parquet, summary.json, worst/ and plots/), beside its simulations alone (the
+    chunks' wall, summary.json's timing) and the closed loop's own (`run_ticks` of each base
+    scenario, one core; x 2 for two): the simulated seconds over each one's wall seconds."""
+    from hil.sim.cosim import DRIVER_PERIOD_TICKS, loop_args, run_ticks
+
+    env = load_campaign("envelope")
+    variants = 256
+    sim_s = variants * sum(b.n_ticks for b in env.bases) * 1e-3
+    outs = []
+
+    def once():
+        outs.append(tmp_path / f"e{len(outs)}")
+        subprocess.run([sys.executable, "-m", "hil.cli", "sweep", "envelope", "--variants", str(variants), "--jobs", "2",
+                        "--out", str(outs[-1])], check=True, capture_output=True, cwd=Path(__file__).resolve().parents[1])
+
+    benchmark.pedantic(once, rounds=2, iterations=1)
+    import json
+
+    sims_wall = min(json.loads((o / "summary.json").read_text())["timing"]["wall_s"] for o in outs)
+    loop_s = 0.0
+    for b in env.bases:
+        rig = build_rig(b)
+        args = loop_args(rig)
+        run_ticks(*args, 0, 0, DRIVER_PERIOD_TICKS)
+        t0 = time.perf_counter()
+        run_ticks(*args, 0, rig.n_ticks, DRIVER_PERIOD_TICKS)
+        loop_s += time.perf_counter() - t0
+    loop_rtf = sum(b.n_ticks for b in env.bases) * 1e-3 / loop_s
+    RESULTS["envelope --variants 256 --jobs 2"] = {
+        "simulated_s": sim_s, "end_to_end_realtime_factor": sim_s / benchmark.stats.stats.min,
+        "simulations_only_realtime_factor": sim_s / sims_wall,
+        "closed_loop_realtime_factor_one_core": loop_rtf, "closed_loop_realtime_factor_two_cores": 2 * loop_rtf}
+    benchmark.extra_info.update(RESULTS["envelope --variants 256 --jobs 2"])
+
+
 def teardown_module(module):
     if not RESULTS:
         return

@@ -182,8 +182,7 @@ def worst_cases(table) -> list[tuple]:
 def write_worst_case(campaign, out: Path, case: tuple, tcu_variant: str = DEFAULT_VARIANT,
                      round_params: str | None = None) -> dict:
     """One worst case (`worst_cases`) rerun as an `amt-hil sim` run folder,
-    worst/<type>/<metric>/; returns its entry of summary.json's `worst`. Picklable arguments:
-    `write_reports` runs it in worker processes."""
+    worst/<type>/<metric>/; returns its entry of summary.json's `worst`."""
     from hil.campaigns.variants import variant_scenario
     from hil.runs.outputs import RunFolder
     from hil.runs.provenance import run_record
@@ -202,86 +201,159 @@ def write_worst_case(campaign, out: Path, case: tuple, tcu_variant: str = DEFAUL
     overflows = rig.tcu.overflows()
     if overflows is not None:
         record["tcu_overflows"] = overflows
-    rel = f"worst/{type_folder(ty)}/{metric}"
+    rel = _worst_folder(case)
     with RunFolder(out / rel, force=True) as folder:
         folder.commit(scenario, result.signals, result.sim_wall_s, record, toml, mf4=campaign.worst_mf4)
+    return _worst_entry(case)
+
+
+def _worst_folder(case: tuple) -> str:
+    ty, metric, _, _ = case
+    return f"worst/{type_folder(ty)}/{metric}"
+
+
+def _worst_entry(case: tuple) -> dict:
+    _, _, value, r = case
     return {"variant": r["variant"], "base": r["base"], "shift": r["shift"], "value": value,
-            "scenario": f"{rel}/scenario.toml"}
+            "scenario": f"{_worst_folder(case)}/scenario.toml"}
 
 
-def write_plots(campaign, out: Path, table) -> list[str]:
-    """plots/histograms.png and plots/<metric>-vs-factors.png."""
-    import matplotlib
+def write_worst_cases(campaign, out: Path, cases: list, tcu_variant: str = DEFAULT_VARIANT,
+                      round_params: str | None = None) -> list[dict]:
+    """Worst cases of one run (a variant of a base: its worst in several metrics) rerun once:
+    the first case's folder is written by `write_worst_case`, each other one holds the same
+    files (hard links where the file system has them) and its own metrics.json's `campaign`.
+    Returns their entries of summary.json's `worst`. Picklable arguments: `write_reports` runs
+    it in worker processes."""
+    import json
+    import os
+    import shutil
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hil.runs.outputs import staged_folder
 
-    folder = out / "plots"
-    folder.mkdir(exist_ok=True)
+    entries = [write_worst_case(campaign, out, cases[0], tcu_variant, round_params)]
+    src = out / _worst_folder(cases[0])
+    for case in cases[1:]:
+        ty, metric, value, r = case
+        with staged_folder(out / _worst_folder(case), "a worst case's run folder") as stage:
+            for f in src.iterdir():
+                if f.name == "metrics.json":
+                    doc = json.loads(f.read_text())
+                    doc["campaign"].update(shift=r["shift"], type=ty, worst=metric, value=value)
+                    (stage / f.name).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+                    continue
+                try:
+                    os.link(f, stage / f.name)
+                except OSError:
+                    shutil.copy2(f, stage / f.name)
+        entries.append(_worst_entry(case))
+    return entries
+
+
+def plot_jobs(campaign, table) -> list[tuple]:
+    """plots/histograms.png and plots/<metric>-vs-factors.png as jobs (function, path relative
+    to the sweep's folder, arguments): plain arrays and strings, drawn in whichever process
+    takes them (`write_reports` spreads them over its pool with the worst cases)."""
     types = shift_types(table)
     kinds = list(dict.fromkeys(types))
-    passed = _col(table, "pass").astype(bool)
-    written = []
     metrics = list(SHIFT_METRICS)
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4 * len(metrics), 3.4), constrained_layout=True)
-    for ax, m in zip(np.atleast_1d(axes), metrics):
-        x = _col(table, m).astype(np.float64)
-        for k in kinds:
-            v = x[(types == k) & ~np.isnan(x)]
-            if v.size:
-                ax.hist(v, bins=40, alpha=0.6, label=k)
-        ax.set_xlabel(f"{m} [{UNITS[m]}]")
-        ax.grid(True, lw=0.3)
-    np.atleast_1d(axes)[0].set_ylabel("rows")
-    np.atleast_1d(axes)[-1].legend(fontsize=7)
-    fig.suptitle(f"{campaign.name}: {campaign.variants} variants")
-    fig.savefig(folder / "histograms.png", dpi=90)
-    plt.close(fig)
-    written.append("plots/histograms.png")
-
-    factors = campaign.factors
-    if factors:
+    values = {m: _col(table, m).astype(np.float64) for m in metrics}
+    hist = {m: [(k, x[(types == k) & ~np.isnan(x)]) for k in kinds] for m, x in values.items()}
+    jobs = [(draw_histograms, "plots/histograms.png",
+             (f"{campaign.name}: {campaign.variants} variants", [(m, UNITS[m], hist[m]) for m in metrics]))]
+    if campaign.factors:
+        passed = _col(table, "pass").astype(bool)
+        axes = []
+        for f in campaign.factors:
+            raw = table.column(f.key).to_pylist()
+            if f.categorical:
+                levels = list(f.levels)
+                rng = np.random.default_rng(0)
+                xv = np.array([levels.index(v) for v in raw], float) + rng.uniform(-0.2, 0.2, len(raw))
+                axes.append((f.key, xv, [str(v) for v in levels]))
+            else:
+                axes.append((f.key, np.asarray(raw, float), None))
         for m in metrics:
-            y = _col(table, m).astype(np.float64)
-            fig, axes = plt.subplots(1, len(factors), figsize=(3.6 * len(factors), 3.2), squeeze=False, constrained_layout=True)
-            for ax, f in zip(axes[0], factors):
-                raw = table.column(f.key).to_pylist()
-                if f.categorical:
-                    levels = list(f.levels)
-                    rng = np.random.default_rng(0)
-                    xv = np.array([levels.index(v) for v in raw], float) + rng.uniform(-0.2, 0.2, len(raw))
-                    ax.set_xticks(range(len(levels)), levels)
-                else:
-                    xv = np.asarray(raw, float)
-                ax.scatter(xv[passed], y[passed], s=4, c="C0", label="pass")
-                ax.scatter(xv[~passed], y[~passed], s=4, c="C3", label="fail")
-                ax.set_xlabel(f.key)
-                ax.grid(True, lw=0.3)
-            axes[0][0].set_ylabel(f"{m} [{UNITS[m]}]")
-            axes[0][-1].legend(fontsize=7)
-            fig.savefig(folder / f"{m}-vs-factors.png", dpi=80)
-            plt.close(fig)
-            written.append(f"plots/{m}-vs-factors.png")
-    return written
+            jobs.append((draw_vs_factors, f"plots/{m}-vs-factors.png", (f"{m} [{UNITS[m]}]", values[m], passed, axes)))
+    return jobs
+
+
+def _row_of_panels(n: int, panel_w_in: float, h_in: float):
+    """A figure of n panels in a row with fixed margins (constrained layout cost 1 s a figure)."""
+    from hil.runs.plot import figure_tools
+
+    Figure, FigureCanvasAgg, _ = figure_tools()
+    w_in = panel_w_in * n
+    fig = Figure(figsize=(w_in, h_in))
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=0.75 / w_in, right=1 - 0.15 / w_in, bottom=0.6 / h_in, top=1 - 0.45 / h_in,
+                        wspace=0.75 / (panel_w_in - 0.75))
+    return fig, np.atleast_1d(fig.subplots(1, n, squeeze=False)[0])
+
+
+def draw_histograms(path, title: str, panels: list) -> None:
+    """One histogram panel per (metric, unit, [(shift type, values)]), a step outline per type."""
+    fig, axes = _row_of_panels(len(panels), 4.0, 3.4)
+    for ax, (m, unit, series) in zip(axes, panels):
+        for k, v in series:
+            if v.size:
+                counts, edges = np.histogram(v, bins=40)
+                ax.stairs(counts, edges, fill=True, alpha=0.6, label=k)
+        ax.set_xlabel(f"{m} [{unit}]")
+        ax.grid(True, lw=0.3)
+    axes[0].set_ylabel("rows")
+    axes[-1].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=90, pil_kwargs={"compress_level": 1})
+
+
+def draw_vs_factors(path, ylabel: str, y: np.ndarray, passed: np.ndarray, factors: list) -> None:
+    """One panel per factor (key, x values, category labels or None): y against x, pass and fail."""
+    fig, axes = _row_of_panels(len(factors), 3.6, 3.2)
+    for ax, (key, xv, levels) in zip(axes, factors):
+        ax.plot(xv[passed], y[passed], ".", ms=2.5, c="C0", label="pass")
+        ax.plot(xv[~passed], y[~passed], ".", ms=2.5, c="C3", label="fail")
+        if levels is not None:
+            ax.set_xticks(range(len(levels)), levels)
+        ax.set_xlabel(key)
+        ax.grid(True, lw=0.3)
+    axes[0].set_ylabel(ylabel)
+    axes[-1].legend(fontsize=7)
+    fig.savefig(path, dpi=80, pil_kwargs={"compress_level": 1})
+
+
+def _draw(out: Path, job: tuple) -> str:
+    fn, rel, args = job
+    fn(out / rel, *args)
+    return rel
 
 
 def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAULT_VARIANT,
                   round_params: str | None = None, jobs: int = 1) -> dict:
-    """summary.json, worst/ and plots/. With `jobs` > 1 the worst cases (about one second of
-    run, CSV and plot each) run on that many spawned processes while this one draws plots/;
-    the folders are the same either way (tested)."""
+    """summary.json, worst/ and plots/. With `jobs` > 1 the worst cases (a run, its CSV and
+    plot each) and the plots run on that many spawned processes; the folders are the same
+    either way (tested)."""
     s = summary(campaign, table, tcu_variant, round_params)
     cases = worst_cases(table)
-    if jobs > 1 and len(cases) > 1:
+    (out / "plots").mkdir(exist_ok=True)
+    drawings = plot_jobs(campaign, table)
+    runs: dict[tuple, list] = {}  # the cases of each row that is a worst case: one rerun each
+    for c in cases:
+        runs.setdefault((c[3]["variant"], c[3]["base"]), []).append(c)
+    groups = list(runs.values())
+    if jobs > 1 and len(groups) > 1:
         from hil.campaigns.engines import run_pool
 
-        with run_pool(min(jobs, len(cases))) as pool:
-            futures = [pool.submit(write_worst_case, campaign, out, c, tcu_variant, round_params) for c in cases]
-            plots = write_plots(campaign, out, table)
-            entries = [f.result() for f in futures]
+        with run_pool(min(jobs, len(groups))) as pool:
+            futures = [pool.submit(write_worst_cases, campaign, out, g, tcu_variant, round_params) for g in groups]
+            drawn = [pool.submit(_draw, out, d) for d in drawings]
+            done = [f.result() for f in futures]
+            plots = [f.result() for f in drawn]
     else:
-        entries = [write_worst_case(campaign, out, c, tcu_variant, round_params) for c in cases]
-        plots = write_plots(campaign, out, table)
+        done = [write_worst_cases(campaign, out, g, tcu_variant, round_params) for g in groups]
+        plots = [_draw(out, d) for d in drawings]
+    by_case = {id(c): e for g, es in zip(groups, done) for c, e in zip(g, es)}
+    entries = [by_case[id(c)] for c in cases]
     s["worst"] = {}
     for (ty, metric, _, _), e in zip(cases, entries):
         s["worst"].setdefault(ty, {})[metric] = e

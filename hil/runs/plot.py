@@ -1,9 +1,10 @@
 """The run's plot, laid out like the paper's Fig. 10: (a) speeds, (b) bearing position,
 (c) torques, on a shared time axis with the TCU's phases shaded.
 
-`plot_run` draws on a matplotlib `Figure` with the Agg canvas (no pyplot, no global figure
-state) and a fixed layout (margins for the legends outside the axes), which costs a fraction
-of constrained layout. matplotlib's import and first draw (fonts, mathtext) take about half a
+`plot_run` draws on a matplotlib `Figure` with the Agg canvas (no pyplot) and a fixed layout
+(margins for the legends outside the axes), which costs a fraction of constrained layout; the
+figure is made once per process and redrawn with each run's data (a campaign's worst cases
+cost half as much that way, the same pixels). matplotlib's import and first draw (fonts, mathtext) take about half a
 second, as long as the rest of `amt-hil sim`: `PlotAhead` forks a child at the start of a
 command that imports matplotlib and warms it up while the parent simulates, then draws the
 run's plot when the signals arrive (the parent writes its other files meanwhile). Any failure
@@ -37,7 +38,8 @@ PHASE_COLORS = {
 }
 
 
-def _figure_tools():
+def figure_tools():
+    """(Figure, FigureCanvasAgg, Patch) of matplotlib on its Agg backend: no pyplot, no global state."""
     import matplotlib
 
     matplotlib.use("Agg")  # files only: no display on the rig or in CI
@@ -54,50 +56,83 @@ def plot_run(signals: np.ndarray, path, title: str) -> None:
         raise ValueError(f"signals must have SIGNALS_DTYPE, got {signals.dtype}")
     if len(signals) == 0:
         raise ValueError("signals is empty: nothing to plot")
-    Figure, FigureCanvasAgg, Patch = _figure_tools()
-    s = signals
-    t = s["t"]
-    fig = Figure(figsize=(10, 8.5))
-    FigureCanvasAgg(fig)
-    # fixed margins: the legends sit right of the axes, the phase legend below them
-    fig.subplots_adjust(left=0.075, right=0.80, top=0.93, bottom=0.085, hspace=0.22)
-    ax_w, ax_x, ax_t = fig.subplots(3, 1, sharex=True)
-    ax_w.plot(t, s["w_e"], "C0-", lw=1.4, label=r"$\omega_e$ engine")
-    ax_w.plot(t, s["w_c"], "C1--", lw=1.4, label=r"$\omega_c$ clutch")
-    ax_w.plot(t, s["w_e_ref"], "C0-.", lw=0.9, label=r"$\omega_e^{ref}$")
-    ax_w.plot(t, s["w_c_ref"], "C1:", lw=1.1, label=r"$\omega_c^{ref}$")
-    ax_w.set_ylabel("speed [rad/s]")
-    ax_w.set_title("(a) engine and clutch speeds", loc="left", fontsize=10)
+    global _figure
+    if _figure is None:
+        _figure = _RunFigure()
+    _figure.draw(signals, path, title)
 
-    ax_x.plot(t, s["x_c"], "C2-", lw=1.4, label=r"$x_c$")
-    ax_x.plot(t, s["x_c_ref"], "C2--", lw=0.9, label=r"$x_c^{ref}$")
-    ax_x.plot(t, s["x_kiss_est"], "k:", lw=1.0, label="kiss point estimate")
-    ax_x.set_ylabel("bearing position [mm]")
-    ax_x.set_title("(b) throwout bearing position", loc="left", fontsize=10)
 
-    ax_t.plot(t, s["T_e"], "C3-", lw=1.4, label=r"$T_e$ engine")
-    ax_t.plot(t, s["T_e_ref"], "C3--", lw=0.9, label=r"$T_e^{ref}$")
-    ax_t.plot(t, s["T_c"], "C4-", lw=1.1, label=r"$T_c$ clutch (true)")
-    ax_t.plot(t, s["T_c_hat"], "C4:", lw=1.1, label=r"$\hat T_c$ TCU estimate")
-    ax_t.set_ylabel("torque [N m]")
-    ax_t.set_xlabel("time [s]")
-    ax_t.set_title("(c) engine and clutch torques", loc="left", fontsize=10)
+# the figure of this process, built on its first plot and redrawn with each run's data: a
+# campaign's worst cases draw dozens, at half the cost of a new figure each (the axes, legends
+# and mathtext are laid out once); the picture is the same (tests/runs/test_plot.py)
+_figure = None
 
-    present = _shade_phases(s["phase"], t, (ax_w, ax_x, ax_t))
-    for ax in (ax_w, ax_x, ax_t):
-        ax.grid(True, lw=0.3, alpha=0.6)
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-    ax_t.set_xlim(t[0], t[-1])
-    if present:
-        handles = [Patch(facecolor=PHASE_COLORS[p], label=PHASE_NAMES[p].lower().replace("_", "-")) for p in present]
-        fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
-    fig.suptitle(title)
-    fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})  # fast zlib: ~20 ms less, a larger file
+# (axes, signal, style, line width, label) of the three panels
+_LINES = (
+    (0, "w_e", "C0-", 1.4, r"$\omega_e$ engine"),
+    (0, "w_c", "C1--", 1.4, r"$\omega_c$ clutch"),
+    (0, "w_e_ref", "C0-.", 0.9, r"$\omega_e^{ref}$"),
+    (0, "w_c_ref", "C1:", 1.1, r"$\omega_c^{ref}$"),
+    (1, "x_c", "C2-", 1.4, r"$x_c$"),
+    (1, "x_c_ref", "C2--", 0.9, r"$x_c^{ref}$"),
+    (1, "x_kiss_est", "k:", 1.0, "kiss point estimate"),
+    (2, "T_e", "C3-", 1.4, r"$T_e$ engine"),
+    (2, "T_e_ref", "C3--", 0.9, r"$T_e^{ref}$"),
+    (2, "T_c", "C4-", 1.1, r"$T_c$ clutch (true)"),
+    (2, "T_c_hat", "C4:", 1.1, r"$\hat T_c$ TCU estimate"),
+)
+
+
+class _RunFigure:
+    """The run plot's figure: its axes, lines and legends made once, redrawn per run."""
+
+    def __init__(self):
+        Figure, FigureCanvasAgg, self._patch = figure_tools()
+        fig = self.fig = Figure(figsize=(10, 8.5))
+        FigureCanvasAgg(fig)
+        # fixed margins: the legends sit right of the axes, the phase legend below them
+        fig.subplots_adjust(left=0.075, right=0.80, top=0.93, bottom=0.085, hspace=0.22)
+        self.axes = fig.subplots(3, 1, sharex=True)
+        empty = np.zeros(1)
+        self.lines = [(self.axes[a].plot(empty, empty, style, lw=lw, label=label)[0], name)
+                      for a, name, style, lw, label in _LINES]
+        for ax, ylabel, panel in zip(self.axes, ("speed [rad/s]", "bearing position [mm]", "torque [N m]"),
+                                     ("(a) engine and clutch speeds", "(b) throwout bearing position",
+                                      "(c) engine and clutch torques")):
+            ax.set_ylabel(ylabel)
+            ax.set_title(panel, loc="left", fontsize=10)
+            ax.grid(True, lw=0.3, alpha=0.6)
+            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+        self.axes[2].set_xlabel("time [s]")
+        self.spans = []
+        self.phase_legend = None
+
+    def draw(self, s: np.ndarray, path, title: str) -> None:
+        t = s["t"]
+        for line, name in self.lines:
+            line.set_data(t, s[name])
+        for span in self.spans:
+            span.remove()
+        self.spans, present = _shade_phases(s["phase"], t, self.axes)
+        for ax in self.axes:
+            ax.relim()
+            ax.autoscale_view()
+        self.axes[2].set_xlim(t[0], t[-1])
+        if self.phase_legend is not None:
+            self.phase_legend.remove()
+            self.phase_legend = None
+        if present:
+            handles = [self._patch(facecolor=PHASE_COLORS[p], label=PHASE_NAMES[p].lower().replace("_", "-"))
+                       for p in present]
+            self.phase_legend = self.fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+                                                frameon=False)
+        self.fig.suptitle(title)
+        self.fig.savefig(path, dpi=110, pil_kwargs={"compress_level": 1})  # fast zlib: ~20 ms less, a larger file
 
 
 def _warm_up() -> None:
     """Import matplotlib and draw a little mathtext (fonts, the parser, Agg) into memory."""
-    Figure, FigureCanvasAgg, _ = _figure_tools()
+    Figure, FigureCanvasAgg, _ = figure_tools()
     fig = Figure(figsize=(1, 1))
     FigureCanvasAgg(fig)
     fig.text(0.1, 0.5, r"$\omega_e^{ref}\ \hat T_c$ [N m]")
@@ -202,12 +237,14 @@ def _waitpid(pid: int, timeout_s: float) -> tuple[bool, int]:
             os.close(fd)
 
 
-def _shade_phases(phase: np.ndarray, t: np.ndarray, axes) -> list[int]:
-    """Shade each stretch of a non-ENGAGED phase; returns the phase codes shown, in order."""
+def _shade_phases(phase: np.ndarray, t: np.ndarray, axes) -> tuple[list, list[int]]:
+    """Shade each stretch of a non-ENGAGED phase; returns the patches and the phase codes
+    shown, in order."""
     edges = np.flatnonzero(np.diff(phase)) + 1
     starts = np.concatenate([[0], edges])
     ends = np.concatenate([edges, [len(phase)]])
     dt = TICK_S
+    patches = []
     present: list[int] = []
     for a, b in zip(starts, ends):
         code = int(phase[a])
@@ -215,7 +252,7 @@ def _shade_phases(phase: np.ndarray, t: np.ndarray, axes) -> list[int]:
         if color is None:
             continue
         for ax in axes:
-            ax.axvspan(t[a], t[b - 1] + dt, color=color, lw=0, zorder=0)
+            patches.append(ax.axvspan(t[a], t[b - 1] + dt, color=color, lw=0, zorder=0))
         if code not in present:
             present.append(code)
-    return sorted(present)
+    return patches, sorted(present)
