@@ -1,8 +1,10 @@
-"""What several test files share: the closed loop ticked from Python.
+"""What several test files share: the closed loop ticked from Python, and short scenario files.
 
 `python_closed_loop` is hil.sim.cosim.run_ticks' order of a tick (driver, the TCU's inputs from
 the sensors, the TCU, its commands to the plant, the plant) with a test's hooks between, for the
 tests (and the controller bench) that edit the TCU's inputs or read the records tick by tick.
+`shift_scenario_toml` writes the one-shift scenario files the HIL, replay, fault and campaign
+tests run (short, so that the slow paths stay cheap).
 """
 from __future__ import annotations
 
@@ -41,3 +43,15 @@ def python_closed_loop(rig_or_scenario="upshift-2-3", n_ticks=None, inputs=None,
         tcu_to_plant(ts.tcu_y, ps.plant_u)
         plant_step(ps.plant_p, ps.plant_dw, ps.plant_u, ps.plant_y)
     return rig
+
+
+def shift_scenario_toml(name: str, duration_s: float, *, gear: int = 2, w_e_rad_s: float = 380.0, wear: str = "b",
+                        pedal: float = 0.5, shift_at_s: float = 0.1, shift_to: int = 3, description: str | None = None,
+                        clutch: str = "", tables: str = "") -> str:
+    """A scenario file of one shift: engaged in `gear` at `w_e_rad_s`, the clutch `wear`
+    (plus `clutch`: more [clutch] lines), the pedal at `pedal` from t = 0 and a shift to
+    `shift_to` requested at `shift_at_s`; `tables`: more TOML ([plant], [tcu], [[faults]], ...)."""
+    head = f'name = "{name}"\n' + (f'description = "{description}"\n' if description else "")
+    return (f"{head}duration_s = {duration_s}\n[initial]\ngear = {gear}\nw_e = {w_e_rad_s}\n"
+            f'[clutch]\nwear = "{wear}"\n{clutch}{tables}'
+            f"[[events]]\nt = 0.0\npedal = {pedal}\n[[events]]\nt = {shift_at_s}\nshift_to = {shift_to}\n")

@@ -25,42 +25,15 @@ from hil.campaigns.variants import Template, VariantBatch, variant_scenario
 from hil.runs.metrics import scenario_metrics, shift_dict
 from hil.sim.cosim import run_rig, simulate
 from hil.sim.rig import build_rig
+from tests.helpers import shift_scenario_toml
 
 pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: campaigns: sweeps on worker processes and Dask clusters
 
 AMT = [sys.executable, "-m", "hil.cli"]
 
-BASE_UP = '''name = "short-up"
-duration_s = 2.2
-[initial]
-gear = 2
-w_e = 320.0
-[clutch]
-wear = "b"
-[[events]]
-t = 0.0
-pedal = 0.5
-[[events]]
-t = 0.2
-shift_to = 3
-'''
-BASE_DOWN = '''name = "short-down"
-duration_s = 2.0
-[initial]
-gear = 4
-w_e = 260.0
-[clutch]
-wear = "b"
-kiss_point_error_mm = 0.3
-[plant]
-noise_w_rad_s = 0.2
-[[events]]
-t = 0.0
-pedal = 0.3
-[[events]]
-t = 0.1
-shift_to = 3
-'''
+BASE_UP = shift_scenario_toml("short-up", 2.2, w_e_rad_s=320.0, shift_at_s=0.2)
+BASE_DOWN = shift_scenario_toml("short-down", 2.0, gear=4, w_e_rad_s=260.0, pedal=0.3, clutch="kiss_point_error_mm = 0.3\n",
+                                tables="[plant]\nnoise_w_rad_s = 0.2\n")
 # every kind of factor: categorical, belief error, event pedal and time, plant, tcu, road, initial
 CAMPAIGN = '''name = "t"
 base = ["up.toml", "down.toml"]

@@ -7,6 +7,8 @@ import sys
 import can
 import pytest
 
+from tests.helpers import shift_scenario_toml
+
 pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: HIL runs through the command line, a new interpreter each
 
 AMT = [sys.executable, "-m", "hil.cli"]
@@ -86,10 +88,10 @@ def _shift_numbers(metrics):
 def _custom(tmp_path):
     # overrides of every kind a user writes: plant, tcu, the kiss belief, the grade
     path = tmp_path / "my.toml"
-    path.write_text('name = "my-shift"\nduration_s = 1.5\n[initial]\ngear = 2\nw_e = 320.0\n'
-                    '[clutch]\nwear = "c"\nkiss_point_estimate_mm = 4.1\n[road]\ngrade_pct = 4.0\n'
-                    '[plant]\ntau_x_s = 0.02\nT_e_est_offset_nm = 2.0\n[tcu]\nb3_1_s = 50.0\n'
-                    '[[events]]\nt = 0.0\npedal = 0.45\n[[events]]\nt = 0.3\nshift_to = 3\n')
+    path.write_text(shift_scenario_toml("my-shift", 1.5, w_e_rad_s=320.0, wear="c", pedal=0.45, shift_at_s=0.3,
+                                        clutch="kiss_point_estimate_mm = 4.1\n",
+                                        tables="[road]\ngrade_pct = 4.0\n[plant]\ntau_x_s = 0.02\nT_e_est_offset_nm = 2.0\n"
+                                               "[tcu]\nb3_1_s = 50.0\n"))
     return path
 
 

@@ -20,25 +20,12 @@ import pytest
 from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.cli.main import main
 from hil.runs.replay import compare_frames, read_trace, split_trace
+from tests.helpers import shift_scenario_toml
 
 pytestmark = pytest.mark.slow  # `make test-fast` leaves it out: TCU node processes
 
 AMT = [sys.executable, "-m", "hil.cli"]
-SHORT = """name = "short-upshift"
-description = "upshift 2->3 requested at 0.1 s, cut at 0.4 s"
-duration_s = 0.4
-[initial]
-gear = 2
-w_e = 380.0
-[clutch]
-wear = "b"
-[[events]]
-t = 0.0
-pedal = 0.5
-[[events]]
-t = 0.1
-shift_to = 3
-"""
+SHORT = shift_scenario_toml("short-upshift", 0.4, description="upshift 2->3 requested at 0.1 s, cut at 0.4 s")
 N_TICKS = 400
 REPLY_TIMEOUT_S = 10.0
 

@@ -6,11 +6,11 @@ import json
 
 import can
 
+from tests.helpers import shift_scenario_toml
 from tests.nodes.faultcase import fault_toml
 from tests.nodes.test_hil_processes import AMT, GROUP, _run, pytestmark  # noqa: F401  (root + unshare)
 
-BASE = ('name = "two-process-faults"\nduration_s = 1.5\n[initial]\ngear = 2\nw_e = 380.0\n[clutch]\nwear = "b"\n'
-        '[[events]]\nt = 0.0\npedal = 0.5\n[[events]]\nt = 0.5\nshift_to = 3\n')
+BASE = shift_scenario_toml("two-process-faults", 1.5, shift_at_s=0.5)
 
 
 _fault = fault_toml

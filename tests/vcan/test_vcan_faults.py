@@ -6,24 +6,12 @@ import can
 import pytest
 
 from hil.can.dbc import DEFAULT_DBC, load_dbc
+from tests.helpers import shift_scenario_toml
 
 pytestmark = pytest.mark.vcan
 VM_WARM = ["hil.nodes.steps:compile_all"]  # compiled on the host before the VM boots (docs/vcan.md)
 
-SCENARIO = """name = "vcan-faults"
-duration_s = 1.0
-[initial]
-gear = 2
-w_e = 380.0
-[clutch]
-wear = "b"
-[[events]]
-t = 0.0
-pedal = 0.5
-[[events]]
-t = 0.5
-shift_to = 3
-[[faults]]
+SCENARIO = shift_scenario_toml("vcan-faults", 1.0, shift_at_s=0.5) + """[[faults]]
 target = "PLANT_Speeds"
 kind = "crc"
 t_start = 0.2

@@ -11,6 +11,7 @@ import pytest
 
 from hil.can.dbc import DEFAULT_DBC, load_dbc
 from hil.can.e2e import USABLE, E2EReceiver, E2EStatus
+from tests.helpers import shift_scenario_toml
 
 pytestmark = pytest.mark.vcan
 VM_WARM = ["hil.nodes.steps:compile_all"]  # compiled on the host before the VM boots (docs/vcan.md)
@@ -108,20 +109,7 @@ def test_metrics_over_vcan_match_the_in_process_run(vcan_run):
     assert abs(hil["w_e_min_rad_s"] - sim["w_e_min_rad_s"]) < 1.0
 
 
-RT_SCENARIO = """name = "vcan-realtime"
-duration_s = 0.8
-[initial]
-gear = 2
-w_e = 380.0
-[clutch]
-wear = "b"
-[[events]]
-t = 0.0
-pedal = 0.5
-[[events]]
-t = 0.1
-shift_to = 3
-"""
+RT_SCENARIO = shift_scenario_toml("vcan-realtime", 0.8)
 
 
 def test_a_real_time_two_process_run_over_vcan_runs_to_its_end(tmp_path):

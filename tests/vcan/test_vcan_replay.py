@@ -22,26 +22,14 @@ import can
 import pytest
 
 from hil.can.dbc import DEFAULT_DBC, load_dbc
+from tests.helpers import shift_scenario_toml
 from tests.vcan.test_vcan_smoke import candump_log, socketcan
 
 pytestmark = pytest.mark.vcan
 VM_WARM = ["hil.nodes.steps:compile_all"]  # compiled on the host before the VM boots (docs/vcan.md)
 
-SCENARIO = """name = "vcan-replay"
-description = "upshift 2->3 requested at 0.1 s, cut at 0.3 s: engaged, slipping-opening, synchronisation"
-duration_s = 0.3
-[initial]
-gear = 2
-w_e = 380.0
-[clutch]
-wear = "b"
-[[events]]
-t = 0.0
-pedal = 0.5
-[[events]]
-t = 0.1
-shift_to = 3
-"""
+SCENARIO = shift_scenario_toml("vcan-replay", 0.3, description="upshift 2->3 requested at 0.1 s, cut at 0.3 s: engaged, "
+                               "slipping-opening, synchronisation")
 N_TICKS = 300
 # canplayer keeps the log's time stamps; the node needs no wall-clock pace (lock-step: its time
 # is its step count), so the plant log is stretched to one tick per 20 ms, which a TCU step keeps
