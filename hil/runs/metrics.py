@@ -188,14 +188,17 @@ def _find_end(sig, k):
         back += 1
     if back == n:
         return -1, INCOMPLETE
+    # back at rest in the gear it left (the TCU gave up: a synchronization that timed out, the
+    # old gear put back in) is no shift done, whatever the clutch does then
+    returned = sig[back]["target_gear"] == sig[k - 1]["gear"]
     if sig[back]["phase"] == NEUTRAL:
-        return back, (COMPLETED if sig[back]["target_gear"] == 0 else ABORTED)
+        return back, (COMPLETED if sig[back]["target_gear"] == 0 and not returned else ABORTED)
     # ENGAGED: completed at the first locked tick of this ENGAGED stretch (the plant may lock a
     # few ticks after the TCU declares lock-up), aborted if it leaves ENGAGED before locking
     j = back
     while j < n and sig[j]["phase"] == ENGAGED:
         if sig[j]["locked"] == 1:
-            return j, COMPLETED
+            return j, (ABORTED if returned else COMPLETED)
         j += 1
     if j == n:
         return -1, INCOMPLETE

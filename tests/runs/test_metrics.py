@@ -214,6 +214,32 @@ def test_synchronization_timeout_is_aborted_and_the_retry_from_neutral_is_a_shif
     assert m["driver_requests"] == [{"t": pytest.approx(0.1), "gear": 3, "served": True}]
 
 
+def test_a_shift_back_into_the_gear_it_left_is_aborted():
+    # the upshift gives up in the synchronization (the TCU's target back to 2, the old gear put
+    # back in) and ends ENGAGED and locked in 2nd: no shift was done, and its request unserved
+    n = 2000
+    s = np.zeros(n, SIGNALS_DTYPE)
+    k = np.arange(n)
+    s["t"] = k * DT
+    s["gear_request"] = np.where(k >= 100, 3, 7)
+    s["target_gear"] = np.where((k >= 100) & (k < 900), 3, 2)
+    s["phase"] = np.select([k < 101, k < 300, k < 900, k < 1000, k < 1300], [0, 1, 2, 3, 4], 0)
+    s["gear"] = np.select([k < 300, k < 950], [2, 0], 2)
+    s["locked"] = ((k < 120) | (k >= 1300)).astype(np.int64)
+    m = compute_metrics(s)
+    (sh,) = m["shifts"]
+    assert (sh["from_gear"], sh["to_gear"], sh["outcome"], sh["completed"]) == (2, 2, "aborted", False)
+    assert sh["duration_s"] is None and sh["t_end"] == pytest.approx(1.3)
+    assert m["all_shifts_completed"] is False
+    assert m["driver_requests"] == [{"t": pytest.approx(0.1), "gear": 3, "served": False}]
+    # a launch that goes back to neutral is aborted too; a shift to neutral still completes there
+    s["target_gear"] = np.where((k >= 100) & (k < 900), 1, 0)
+    s["gear"] = 0
+    s["phase"] = np.select([k < 101, k < 900], [5, 4], 5)
+    (sh,) = compute_metrics(s)["shifts"]
+    assert (sh["from_gear"], sh["to_gear"], sh["outcome"]) == (0, 0, "aborted")
+
+
 def test_run_that_ends_engaged_but_not_yet_locked_is_incomplete():
     s = upshift_2_3()[:1450]
     s["locked"][1397:] = 0
