@@ -87,20 +87,26 @@ def test_the_mode_overshoot_is_the_peak_over_the_whole_response_at_any_damping(d
     # mode_overshoot stops at the first maximum of the windowed response: the peak of the
     # whole 2 s (scipy's step response) at a halfshaft damping from a lightly damped mode to
     # an overdamped one, in every gear
-    from scipy import signal
-
     from controller.design import mode_overshoot
 
     p = make_tcu_params()
     p["beta_tw"] *= damping
     for g in range(1, 6):
         i = p["i_tot"][g]
-        j1 = (p["J_e"] + p["J_c"]) * i * i
-        j_red = j1 * p["J_w"] / (j1 + p["J_w"])
-        t = np.arange(0, 2.0, 1e-4)
-        _, y = signal.step(([p["beta_tw"], p["k_tw"]], [j_red, p["beta_tw"], p["k_tw"]]), T=t)
-        win = np.convolve(y, np.ones(100) / 100, mode="valid")
-        assert mode_overshoot(p, i) == pytest.approx(max(win.max() - 1.0, 0.0), abs=2e-3)
+        assert mode_overshoot(p, i) == pytest.approx(_windowed_step_overshoot(p, i), abs=2e-3)
+
+
+def _windowed_step_overshoot(p, i):
+    """scipy's step response of G(s) = (beta s + k) / (J_red s^2 + beta s + k) over 2 s,
+    averaged over the metrics' 10 ms window: its peak less 1 (0 if it never exceeds 1)."""
+    from scipy import signal
+
+    j1 = (p["J_e"] + p["J_c"]) * i * i
+    j_red = j1 * p["J_w"] / (j1 + p["J_w"])
+    t = np.arange(0, 2.0, 1e-4)
+    _, y = signal.step(([p["beta_tw"], p["k_tw"]], [j_red, p["beta_tw"], p["k_tw"]]), T=t)
+    win = np.convolve(y, np.ones(100) / 100, mode="valid")
+    return max(win.max() - 1.0, 0.0)
 
 
 def test_the_jerk_sized_rates_give_the_programs_jerk_through_each_gears_inertia():
@@ -109,8 +115,6 @@ def test_the_jerk_sized_rates_give_the_programs_jerk_through_each_gears_inertia(
     locked driveline's first-mode overshoot (mode_overshoot): checked against scipy's step
     response of G(s) = (beta s + k) / (J_red s^2 + beta s + k), averaged over the metrics'
     10 ms window."""
-    from scipy import signal
-
     from controller.design import mode_overshoot
 
     p = make_tcu_params()
@@ -118,12 +122,8 @@ def test_the_jerk_sized_rates_give_the_programs_jerk_through_each_gears_inertia(
     for g in range(1, 6):
         i = p["i_tot"][g]
         assert p["T_rate_nm_s"][g] * p["r_w_m"] * i / (p["J_w"] + p["J_c"] * i * i) == pytest.approx(j)
+        assert mode_overshoot(p, i) == pytest.approx(_windowed_step_overshoot(p, i), abs=2e-3)
         j1 = (p["J_e"] + p["J_c"]) * i * i
-        j_red = j1 * p["J_w"] / (j1 + p["J_w"])
-        t = np.arange(0, 2.0, 1e-4)
-        _, y = signal.step(([p["beta_tw"], p["k_tw"]], [j_red, p["beta_tw"], p["k_tw"]]), T=t)
-        win = np.convolve(y, np.ones(100) / 100, mode="valid")
-        assert mode_overshoot(p, i) == pytest.approx(max(win.max() - 1.0, 0.0), abs=2e-3)
         locked = p["T_fade_rate_nm_s"][g] * p["r_w_m"] * i / (p["J_w"] + j1)
         assert locked * (1.0 + mode_overshoot(p, i)) == pytest.approx(j)
     # C3: Je s^2 + KP3 s + KP3 KI3 with the paper's KI3 = 25 1/s
