@@ -68,15 +68,17 @@ def test_the_unlocked_ticks_matrices_are_the_integrals_of_their_torques():
     # plant.exact_slip's matrices against their definition, by quadrature: s(h) = Phi s(0) +
     # int_0^h exp(A (h - u)) b f(u) du for a unit torque f in (1, t, t^2, E1, E2) on the clutch
     # shaft (b = e_wc / J_c) and (1, t, t^2) on the car (b = e_ww / J_v); A written here from the
-    # equations of the module's docstring, per gear (0 = neutral: no halfshaft) and step length
-    from scipy.integrate import quad_vec
+    # equations of the module's docstring, per gear (0 = neutral: no halfshaft) and step length;
+    # the integrands are smooth over a tick: 24-point Gauss-Legendre is exact to rounding
     from scipy.linalg import expm
 
     from plant.exact_slip import N_STEPS, step_length_s
 
     p = make_plant_params({})
     r1 = p["inv_tau_x"]
-    clutch_basis = (lambda u: 1.0, lambda u: u, lambda u: u * u, lambda u: np.exp(-r1 * u), lambda u: np.exp(-2 * r1 * u))
+    clutch_basis = (lambda u: 1.0 + 0 * u, lambda u: u, lambda u: u * u, lambda u: np.exp(-r1 * u),
+                    lambda u: np.exp(-2 * r1 * u))
+    nodes, weights = np.polynomial.legendre.leggauss(24)
     for g in range(N_GEARS + 1):
         A = np.zeros((5, 5))  # w_c, w_w, theta, and the angles phi_c, phi_w
         A[3, 0] = A[4, 1] = 1.0
@@ -89,12 +91,12 @@ def test_the_unlocked_ticks_matrices_are_the_integrals_of_their_torques():
         for step in range(N_STEPS):
             h = step_length_s(p, step)
             np.testing.assert_allclose(p["xs_phi"][g, step], expm(A * h)[:, :3], rtol=1e-12, atol=1e-14)
+            u = 0.5 * h * (nodes + 1.0)
+            kernels = np.array([expm(A * (h - ui)) for ui in u])  # (node, 5, 5)
             for row, inv_j, basis, got in ((0, 1 / p["J_c"], clutch_basis, p["xs_gc"][g, step]),
                                            (1, 1 / p["J_v"], clutch_basis[:3], p["xs_gw"][g, step])):
-                e = np.zeros(5)
-                e[row] = inv_j
                 for j, f in enumerate(basis):
-                    ref = quad_vec(lambda u: expm(A * (h - u)) @ e * f(u), 0.0, h, epsabs=0, epsrel=1e-13)[0]
+                    ref = 0.5 * h * np.einsum("n,na,n->a", weights, kernels[:, :, row] * inv_j, f(u))
                     np.testing.assert_allclose(got[j], ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max(),
                                                err_msg=f"gear {g} step {step} row {row} basis {j}")
 
