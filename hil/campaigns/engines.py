@@ -97,20 +97,37 @@ def run_pool(jobs: int, initializer=_ignore_sigint, initargs: tuple = ()):
     pool.shutdown(wait=True)
 
 
-def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: TcuChoice) -> Iterator:
-    """Chunks on `jobs` spawned processes (`run_pool`), at most 2 x jobs in flight."""
+@contextmanager
+def local_workers(campaign, jobs: int, first: dict, seed, tcu: TcuChoice):
+    """The local engine's pool (`run_pool`): `jobs` spawned workers that hold the campaign and
+    warm up at their first chunk. A sweep runs its chunks and then its reports on it, so the
+    reports start on workers that are up and have loaded the compiled code."""
+    with run_pool(jobs, _init_local, (campaign, first, seed, tcu)) as pool:
+        yield pool
+
+
+def run_local(campaign, tasks: Iterable, jobs: int, first: dict, seed, tcu: TcuChoice, pool=None) -> Iterator:
+    """Chunks on `jobs` spawned processes (`local_workers`, or `pool` if given: one of them),
+    at most 2 x jobs in flight."""
+    if pool is not None:
+        yield from _feed(pool, tasks, jobs)
+        return
+    with local_workers(campaign, jobs, first, seed, tcu) as pool:
+        yield from _feed(pool, tasks, jobs)
+
+
+def _feed(pool, tasks: Iterable, jobs: int) -> Iterator:
     from concurrent.futures import FIRST_COMPLETED, wait
 
     pending = iter(tasks)
-    with run_pool(jobs, _init_local, (campaign, first, seed, tcu)) as pool:
-        running = {pool.submit(_local_task, t) for _, t in zip(range(2 * jobs), pending)}
-        while running:
-            done, running = wait(running, return_when=FIRST_COMPLETED)
-            for f in done:
-                yield f.result()
-                nxt = next(pending, None)
-                if nxt is not None:
-                    running.add(pool.submit(_local_task, nxt))
+    running = {pool.submit(_local_task, t) for _, t in zip(range(2 * jobs), pending)}
+    while running:
+        done, running = wait(running, return_when=FIRST_COMPLETED)
+        for f in done:
+            yield f.result()
+            nxt = next(pending, None)
+            if nxt is not None:
+                running.add(pool.submit(_local_task, nxt))
 
 
 # -- dask ------------------------------------------------------------------------------------
@@ -182,9 +199,10 @@ def check_engine(engine: str, scheduler: str | None) -> None:
 
 
 def run_engine(engine: str, campaign, tasks, jobs: int, first: dict, seed, scheduler: str | None = None,
-               tcu: TcuChoice = TcuChoice()) -> Iterator:
-    """The chunks of `tasks` run by `engine`, as they come in, the TCU `tcu`."""
+               tcu: TcuChoice = TcuChoice(), pool=None) -> Iterator:
+    """The chunks of `tasks` run by `engine`, as they come in, the TCU `tcu`; the local
+    engine on `pool` (`local_workers`) if given."""
     check_engine(engine, scheduler)
     if engine == "local":
-        return run_local(campaign, tasks, jobs, first, seed, tcu)
+        return run_local(campaign, tasks, jobs, first, seed, tcu, pool)
     return run_dask(campaign, tasks, jobs, first, seed, tcu, scheduler)

@@ -329,10 +329,11 @@ def _draw(out: Path, job: tuple) -> str:
 
 
 def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAULT_VARIANT,
-                  round_params: str | None = None, jobs: int = 1) -> dict:
+                  round_params: str | None = None, jobs: int = 1, pool=None) -> dict:
     """summary.json, worst/ and plots/. With `jobs` > 1 the worst cases (a run, its CSV and
-    plot each) and the plots run on that many spawned processes; the folders are the same
-    either way (tested)."""
+    plot each) and the plots run on that many spawned processes, those of `pool` if given (a
+    ProcessPoolExecutor: the sweep's own workers); the folders are the same either way
+    (tested)."""
     s = summary(campaign, table, tcu_variant, round_params)
     cases = worst_cases(table)
     (out / "plots").mkdir(exist_ok=True)
@@ -342,11 +343,13 @@ def write_reports(campaign, out: Path, table, outcome, tcu_variant: str = DEFAUL
         runs.setdefault((c[3]["variant"], c[3]["base"]), []).append(c)
     groups = list(runs.values())
     if jobs > 1 and len(groups) > 1:
+        from contextlib import nullcontext
+
         from hil.campaigns.engines import run_pool
 
-        with run_pool(min(jobs, len(groups))) as pool:
-            futures = [pool.submit(write_worst_cases, campaign, out, g, tcu_variant, round_params) for g in groups]
-            drawn = [pool.submit(_draw, out, d) for d in drawings]
+        with run_pool(min(jobs, len(groups))) if pool is None else nullcontext(pool) as workers:
+            futures = [workers.submit(write_worst_cases, campaign, out, g, tcu_variant, round_params) for g in groups]
+            drawn = [workers.submit(_draw, out, d) for d in drawings]
             done = [f.result() for f in futures]
             plots = [f.result() for f in drawn]
     else:

@@ -22,6 +22,7 @@ import json
 import shutil
 import sys
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,7 +34,7 @@ from controller.fixedrecords import check_fits_all
 from controller.variants import DEFAULT_VARIANT, FLOAT_TYPES, check_rounding, check_variant
 from hil.campaigns.batch import tcu_params_of
 from hil.campaigns.design import design_columns, noise_seeds
-from hil.campaigns.engines import check_engine, default_jobs, run_engine
+from hil.campaigns.engines import check_engine, default_jobs, local_workers, run_engine
 from hil.campaigns.variants import Template, VariantBatch
 from hil.campaigns.worker import Chunk, TcuChoice, plan_chunks
 from hil.runs.outputs import write_json_whole, write_whole
@@ -204,33 +205,40 @@ def run_sweep(campaign, out: str | Path, *, engine: str = "local", jobs: int | N
     total = sum(c.stop - c.start for c in chunks)
     bar = tqdm(total=total, initial=total - sum(c.stop - c.start for c in todo), unit="variant", dynamic_ncols=True,
                disable=(not sys.stderr.isatty()) if progress is None else not progress, desc=campaign.name)
-    t0 = time.perf_counter()
-    n_run = 0
-    done_at = []
-    try:
-        for chunk, table in run_engine(engine, campaign, (task(c) for c in todo), jobs, first, seed0, scheduler,
-                                       TcuChoice(tcu_variant, round_params)):
-            _write_chunk(out, chunk, table)
-            n_run += 1
-            done_at.append((time.perf_counter() - t0, chunk.stop - chunk.start))
-            bar.update(chunk.stop - chunk.start)
-    except KeyboardInterrupt:
+    # the local engine's workers run the chunks and then the reports (their worst cases and
+    # plots), up and warm by then; the reports of a Dask sweep get local workers of their own
+    report_jobs = min(jobs, default_jobs())
+    workers = (local_workers(campaign, jobs, first, seed0, TcuChoice(tcu_variant, round_params))
+               if engine == "local" else nullcontext())
+    with workers as pool:
+        t0 = time.perf_counter()
+        n_run = 0
+        done_at = []
+        try:
+            for chunk, table in run_engine(engine, campaign, (task(c) for c in todo), jobs, first, seed0, scheduler,
+                                           TcuChoice(tcu_variant, round_params), pool):
+                _write_chunk(out, chunk, table)
+                n_run += 1
+                done_at.append((time.perf_counter() - t0, chunk.stop - chunk.start))
+                bar.update(chunk.stop - chunk.start)
+        except KeyboardInterrupt:
+            bar.close()
+            kept = len(_done_chunks(out, chunks))
+            print(f"amt-hil sweep: interrupted: {kept} of {len(chunks)} chunks kept in {out / CHUNK_DIR}; "
+                  f"rerun with --resume to finish", file=sys.stderr)
+            raise
         bar.close()
-        kept = len(_done_chunks(out, chunks))
-        print(f"amt-hil sweep: interrupted: {kept} of {len(chunks)} chunks kept in {out / CHUNK_DIR}; "
-              f"rerun with --resume to finish", file=sys.stderr)
-        raise
-    bar.close()
-    wall = time.perf_counter() - t0
-    table = collect(out, campaign, chunks)
-    write_whole(out / RESULTS, lambda tmp: pq.write_table(table, tmp))
-    ran = sum(c.stop - c.start for c in todo)
-    outcome = SweepOutcome(out, len(chunks), n_run, wall, ran / wall if ran and wall > 0 else None, table, done_at)
-    if reports:
-        from hil.campaigns.report import write_reports
+        wall = time.perf_counter() - t0
+        table = collect(out, campaign, chunks)
+        write_whole(out / RESULTS, lambda tmp: pq.write_table(table, tmp))
+        ran = sum(c.stop - c.start for c in todo)
+        outcome = SweepOutcome(out, len(chunks), n_run, wall, ran / wall if ran and wall > 0 else None, table, done_at)
+        if reports:
+            from hil.campaigns.report import write_reports
 
-        # the worst cases on this machine's processes whatever the engine: they write into DIR
-        write_reports(campaign, out, table, outcome, tcu_variant, round_params, jobs=min(jobs, default_jobs()))
+            # the worst cases on this machine's processes whatever the engine: they write into DIR
+            write_reports(campaign, out, table, outcome, tcu_variant, round_params, jobs=report_jobs,
+                          pool=pool if pool is not None and jobs <= report_jobs else None)
     manifest = json.loads((out / MANIFEST).read_text())
     manifest.update(complete=True, engine=engine, jobs=jobs, wall_s=round(wall, 3))
     write_json_whole(out / MANIFEST, manifest)
