@@ -10,7 +10,8 @@ it once before any worker starts: workers only read numba's cache, never write i
   The campaign reaches each worker once, in its initializer; a task carries its chunk only.
   A worker warms up at its first task (an error there fails the sweep with its traceback: an
   initializer that raises would make the pool respawn workers for ever). Workers ignore
-  SIGINT: Ctrl-C is the parent's, which terminates them.
+  SIGINT: Ctrl-C is the parent's, which terminates them. The sweep's reports (worst cases,
+  plots) then run on the same workers (`local_workers`).
 - `dask`: dask.distributed (`pip install -e '.[cluster]'`). With `--scheduler tcp://HOST:8786`
   a running cluster (`dask scheduler`, `dask worker tcp://HOST:8786` on the nodes, each with
   this package installed); without it a LocalCluster of `--jobs` single-threaded worker

@@ -15,13 +15,16 @@ written as a resolved scenario and run in-process (`amt-hil sim`), into
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 
 from controller.variants import DEFAULT_VARIANT
 from hil.campaigns.spec import SHIFT_METRICS
-from hil.runs.outputs import write_json_whole
+from hil.runs.outputs import staged_folder, write_json_whole
 
 UNITS = {
     "duration_s": "s",
@@ -225,12 +228,6 @@ def write_worst_cases(campaign, out: Path, cases: list, tcu_variant: str = DEFAU
     files (hard links where the file system has them) and its own metrics.json's `campaign`.
     Returns their entries of summary.json's `worst`. Picklable arguments: `write_reports` runs
     it in worker processes."""
-    import json
-    import os
-    import shutil
-
-    from hil.runs.outputs import staged_folder
-
     entries = [write_worst_case(campaign, out, cases[0], tcu_variant, round_params)]
     src = out / _worst_folder(cases[0])
     for case in cases[1:]:
@@ -240,7 +237,7 @@ def write_worst_cases(campaign, out: Path, cases: list, tcu_variant: str = DEFAU
                 if f.name == "metrics.json":
                     doc = json.loads(f.read_text())
                     doc["campaign"].update(shift=r["shift"], type=ty, worst=metric, value=value)
-                    (stage / f.name).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+                    write_json_whole(stage / f.name, doc)
                     continue
                 try:
                     os.link(f, stage / f.name)
