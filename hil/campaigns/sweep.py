@@ -206,8 +206,12 @@ def run_sweep(campaign, out: str | Path, *, engine: str = "local", jobs: int | N
     bar = tqdm(total=total, initial=total - sum(c.stop - c.start for c in todo), unit="variant", dynamic_ncols=True,
                disable=(not sys.stderr.isatty()) if progress is None else not progress, desc=campaign.name)
     # the local engine's workers run the chunks and then the reports (their worst cases and
-    # plots), up and warm by then; the reports of a Dask sweep get local workers of their own
+    # plots), up and warm by then; the reports of a Dask sweep, or of more workers than cores,
+    # get local workers of their own once the sweep's are gone
+    from hil.campaigns.report import write_reports
+
     report_jobs = min(jobs, default_jobs())
+    reuse = engine == "local" and jobs <= report_jobs
     workers = (local_workers(campaign, jobs, first, seed0, TcuChoice(tcu_variant, round_params))
                if engine == "local" else nullcontext())
     with workers as pool:
@@ -233,12 +237,11 @@ def run_sweep(campaign, out: str | Path, *, engine: str = "local", jobs: int | N
         write_whole(out / RESULTS, lambda tmp: pq.write_table(table, tmp))
         ran = sum(c.stop - c.start for c in todo)
         outcome = SweepOutcome(out, len(chunks), n_run, wall, ran / wall if ran and wall > 0 else None, table, done_at)
-        if reports:
-            from hil.campaigns.report import write_reports
-
-            # the worst cases on this machine's processes whatever the engine: they write into DIR
-            write_reports(campaign, out, table, outcome, tcu_variant, round_params, jobs=report_jobs,
-                          pool=pool if pool is not None and jobs <= report_jobs else None)
+        if reports and reuse:
+            write_reports(campaign, out, table, outcome, tcu_variant, round_params, jobs=report_jobs, pool=pool)
+    if reports and not reuse:
+        # the worst cases on this machine's processes whatever the engine: they write into DIR
+        write_reports(campaign, out, table, outcome, tcu_variant, round_params, jobs=report_jobs)
     manifest = json.loads((out / MANIFEST).read_text())
     manifest.update(complete=True, engine=engine, jobs=jobs, wall_s=round(wall, 3))
     write_json_whole(out / MANIFEST, manifest)

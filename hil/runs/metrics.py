@@ -180,17 +180,22 @@ def _shift_numbers(sig, start, end, outcome, row):
 
 
 @njit
-def _find_end(sig, k):
-    """(end, outcome) of the shift that left rest at tick k; end -1 if the run ends first."""
+def _find_end(sig, k, request):
+    """(end, outcome) of the shift that left rest at tick k, requested at tick `request`; end
+    -1 if the run ends first."""
     n = len(sig)
     back = k
     while back < n and not _at_rest(sig[back]["phase"]):
         back += 1
     if back == n:
         return -1, INCOMPLETE
-    # back at rest in the gear it left (the TCU gave up: a synchronization that timed out, the
-    # old gear put back in) is no shift done, whatever the clutch does then
-    returned = sig[back]["target_gear"] == sig[k - 1]["gear"]
+    # back at rest in the gear the TCU was in before the request (it gave up: a synchronization
+    # that timed out, the old gear put back in) is no shift done, whatever the clutch does then.
+    # The TCU's gear, not the plant's: ENGAGED in its target, or 0 in NEUTRAL (where a pending
+    # target is a shift still to make, and the old gear may still be in after a fault)
+    before = sig[request - 1]
+    rest_gear = before["target_gear"] if before["phase"] == ENGAGED else 0
+    returned = sig[back]["target_gear"] == rest_gear
     if sig[back]["phase"] == NEUTRAL:
         return back, (COMPLETED if sig[back]["target_gear"] == 0 and not returned else ABORTED)
     # ENGAGED: completed at the first locked tick of this ENGAGED stretch (the plant may lock a
@@ -225,7 +230,7 @@ def metrics_kernel(sig, shifts, requests, run):
                     request = c
                     break
                 c -= 1
-            end, outcome = _find_end(sig, k)
+            end, outcome = _find_end(sig, k, request)
             if ns < len(shifts):
                 _shift_numbers(sig, request, end, outcome, shifts[ns])
                 ns += 1

@@ -240,6 +240,27 @@ def test_a_shift_back_into_the_gear_it_left_is_aborted():
     assert (sh["from_gear"], sh["to_gear"], sh["outcome"]) == (0, 0, "aborted")
 
 
+def test_a_shift_from_neutral_after_a_fault_with_the_old_gear_still_in_is_completed():
+    # a fault in slipping-closing: SAFE, then NEUTRAL (target 0) while 3rd is still in (the
+    # safe state pulls it only later); the standing request for 3 is taken at 800 and the
+    # clutch locks in 3rd: that second shift is done, not a return to the gear it left
+    n = 2000
+    s = np.zeros(n, SIGNALS_DTYPE)
+    k = np.arange(n)
+    s["t"] = k * DT
+    s["gear_request"] = np.where(k >= 100, 3, 7)
+    s["target_gear"] = np.select([k < 100, k < 700, k < 800], [2, 3, 0], 3)
+    s["phase"] = np.select([k < 101, k < 300, k < 400, k < 500, k < 700, k < 801, k < 900, k < 1100],
+                           [0, 1, 2, 3, 6, 5, 3, 4], 0)
+    s["gear"] = np.select([k < 300, k < 400], [2, 0], 3)
+    s["locked"] = ((k < 120) | (k >= 1100)).astype(np.int64)
+    m = compute_metrics(s)
+    second = m["shifts"][-1]
+    assert (second["from_gear"], second["to_gear"], second["outcome"]) == (3, 3, "completed")
+    assert second["t_request"] == pytest.approx(0.8) and second["t_lockup"] == pytest.approx(1.1)
+    assert m["driver_requests"] == [{"t": pytest.approx(0.1), "gear": 3, "served": True}]
+
+
 def test_run_that_ends_engaged_but_not_yet_locked_is_incomplete():
     s = upshift_2_3()[:1450]
     s["locked"][1397:] = 0
